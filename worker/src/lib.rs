@@ -1,0 +1,3 @@
+//! The GAGE domain: job specs, rapier3d tasks, PPO with GAGE, and the training loop.
+
+pub mod tasks;

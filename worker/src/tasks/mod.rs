@@ -1,0 +1,246 @@
+//! Tasks: rapier3d worlds behind one trait, with rewards made of named weighted terms.
+//!
+//! A task acts in its own physical units; the policy acts in `[-1, 1]` per action
+//! dimension and [`crate::env`] maps between the two, so exploration parameters such as
+//! `sigma0` mean the same thing on every task.
+
+mod cartpole;
+mod pendulum;
+mod world;
+
+use std::collections::BTreeMap;
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+pub use cartpole::{CartPole, CartPoleSwingup};
+pub use pendulum::Pendulum;
+
+/// Whether a reward term measures the task's goal (it counts towards goal achievement)
+/// or only shapes learning.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TermKind {
+    Goal,
+    Auxiliary,
+}
+
+/// One named reward term. The step reward is `sum_i weight_i * value_i`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RewardTerm {
+    pub name: String,
+    pub kind: TermKind,
+    /// Default weight; a job spec may override it in `task_params.weights`.
+    pub weight: f32,
+    /// Largest unweighted value the term can take in one step (goal terms only).
+    pub max_per_step: Option<f32>,
+    pub description: String,
+}
+
+/// One observation or action component.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Component {
+    pub name: String,
+    /// Bounds in the task's units; `None` where the component is unbounded.
+    pub low: Option<f32>,
+    pub high: Option<f32>,
+}
+
+/// What a task is, as the catalog shows it: sizes, bounds, reward terms, defaults.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TaskInfo {
+    pub name: String,
+    pub description: String,
+    pub observations: Vec<Component>,
+    /// Actions are always bounded: `low` and `high` are set.
+    pub actions: Vec<Component>,
+    pub reward_terms: Vec<RewardTerm>,
+    /// Extra per-episode metrics (sums of per-step values), e.g. `gym_return`.
+    pub episode_metrics: Vec<String>,
+    pub default_episode_length: usize,
+    /// Seconds of simulated time per control step.
+    pub control_dt: f32,
+}
+
+impl TaskInfo {
+    pub fn obs_dim(&self) -> usize {
+        self.observations.len()
+    }
+    pub fn action_dim(&self) -> usize {
+        self.actions.len()
+    }
+    pub fn action_bounds(&self, i: usize) -> (f32, f32) {
+        let a = &self.actions[i];
+        (a.low.unwrap_or(-1.0), a.high.unwrap_or(1.0))
+    }
+    pub fn has_goal_terms(&self) -> bool {
+        self.reward_terms.iter().any(|t| t.kind == TermKind::Goal)
+    }
+}
+
+/// Per-job task parameters (`task_params` in a job spec).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskParams {
+    /// Control steps before an episode times out; the task's default when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode_length: Option<usize>,
+    /// Reward weight overrides by term name.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub weights: BTreeMap<String, f32>,
+}
+
+/// What one control step produced, besides the new state.
+pub struct StepResult {
+    /// The task failed (fell, left the track): no bootstrapping past this step.
+    pub terminated: bool,
+}
+
+/// A simulated task. Implementations do no I/O and own their physics world.
+pub trait Task: Send {
+    fn info(&self) -> &TaskInfo;
+    /// Starts a new episode with the task's randomized initial state.
+    fn reset(&mut self, rng: &mut dyn rand::RngCore);
+    fn observe(&self, obs: &mut [f32]);
+    /// Applies `action` (task units, already within bounds) for one control step and
+    /// writes each reward term's unweighted value and each episode metric's step value.
+    fn step(&mut self, action: &[f32], terms: &mut [f32], metrics: &mut [f32]) -> StepResult;
+}
+
+/// The task catalog.
+pub fn names() -> &'static [&'static str] {
+    &["cartpole", "cartpole_swingup", "pendulum"]
+}
+
+/// The catalog entry of a task, or `None` for an unknown name.
+pub fn info(name: &str) -> Option<TaskInfo> {
+    make(name).map(|t| t.info().clone())
+}
+
+/// A fresh instance of the named task, or `None` for an unknown name.
+pub fn make(name: &str) -> Option<Box<dyn Task>> {
+    Some(match name {
+        "cartpole" => Box::new(CartPole::new()),
+        "cartpole_swingup" => Box::new(CartPoleSwingup::new()),
+        "pendulum" => Box::new(Pendulum::new()),
+        _ => return None,
+    })
+}
+
+/// A task's reward weights and goal bookkeeping, with a job's overrides applied.
+#[derive(Clone, Debug)]
+pub struct RewardModel {
+    pub weights: Vec<f32>,
+    pub is_goal: Vec<bool>,
+    /// Largest weighted goal reward in one step.
+    pub goal_max_per_step: f32,
+    pub episode_length: usize,
+}
+
+impl RewardModel {
+    /// Unknown weight names are a validation error in [`crate::spec`]; here they are ignored.
+    pub fn new(info: &TaskInfo, params: &TaskParams) -> Self {
+        let weights: Vec<f32> = info
+            .reward_terms
+            .iter()
+            .map(|t| params.weights.get(&t.name).copied().unwrap_or(t.weight))
+            .collect();
+        let is_goal: Vec<bool> = info
+            .reward_terms
+            .iter()
+            .map(|t| t.kind == TermKind::Goal)
+            .collect();
+        let goal_max_per_step = info
+            .reward_terms
+            .iter()
+            .zip(&weights)
+            .filter(|(t, _)| t.kind == TermKind::Goal)
+            .map(|(t, w)| w * t.max_per_step.unwrap_or(0.0))
+            .sum();
+        Self {
+            weights,
+            is_goal,
+            goal_max_per_step,
+            episode_length: params.episode_length.unwrap_or(info.default_episode_length),
+        }
+    }
+
+    /// Total reward and goal reward of one step from its unweighted term values.
+    pub fn reward(&self, terms: &[f32]) -> (f32, f32) {
+        let mut total = 0.0;
+        let mut goal = 0.0;
+        for ((v, w), g) in terms.iter().zip(&self.weights).zip(&self.is_goal) {
+            total += w * v;
+            if *g {
+                goal += w * v;
+            }
+        }
+        (total, goal)
+    }
+
+    /// Goal reward over its maximum for the full episode length, so that an episode that
+    /// ends early counts as not achieving the goal for its remaining steps.
+    pub fn goal_achievement(&self, episode_goal_reward: f32) -> f32 {
+        let max = self.goal_max_per_step * self.episode_length as f32;
+        if max > 0.0 {
+            episode_goal_reward / max
+        } else {
+            0.0
+        }
+    }
+}
+
+/// Uniform sample in `[-half, half]`.
+pub(crate) fn uniform(rng: &mut dyn rand::RngCore, half: f32) -> f32 {
+    rng.random_range(-half..=half)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn goal_achievement_is_in_unit_interval_for_every_task() {
+        let mut rng = rand_pcg::Pcg64::new(1, 2);
+        for name in names() {
+            let mut task = make(name).unwrap();
+            let info = task.info().clone();
+            let model = RewardModel::new(&info, &TaskParams::default());
+            let mut terms = vec![0.0; info.reward_terms.len()];
+            let mut metrics = vec![0.0; info.episode_metrics.len()];
+            let mut action = vec![0.0; info.action_dim()];
+            task.reset(&mut rng);
+            let mut goal = 0.0;
+            for _ in 0..model.episode_length {
+                for (i, a) in action.iter_mut().enumerate() {
+                    let (lo, hi) = info.action_bounds(i);
+                    *a = rng.random_range(lo..=hi);
+                }
+                let r = task.step(&action, &mut terms, &mut metrics);
+                goal += model.reward(&terms).1;
+                if r.terminated {
+                    break;
+                }
+            }
+            let ge = model.goal_achievement(goal);
+            assert!((0.0..=1.0).contains(&ge), "{name}: {ge}");
+        }
+    }
+
+    #[test]
+    fn weight_overrides_apply_and_keep_goal_ratio() {
+        let info = info("pendulum").unwrap();
+        let mut params = TaskParams::default();
+        params.weights.insert("uprightness".into(), 3.0);
+        let model = RewardModel::new(&info, &params);
+        let idx = info
+            .reward_terms
+            .iter()
+            .position(|t| t.name == "uprightness")
+            .unwrap();
+        assert_eq!(model.weights[idx], 3.0);
+        // A perfect episode is full goal achievement whatever the goal weight.
+        let perfect = model.goal_max_per_step * model.episode_length as f32;
+        assert!((model.goal_achievement(perfect) - 1.0).abs() < 1e-6);
+    }
+}
