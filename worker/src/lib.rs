@@ -1,3 +1,5 @@
 //! The GAGE domain: job specs, rapier3d tasks, PPO with GAGE, and the training loop.
 
 pub mod tasks;
+pub mod rl;
+pub mod spec;

@@ -1,0 +1,145 @@
+//! GAGE (paper section 3): goal achievement and the flatness floors it sets.
+
+use serde::{Deserialize, Serialize};
+
+/// The moving average of per-episode goal achievement, `g` in [0, 1] (section 3.1).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GoalTracker {
+    pub g: f64,
+    pub lambda: f64,
+}
+
+impl GoalTracker {
+    /// Starts at g = 0 (algorithms 1 and 2, line 1).
+    pub fn new(lambda: f64) -> Self {
+        Self { g: 0.0, lambda }
+    }
+
+    /// g <- lambda g + (1 - lambda) g_e, clamped to [0, 1] (alg. 1 line 28, alg. 2 line 9).
+    pub fn update(&mut self, g_e: f64) {
+        if g_e.is_finite() {
+            self.g = (self.lambda * self.g + (1.0 - self.lambda) * g_e).clamp(0.0, 1.0);
+        }
+    }
+}
+
+/// sigma_LB = -sigma0 g + sigma0 (eq. 2).
+pub fn sigma_lb(sigma0: f64, g: f64) -> f64 {
+    -sigma0 * g + sigma0
+}
+
+/// delta_z,LB = (delta_z1 - delta_z0) g + delta_z0 (eq. 5); negative.
+pub fn delta_z_lb(delta_z0: f64, delta_z1: f64, g: f64) -> f64 {
+    (delta_z1 - delta_z0) * g + delta_z0
+}
+
+/// Temperature of action smoothing (alg. 3, step 3), read as a floor on flatness.
+///
+/// The paper writes tau = max(1, delta_z) / |delta_z,LB|, which also *sharpens* logits
+/// whose range is below the bound (tau < 1) and so pins every distribution's range to
+/// exactly |delta_z,LB|. We keep the stated guarantee, "delta_z' >= delta_z,LB", and the
+/// continuous case's semantics (clamp only when the floor is violated): the logits are
+/// scaled down only when their range exceeds the bound, tau = max(1, range / |delta_z,LB|).
+/// Both readings give the floor of section 3.3; this one leaves a policy flatter than the
+/// floor unchanged, as the sigma clamp does.
+pub fn smoothing_temperature(logit_range: f64, dz_lb: f64) -> f64 {
+    (logit_range / dz_lb.abs()).max(1.0)
+}
+
+/// The guaranteed minimum action probability, e^dz / (e^dz + K - 1) (section 3.3).
+pub fn min_probability_floor(dz_lb: f64, bins: usize) -> f64 {
+    let e = dz_lb.exp();
+    e / (e + (bins as f64 - 1.0))
+}
+
+/// Action smoothing of one categorical's logits into probabilities (algorithm 3).
+pub fn smoothed_probabilities(logits: &[f64], dz_lb: f64, out: &mut [f64]) {
+    let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let min = logits.iter().copied().fold(f64::INFINITY, f64::min);
+    let tau = smoothing_temperature(max - min, dz_lb);
+    let mut sum = 0.0;
+    for (o, z) in out.iter_mut().zip(logits) {
+        *o = ((z - max) / tau).exp();
+        sum += *o;
+    }
+    for o in out.iter_mut() {
+        *o /= sum;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn tracker_moves_towards_episodes_and_stays_in_unit_interval() {
+        let mut t = GoalTracker::new(0.9);
+        t.update(1.0);
+        assert!((t.g - 0.1).abs() < 1e-12);
+        for _ in 0..1000 {
+            t.update(5.0);
+            assert!((0.0..=1.0).contains(&t.g));
+        }
+        assert_eq!(t.g, 1.0);
+        for _ in 0..1000 {
+            t.update(-3.0);
+            assert!((0.0..=1.0).contains(&t.g));
+        }
+        assert_eq!(t.g, 0.0);
+        t.update(f64::NAN);
+        assert_eq!(t.g, 0.0);
+    }
+
+    #[test]
+    fn floors_follow_equations_2_and_5() {
+        assert_eq!(sigma_lb(0.5, 0.0), 0.5);
+        assert_eq!(sigma_lb(0.5, 1.0), 0.0);
+        assert!((sigma_lb(0.5, 0.4) - 0.3).abs() < 1e-12);
+        assert_eq!(delta_z_lb(-4.0, -15.0, 0.0), -4.0);
+        assert_eq!(delta_z_lb(-4.0, -15.0, 1.0), -15.0);
+    }
+
+    /// Paper 3.3: min_k p >= e^dz_LB / (e^dz_LB + K - 1) for any logits and any g.
+    #[test]
+    fn discrete_floor_holds_for_random_logits_and_every_g() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        for bins in [2usize, 3, 11, 21] {
+            let mut z = vec![0.0; bins];
+            let mut p = vec![0.0; bins];
+            for i in 0..2000 {
+                let scale = [0.01, 1.0, 10.0, 1000.0][i % 4];
+                for v in z.iter_mut() {
+                    *v = rng.random_range(-1.0..1.0) * scale;
+                }
+                for gi in 0..=20 {
+                    let g = gi as f64 / 20.0;
+                    let dz = delta_z_lb(-4.0, -15.0, g);
+                    smoothed_probabilities(&z, dz, &mut p);
+                    let floor = min_probability_floor(dz, bins);
+                    let min = p.iter().copied().fold(1.0, f64::min);
+                    assert!(
+                        min >= floor * (1.0 - 1e-9),
+                        "bins {bins} g {g}: min p {min} < floor {floor}"
+                    );
+                    assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn smoothing_leaves_flat_enough_logits_alone() {
+        let z = [0.0, 1.0, 2.0];
+        let mut p = [0.0; 3];
+        smoothed_probabilities(&z, -4.0, &mut p);
+        let plain: Vec<f64> = z.iter().map(|v: &f64| v.exp() / (1.0 + 1f64.exp() + 2f64.exp())).collect();
+        for (a, b) in p.iter().zip(plain) {
+            assert!((a - b).abs() < 1e-12);
+        }
+        // A range of 8 against a bound of 4 is halved.
+        let z = [0.0, 8.0];
+        smoothed_probabilities(&z, -4.0, &mut p[..2]);
+        assert!((p[0] / p[1] - (-4f64).exp()).abs() < 1e-12);
+    }
+}

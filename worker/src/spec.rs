@@ -1,0 +1,374 @@
+//! The job spec: what a user submits, with the paper's defaults and validation.
+//!
+//! One type serves `gage train` and the HTTP service. Parsing reports the JSON path of a
+//! malformed field; [`JobSpec::validate`] reports every semantic problem at once, each
+//! with its field path and the reason.
+
+use serde::{Deserialize, Serialize};
+
+use crate::rl::ppo::PpoConfig;
+use crate::tasks::{self, TaskParams};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JobSpec {
+    /// A task name from the catalog (`gage tasks`).
+    pub task: String,
+    #[serde(default)]
+    pub task_params: TaskParams,
+    #[serde(default)]
+    pub algorithm: Algorithm,
+    #[serde(default)]
+    pub action_space: ActionSpace,
+    #[serde(default)]
+    pub exploration: Exploration,
+    /// Where per-episode goal achievement comes from; `goal_terms` when the task declares
+    /// goal terms.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goal: Option<GoalSource>,
+    /// Environment steps to train for, summed over all parallel environments.
+    pub total_steps: u64,
+    #[serde(default)]
+    pub seed: u64,
+    /// Parallel environments (table 4: 1024).
+    #[serde(default = "default_num_envs")]
+    pub num_envs: usize,
+    #[serde(default)]
+    pub ppo: PpoConfig,
+}
+
+fn default_num_envs() -> usize {
+    1024
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Algorithm {
+    #[default]
+    Ppo,
+}
+
+/// Continuous Gaussian actions, or each dimension discretized into `bins` evenly spaced
+/// values over its bounds with one categorical per dimension (Tang & Agrawal 2020).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ActionSpace {
+    #[default]
+    Continuous,
+    Discrete {
+        #[serde(default = "default_bins")]
+        bins: usize,
+    },
+}
+
+fn default_bins() -> usize {
+    11
+}
+
+/// How the policy keeps exploring.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Exploration {
+    /// GAGE: a flatness floor that falls as goal achievement rises; no entropy term.
+    Gage(GageParams),
+    /// The maximum-entropy baseline: an entropy bonus with this coefficient.
+    Entropy { coef: f64 },
+    /// Neither.
+    None,
+}
+
+impl Default for Exploration {
+    fn default() -> Self {
+        Exploration::Gage(GageParams::default())
+    }
+}
+
+/// GAGE's hyper-parameters (paper section 3.2, appendix D.2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GageParams {
+    /// sigma_LB at g = 0 for continuous actions (eq. 2).
+    #[serde(default = "default_sigma0")]
+    pub sigma0: f64,
+    /// Goal-achievement moving-average factor: g <- lambda g + (1 - lambda) g_e.
+    /// The paper gives no value; 0.9 tracks a change within about ten updates.
+    #[serde(default = "default_lambda")]
+    pub lambda: f64,
+    /// delta_z,LB at g = 0 for discrete actions (eq. 5).
+    #[serde(default = "default_delta_z0")]
+    pub delta_z0: f64,
+    /// delta_z,LB at g = 1 for discrete actions (eq. 5).
+    #[serde(default = "default_delta_z1")]
+    pub delta_z1: f64,
+    /// alpha of the logit L2 penalty (eq. 6), discrete actions only.
+    #[serde(default = "default_logit_l2")]
+    pub logit_l2: f64,
+}
+
+fn default_sigma0() -> f64 {
+    0.5
+}
+fn default_lambda() -> f64 {
+    0.9
+}
+fn default_delta_z0() -> f64 {
+    -4.0
+}
+fn default_delta_z1() -> f64 {
+    -15.0
+}
+fn default_logit_l2() -> f64 {
+    0.01
+}
+
+impl Default for GageParams {
+    fn default() -> Self {
+        Self {
+            sigma0: default_sigma0(),
+            lambda: default_lambda(),
+            delta_z0: default_delta_z0(),
+            delta_z1: default_delta_z1(),
+            logit_l2: default_logit_l2(),
+        }
+    }
+}
+
+/// The source of per-episode goal achievement g_e.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "source", rename_all = "snake_case", deny_unknown_fields)]
+pub enum GoalSource {
+    /// The task's goal reward terms over their maximum for the full episode.
+    GoalTerms,
+    /// The episode's total return over an estimated best return (paper 4.1).
+    TargetReturn { g_hat: f64 },
+}
+
+/// One problem with a spec: the field path (`exploration.sigma0`) and why.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Problem {
+    pub field: String,
+    pub message: String,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("invalid job spec: {}", .problems.iter().map(|p| format!("{}: {}", p.field, p.message)).collect::<Vec<_>>().join("; "))]
+pub struct SpecError {
+    pub problems: Vec<Problem>,
+}
+
+impl JobSpec {
+    /// Parses and validates; every error names the field it is about.
+    pub fn from_json(text: &str) -> Result<Self, SpecError> {
+        let de = &mut serde_json::Deserializer::from_str(text);
+        let spec: JobSpec = serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            let field = if path == "." { String::new() } else { path };
+            SpecError {
+                problems: vec![Problem {
+                    field,
+                    message: inner.to_string(),
+                }],
+            }
+        })?;
+        spec.validate()?;
+        Ok(spec)
+    }
+
+    /// The goal-achievement source in force: the spec's, else the task's goal terms.
+    pub fn goal_source(&self) -> GoalSource {
+        self.goal.clone().unwrap_or(GoalSource::GoalTerms)
+    }
+
+    /// Checks everything serde cannot, and returns all problems found.
+    pub fn validate(&self) -> Result<(), SpecError> {
+        let mut p = Vec::new();
+        let mut bad = |field: &str, message: String| {
+            p.push(Problem {
+                field: field.into(),
+                message,
+            })
+        };
+        let info = tasks::info(&self.task);
+        match &info {
+            None => bad(
+                "task",
+                format!(
+                    "unknown task `{}`; known tasks: {}",
+                    self.task,
+                    tasks::names().join(", ")
+                ),
+            ),
+            Some(info) => {
+                for name in self.task_params.weights.keys() {
+                    if !info.reward_terms.iter().any(|t| &t.name == name) {
+                        let known: Vec<_> =
+                            info.reward_terms.iter().map(|t| t.name.as_str()).collect();
+                        bad(
+                            &format!("task_params.weights.{name}"),
+                            format!("no such reward term; terms: {}", known.join(", ")),
+                        );
+                    }
+                }
+                if matches!(self.goal_source(), GoalSource::GoalTerms) && !info.has_goal_terms()
+                {
+                    bad(
+                        "goal",
+                        "the task declares no goal terms: give `target_return` with `g_hat`"
+                            .into(),
+                    );
+                }
+            }
+        }
+        for (name, w) in &self.task_params.weights {
+            if !w.is_finite() {
+                bad(
+                    &format!("task_params.weights.{name}"),
+                    "must be a finite number".into(),
+                );
+            }
+        }
+        if self.task_params.episode_length == Some(0) {
+            bad("task_params.episode_length", "must be >= 1".into());
+        }
+        if let ActionSpace::Discrete { bins } = self.action_space {
+            if bins < 2 {
+                bad("action_space.bins", "must be >= 2".into());
+            }
+            if bins > 255 {
+                bad("action_space.bins", "must be <= 255".into());
+            }
+        }
+        match &self.exploration {
+            Exploration::Gage(g) => {
+                if !(g.sigma0 > 0.0 && g.sigma0.is_finite()) {
+                    bad("exploration.sigma0", "must be > 0".into());
+                }
+                if !(0.0..1.0).contains(&g.lambda) {
+                    bad("exploration.lambda", "must be in [0, 1)".into());
+                }
+                if !(g.delta_z0 < 0.0) {
+                    bad("exploration.delta_z0", "must be < 0".into());
+                }
+                if !(g.delta_z1 < g.delta_z0) {
+                    bad("exploration.delta_z1", "must be < delta_z0".into());
+                }
+                if !(g.logit_l2 >= 0.0 && g.logit_l2.is_finite()) {
+                    bad("exploration.logit_l2", "must be >= 0".into());
+                }
+            }
+            Exploration::Entropy { coef } => {
+                if !(*coef >= 0.0 && coef.is_finite()) {
+                    bad("exploration.coef", "must be >= 0".into());
+                }
+            }
+            Exploration::None => {}
+        }
+        if let Some(GoalSource::TargetReturn { g_hat }) = &self.goal {
+            if !(*g_hat > 0.0 && g_hat.is_finite()) {
+                bad("goal.g_hat", "must be > 0".into());
+            }
+        }
+        if self.total_steps == 0 {
+            bad("total_steps", "must be > 0".into());
+        }
+        if self.num_envs == 0 {
+            bad("num_envs", "must be >= 1".into());
+        }
+        if self.num_envs > 65_536 {
+            bad("num_envs", "must be <= 65536".into());
+        }
+        for (field, message) in self.ppo.problems(self.num_envs) {
+            bad(&format!("ppo.{field}"), message);
+        }
+        if p.is_empty() {
+            Ok(())
+        } else {
+            Err(SpecError { problems: p })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fields(text: &str) -> Vec<String> {
+        JobSpec::from_json(text)
+            .expect_err("spec must be rejected")
+            .problems
+            .into_iter()
+            .map(|p| p.field)
+            .collect()
+    }
+
+    #[test]
+    fn minimal_spec_takes_the_papers_defaults() {
+        let s = JobSpec::from_json(r#"{"task": "pendulum", "total_steps": 1000}"#).unwrap();
+        assert_eq!(s.num_envs, 1024);
+        assert_eq!(s.ppo.learning_rate, 5e-4);
+        assert_eq!(s.ppo.actor_hidden, vec![400, 200, 400]);
+        assert_eq!(s.exploration, Exploration::Gage(GageParams::default()));
+        assert_eq!(s.goal_source(), GoalSource::GoalTerms);
+    }
+
+    #[test]
+    fn round_trips_through_json() {
+        let text = r#"{"task": "cartpole", "total_steps": 10, "action_space": {"type": "discrete"},
+            "exploration": {"type": "entropy", "coef": 0.01}, "goal": {"source": "target_return", "g_hat": 500}}"#;
+        let s = JobSpec::from_json(text).unwrap();
+        assert_eq!(s.action_space, ActionSpace::Discrete { bins: 11 });
+        let again = JobSpec::from_json(&serde_json::to_string(&s).unwrap()).unwrap();
+        assert_eq!(s, again);
+    }
+
+    #[test]
+    fn bad_specs_name_their_field() {
+        assert_eq!(fields(r#"{"task": "nope", "total_steps": 1}"#), ["task"]);
+        assert_eq!(
+            fields(r#"{"task": "pendulum", "total_steps": 1, "colour": 3}"#),
+            ["colour"]
+        );
+        let e = JobSpec::from_json(r#"{"task": "pendulum", "total_steps": 1, "colour": 3}"#)
+            .unwrap_err();
+        assert!(e.to_string().contains("colour"), "{e}");
+        assert_eq!(
+            fields(r#"{"task": "pendulum", "total_steps": 1, "exploration": {"type": "gage", "sigma0": 0}}"#),
+            ["exploration.sigma0"]
+        );
+        assert_eq!(
+            fields(r#"{"task": "pendulum", "total_steps": 1, "exploration": {"type": "gage", "sigma0": -1, "lambda": 2}}"#),
+            ["exploration.sigma0", "exploration.lambda"]
+        );
+        assert_eq!(
+            fields(r#"{"task": "pendulum", "total_steps": 1, "action_space": {"type": "discrete", "bins": 1}}"#),
+            ["action_space.bins"]
+        );
+        assert_eq!(fields(r#"{"task": "pendulum", "total_steps": 0}"#), ["total_steps"]);
+        assert_eq!(
+            fields(r#"{"task": "pendulum", "total_steps": "many"}"#),
+            ["total_steps"]
+        );
+        assert_eq!(
+            fields(r#"{"task": "pendulum", "total_steps": 5, "ppo": {"learning_rate": -1}}"#),
+            ["ppo.learning_rate"]
+        );
+        assert_eq!(
+            fields(r#"{"task": "pendulum", "total_steps": 5, "ppo": {"gamma": 0.9, "epochs": 3}}"#),
+            ["ppo.epochs"]
+        );
+        assert_eq!(
+            fields(r#"{"task": "pendulum", "total_steps": 5, "task_params": {"weights": {"speed": 1}}}"#),
+            ["task_params.weights.speed"]
+        );
+        assert_eq!(
+            fields(r#"{"task": "pendulum", "total_steps": 5, "exploration": {"type": "gage", "coef": 1}}"#),
+            ["exploration"]
+        );
+        let e = JobSpec::from_json(
+            r#"{"task": "pendulum", "total_steps": 5, "exploration": {"type": "gage", "coef": 1}}"#,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("unknown field `coef`"), "{e}");
+    }
+}
