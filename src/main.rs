@@ -1,1 +1,91 @@
-fn main() {}
+//! The `gage` command: train locally, list tasks, benchmark.
+
+mod bench;
+mod local;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "gage", version, about = "Reinforcement learning with GAGE on rapier3d tasks")]
+struct Cli {
+    /// Worker threads for physics and tensor math (default: all cores). A fixed count
+    /// makes a seeded run reproducible.
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train one job spec locally, writing metrics.csv, summary.json and a checkpoint.
+    Train {
+        /// The job spec (JSON). Not needed with --resume.
+        spec: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Continue the run in this directory from its checkpoint.
+        #[arg(long, conflicts_with_all = ["spec", "out"])]
+        resume: Option<PathBuf>,
+        /// Iterations between checkpoints.
+        #[arg(long, default_value_t = 10)]
+        checkpoint_every: u64,
+        /// Stop after this many iterations in this invocation (the run can be resumed).
+        #[arg(long)]
+        max_iterations: Option<u64>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// List the tasks with their sizes and reward terms.
+    Tasks {
+        /// Print the catalog as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Measure simulation, network and training throughput.
+    Bench {
+        /// Seconds to spend on each measurement.
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    if let Some(n) = cli.threads {
+        // candle sizes its pools from these at its first op, rayon at its first use.
+        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+        std::env::set_var("CANDLE_NUM_THREADS", n.to_string());
+    }
+    let result = match cli.command {
+        Command::Train {
+            spec,
+            out,
+            resume,
+            checkpoint_every,
+            max_iterations,
+            quiet,
+        } => local::train(local::TrainArgs {
+            spec,
+            out,
+            resume,
+            checkpoint_every,
+            max_iterations,
+            quiet,
+        }),
+        Command::Tasks { json } => local::list_tasks(json),
+        Command::Bench { seconds } => bench::run(seconds),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -292,6 +292,8 @@ pub struct UpdateStats {
     pub logit_loss: f64,
     pub kl: f64,
     pub grad_norm: f64,
+    /// Mean of the sigma parameter right after each optimizer step, before any clamp.
+    pub sigma_raw: f64,
 }
 
 /// Epochs x minibatches of PPO on `rollout`; returns mean losses. `advantages` and
@@ -370,6 +372,8 @@ pub fn update(
             }
             let grads = loss.backward()?;
             let norm = opt.step_clipped(&grads, Some(cfg.max_grad_norm))?;
+            let raw = policy.sigma()?;
+            stats.sigma_raw += raw.iter().map(|&s| s as f64).sum::<f64>() / raw.len().max(1) as f64;
             // GAGE keeps sigma >= sigma_LB after every step; a tiny floor keeps the
             // baselines' sigma positive (rsl_rl would fail on a negative sigma).
             policy.clamp_sigma(terms.sigma_lb.unwrap_or(0.0).max(1e-6) as f32)?;
@@ -389,6 +393,7 @@ pub fn update(
     stats.logit_loss /= count;
     stats.kl /= count;
     stats.grad_norm /= count;
+    stats.sigma_raw /= count;
     Ok(stats)
 }
 

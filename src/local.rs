@@ -1,0 +1,205 @@
+//! `gage train` and `gage tasks`: one job on this machine, its results in a directory.
+//!
+//! Layout of a run directory: `spec.json`, `metrics.csv` (one row per iteration),
+//! `summary.json`, and `checkpoint/{weights.safetensors,state.json}`.
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use worker::spec::JobSpec;
+use worker::tasks;
+use worker::train::{Checkpoint, Metrics, TrainState, Trainer};
+
+pub struct TrainArgs {
+    pub spec: Option<PathBuf>,
+    pub out: Option<PathBuf>,
+    pub resume: Option<PathBuf>,
+    pub checkpoint_every: u64,
+    pub max_iterations: Option<u64>,
+    pub quiet: bool,
+}
+
+#[derive(Serialize)]
+struct Summary {
+    task: String,
+    final_episode_return: f64,
+    final_goal_achievement: f64,
+    final_g: f64,
+    deterministic_return: f64,
+    deterministic_goal_achievement: f64,
+    env_steps: u64,
+    iterations: u64,
+    wall_seconds: f64,
+    steps_per_second: f64,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    task_metrics: Vec<(String, f64)>,
+}
+
+pub fn train(args: TrainArgs) -> Result<()> {
+    let (dir, spec, mut trainer) = match (&args.resume, &args.spec, &args.out) {
+        (Some(dir), _, _) => {
+            let spec = read_spec(&dir.join("spec.json"))?;
+            let ck = read_checkpoint(dir)?;
+            let trainer = Trainer::resume(&spec, &ck)?;
+            truncate_metrics(&dir.join("metrics.csv"), ck.state.iteration)?;
+            (dir.clone(), spec, trainer)
+        }
+        (None, Some(path), Some(out)) => {
+            let spec = read_spec(path)?;
+            fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+            fs::write(out.join("spec.json"), serde_json::to_string_pretty(&spec)?)?;
+            let _ = fs::remove_file(out.join("metrics.csv"));
+            let trainer = Trainer::new(&spec)?;
+            (out.clone(), spec, trainer)
+        }
+        _ => bail!("give a SPEC and --out DIR, or --resume DIR"),
+    };
+
+    let bar = progress(&args, &spec);
+    bar.set_position(trainer.env_steps().min(spec.total_steps));
+    let started = Instant::now();
+    let steps_at_start = trainer.env_steps();
+    let mut last: Option<Metrics> = None;
+    let mut ran = 0;
+    while !trainer.done() && args.max_iterations.is_none_or(|m| ran < m) {
+        let m = trainer.iterate()?;
+        append_metrics(&dir.join("metrics.csv"), &m)?;
+        bar.set_position(m.env_steps.min(spec.total_steps));
+        bar.set_message(format!(
+            "return {:.1}  goal {:.3}  g {:.3}  {:.0} steps/s",
+            m.episode_return, m.goal_achievement, m.g, m.steps_per_second
+        ));
+        ran += 1;
+        if m.iteration % args.checkpoint_every.max(1) == 0 {
+            write_checkpoint(&dir, &trainer.checkpoint()?)?;
+        }
+        last = Some(m);
+    }
+    write_checkpoint(&dir, &trainer.checkpoint()?)?;
+    bar.finish_and_clear();
+    let wall = started.elapsed().as_secs_f64();
+    let Some(m) = last else {
+        println!("nothing to do: {} already trained", dir.display());
+        return Ok(());
+    };
+    let (det_ret, det_goal) = trainer.evaluate(10, spec.seed)?;
+    let summary = Summary {
+        task: spec.task.clone(),
+        final_episode_return: m.episode_return,
+        final_goal_achievement: m.goal_achievement,
+        final_g: m.g,
+        deterministic_return: det_ret,
+        deterministic_goal_achievement: det_goal,
+        env_steps: trainer.env_steps(),
+        iterations: trainer.iteration(),
+        wall_seconds: wall,
+        steps_per_second: (trainer.env_steps() - steps_at_start) as f64 / wall,
+        task_metrics: m.task_metrics.clone(),
+    };
+    let text = serde_json::to_string_pretty(&summary)?;
+    fs::write(dir.join("summary.json"), &text)?;
+    if !args.quiet {
+        println!("{text}");
+    }
+    Ok(())
+}
+
+fn progress(args: &TrainArgs, spec: &JobSpec) -> ProgressBar {
+    if args.quiet {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(spec.total_steps);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps  {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar
+}
+
+fn read_spec(path: &Path) -> Result<JobSpec> {
+    let text = fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(JobSpec::from_json(&text)?)
+}
+
+fn append_metrics(path: &Path, m: &Metrics) -> Result<()> {
+    let cols = m.columns();
+    let new = !path.exists();
+    let mut f = fs::OpenOptions::new().create(true).append(true).open(path)?;
+    if new {
+        let header: Vec<&str> = cols.iter().map(|(k, _)| k.as_str()).collect();
+        writeln!(f, "{}", header.join(","))?;
+    }
+    let row: Vec<String> = cols
+        .iter()
+        .map(|(_, v)| if v.is_finite() { format!("{v}") } else { String::new() })
+        .collect();
+    writeln!(f, "{}", row.join(","))?;
+    Ok(())
+}
+
+/// Drops rows past the checkpoint's iteration, so a resumed run neither repeats nor skips.
+fn truncate_metrics(path: &Path, iteration: u64) -> Result<()> {
+    let Ok(text) = fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let mut keep = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let it: Option<u64> = line.split(',').next().and_then(|v| v.parse::<f64>().ok()).map(|v| v as u64);
+        if i == 0 || it.is_some_and(|it| it <= iteration) {
+            keep.push(line);
+        }
+    }
+    fs::write(path, keep.join("\n") + "\n")?;
+    Ok(())
+}
+
+fn write_checkpoint(dir: &Path, ck: &Checkpoint) -> Result<()> {
+    let ckdir = dir.join("checkpoint");
+    fs::create_dir_all(&ckdir)?;
+    // Write-then-rename, so a kill mid-write leaves the previous checkpoint whole.
+    let tmp = ckdir.join("weights.safetensors.tmp");
+    fs::write(&tmp, &ck.weights)?;
+    fs::rename(&tmp, ckdir.join("weights.safetensors"))?;
+    let tmp = ckdir.join("state.json.tmp");
+    fs::write(&tmp, serde_json::to_string_pretty(&ck.state)?)?;
+    fs::rename(&tmp, ckdir.join("state.json"))?;
+    Ok(())
+}
+
+fn read_checkpoint(dir: &Path) -> Result<Checkpoint> {
+    let ckdir = dir.join("checkpoint");
+    let weights = fs::read(ckdir.join("weights.safetensors"))
+        .with_context(|| format!("no checkpoint in {}", dir.display()))?;
+    let state: TrainState = serde_json::from_str(&fs::read_to_string(ckdir.join("state.json"))?)?;
+    Ok(Checkpoint { weights, state })
+}
+
+pub fn list_tasks(json: bool) -> Result<()> {
+    let infos: Vec<_> = tasks::names().iter().filter_map(|n| tasks::info(n)).collect();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&infos)?);
+        return Ok(());
+    }
+    for info in infos {
+        println!(
+            "{}  obs {}  actions {}  episode {} steps of {} s\n  {}",
+            info.name,
+            info.obs_dim(),
+            info.action_dim(),
+            info.default_episode_length,
+            info.control_dt,
+            info.description
+        );
+        for t in &info.reward_terms {
+            let max = t.max_per_step.map(|m| format!(", max {m}/step")).unwrap_or_default();
+            println!("    {:<12} {:?} weight {}{}: {}", t.name, t.kind, t.weight, max, t.description);
+        }
+    }
+    Ok(())
+}
