@@ -33,17 +33,23 @@ pub fn delta_z_lb(delta_z0: f64, delta_z1: f64, g: f64) -> f64 {
     (delta_z1 - delta_z0) * g + delta_z0
 }
 
-/// Temperature of action smoothing (alg. 3, step 3), read as a floor on flatness.
+/// Temperature of action smoothing (alg. 3, step 3): tau = max(1, delta_z) / |delta_z,LB|,
+/// with delta_z the logits' range.
 ///
-/// The paper writes tau = max(1, delta_z) / |delta_z,LB|, which also *sharpens* logits
-/// whose range is below the bound (tau < 1) and so pins every distribution's range to
-/// exactly |delta_z,LB|. We keep the stated guarantee, "delta_z' >= delta_z,LB", and the
-/// continuous case's semantics (clamp only when the floor is violated): the logits are
-/// scaled down only when their range exceeds the bound, tau = max(1, range / |delta_z,LB|).
-/// Both readings give the floor of section 3.3; this one leaves a policy flatter than the
-/// floor unchanged, as the sigma clamp does.
+/// We follow the paper literally. For a range of at least 1 the smoothed logits z / tau
+/// have range exactly |delta_z,LB|: flat (range 4) at g = 0, sharp (range 15) at g = 1, so
+/// the network chooses the ranking and shape of its preferences while goal achievement
+/// sets how decisive they are. That is the "exploitation" in GAGE, and it is why eq. 6 is
+/// needed: z / tau does not change with the logits' scale, so nothing else stops the raw
+/// logits from drifting large. Ranges below 1 are scaled by |delta_z,LB| instead (no
+/// division by a vanishing range). Either way range(z / tau) <= |delta_z,LB|, which is
+/// the floor of section 3.3.
+///
+/// We tried the other reading, tau = max(1, range / |delta_z,LB|) (flatten only, never
+/// sharpen): with the eq. 6 penalty pulling logits towards 0 the policy stayed almost
+/// uniform on `cartpole` (entropy 2.25 of ln 11 = 2.40 after 200k steps).
 pub fn smoothing_temperature(logit_range: f64, dz_lb: f64) -> f64 {
-    (logit_range / dz_lb.abs()).max(1.0)
+    logit_range.max(1.0) / dz_lb.abs()
 }
 
 /// The guaranteed minimum action probability, e^dz / (e^dz + K - 1) (section 3.3).
@@ -56,7 +62,17 @@ pub fn min_probability_floor(dz_lb: f64, bins: usize) -> f64 {
 pub fn smoothed_probabilities(logits: &[f64], dz_lb: f64, out: &mut [f64]) {
     let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let min = logits.iter().copied().fold(f64::INFINITY, f64::min);
-    let tau = smoothing_temperature(max - min, dz_lb);
+    softmax_scaled(logits, smoothing_temperature(max - min, dz_lb), out);
+}
+
+/// softmax(z) (eq. 3).
+pub fn softmax(logits: &[f64], out: &mut [f64]) {
+    softmax_scaled(logits, 1.0, out);
+}
+
+/// softmax(z / tau).
+fn softmax_scaled(logits: &[f64], tau: f64, out: &mut [f64]) {
+    let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let mut sum = 0.0;
     for (o, z) in out.iter_mut().zip(logits) {
         *o = ((z - max) / tau).exp();
@@ -129,17 +145,18 @@ mod tests {
     }
 
     #[test]
-    fn smoothing_leaves_flat_enough_logits_alone() {
-        let z = [0.0, 1.0, 2.0];
+    fn smoothing_sets_the_logit_range_to_the_bound() {
         let mut p = [0.0; 3];
-        smoothed_probabilities(&z, -4.0, &mut p);
-        let plain: Vec<f64> = z.iter().map(|v: &f64| v.exp() / (1.0 + 1f64.exp() + 2f64.exp())).collect();
-        for (a, b) in p.iter().zip(plain) {
-            assert!((a - b).abs() < 1e-12);
+        // Ranges of 8 and of 2 both come out as 4 against a bound of -4 ...
+        for z in [[0.0, 3.0, 8.0], [0.0, 0.75, 2.0]] {
+            smoothed_probabilities(&z, -4.0, &mut p);
+            assert!((p[0] / p[2] - (-4f64).exp()).abs() < 1e-12, "{z:?}: {p:?}");
         }
-        // A range of 8 against a bound of 4 is halved.
-        let z = [0.0, 8.0];
-        smoothed_probabilities(&z, -4.0, &mut p[..2]);
-        assert!((p[0] / p[1] - (-4f64).exp()).abs() < 1e-12);
+        // ... and as 15 at g = 1.
+        smoothed_probabilities(&[0.0, 3.0, 8.0], delta_z_lb(-4.0, -15.0, 1.0), &mut p);
+        assert!((p[0] / p[2] - (-15f64).exp()).abs() < 1e-15);
+        // A range below 1 is scaled by |delta_z,LB|: 0.5 becomes 2.
+        smoothed_probabilities(&[0.0, 0.5, 0.25], -4.0, &mut p);
+        assert!((p[0] / p[1] - (-2f64).exp()).abs() < 1e-12);
     }
 }

@@ -195,9 +195,9 @@ impl ActorCritic {
                 let logits = out.reshape((b, self.shape.action_dim, bins))?;
                 let scaled = match dz_lb {
                     Some(dz) => {
-                        // tau = max(1, range / |dz_LB|): see gage::smoothing_temperature.
+                        // tau = max(1, delta_z) / |delta_z,LB| (alg. 3): see gage::smoothing_temperature.
                         let range = (logits.max_keepdim(D::Minus1)? - logits.min_keepdim(D::Minus1)?)?;
-                        let tau = (range / dz.abs())?.maximum(1.0)?;
+                        let tau = (range.maximum(1.0)? / dz.abs())?;
                         logits.broadcast_div(&tau)?
                     }
                     None => logits.clone(),
@@ -300,8 +300,10 @@ pub fn sample_categorical(
             for (zi, &l) in z.iter_mut().zip(&logits[off..off + bins]) {
                 *zi = l as f64;
             }
-            // Without GAGE an infinite bound leaves tau at 1: a plain softmax.
-            gage::smoothed_probabilities(&z, dz_lb.unwrap_or(f64::NEG_INFINITY), &mut p);
+            match dz_lb {
+                Some(dz) => gage::smoothed_probabilities(&z, dz, &mut p),
+                None => gage::softmax(&z, &mut p),
+            }
             let u: f64 = rng.random();
             let mut acc = 0.0;
             let mut k = bins - 1;

@@ -151,6 +151,7 @@ impl CartPole {
                 episode_metrics: vec![],
                 default_episode_length: 500,
                 control_dt: Self::DT,
+                reward_scale: 1.0,
             },
             rig: Rig::new(Self::DT, Self::SUBSTEPS),
         }
@@ -247,6 +248,7 @@ impl CartPoleSwingup {
                 episode_metrics: vec![],
                 default_episode_length: 1000,
                 control_dt: Self::DT,
+                reward_scale: Self::DT,
             },
             rig: Rig::new(Self::DT, 1),
         }

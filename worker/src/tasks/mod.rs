@@ -60,6 +60,10 @@ pub struct TaskInfo {
     pub default_episode_length: usize,
     /// Seconds of simulated time per control step.
     pub control_dt: f32,
+    /// Factor on every step's reward. IsaacLab, for which rsl_rl's defaults (table 4) were
+    /// tuned, multiplies each term by the control dt; its absolute value-clip of 0.2 then
+    /// fits the value scale. Tasks with a gym return to keep (CartPole-v1) use 1.
+    pub reward_scale: f32,
 }
 
 impl TaskInfo {
@@ -130,9 +134,10 @@ pub fn make(name: &str) -> Option<Box<dyn Task>> {
 /// A task's reward weights and goal bookkeeping, with a job's overrides applied.
 #[derive(Clone, Debug)]
 pub struct RewardModel {
+    /// Each term's weight times the task's `reward_scale`.
     pub weights: Vec<f32>,
     pub is_goal: Vec<bool>,
-    /// Largest weighted goal reward in one step.
+    /// Largest scaled, weighted goal reward in one step.
     pub goal_max_per_step: f32,
     pub episode_length: usize,
 }
@@ -143,7 +148,7 @@ impl RewardModel {
         let weights: Vec<f32> = info
             .reward_terms
             .iter()
-            .map(|t| params.weights.get(&t.name).copied().unwrap_or(t.weight))
+            .map(|t| params.weights.get(&t.name).copied().unwrap_or(t.weight) * info.reward_scale)
             .collect();
         let is_goal: Vec<bool> = info
             .reward_terms
@@ -238,7 +243,7 @@ mod tests {
             .iter()
             .position(|t| t.name == "uprightness")
             .unwrap();
-        assert_eq!(model.weights[idx], 3.0);
+        assert_eq!(model.weights[idx], 3.0 * info.reward_scale);
         // A perfect episode is full goal achievement whatever the goal weight.
         let perfect = model.goal_max_per_step * model.episode_length as f32;
         assert!((model.goal_achievement(perfect) - 1.0).abs() < 1e-6);
