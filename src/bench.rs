@@ -1,7 +1,165 @@
-//! `gage bench`: throughput figures (filled in below).
+//! `gage bench`: throughput of the simulation, of PPO end to end, and of one network
+//! training step. Each figure is the median of repeated timed runs in this process; ratios
+//! are against a reference measured in the same run, or against the figures the project's
+//! issue quotes for PyTorch and Stable-Baselines3 on this machine kind (labelled so).
+
+use std::time::Instant;
 
 use anyhow::Result;
+use candle_core::{Device, Tensor};
+use candle_nn::VarMap;
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+use worker::env::VecEnv;
+use worker::rl::adam::Adam;
+use worker::rl::mlp::{named_vars, Activation, Mlp};
+use worker::spec::JobSpec;
+use worker::tasks::{self, TaskParams};
+use worker::train::Trainer;
 
-pub fn run(_seconds: f64) -> Result<()> {
+/// Runs `f` repeatedly for about `seconds`, in `rounds` timed rounds; returns the median
+/// rate (work units per second) of the rounds.
+fn median_rate(seconds: f64, rounds: usize, mut f: impl FnMut() -> u64) -> f64 {
+    let mut rates = Vec::with_capacity(rounds);
+    for _ in 0..rounds {
+        let start = Instant::now();
+        let mut work = 0;
+        while start.elapsed().as_secs_f64() < seconds / rounds as f64 {
+            work += f();
+        }
+        rates.push(work as f64 / start.elapsed().as_secs_f64());
+    }
+    rates.sort_by(f64::total_cmp);
+    rates[rounds / 2]
+}
+
+pub fn run(seconds: f64) -> Result<()> {
+    let threads = rayon::current_num_threads();
+    println!("gage bench: {threads} threads, {seconds} s per figure, medians of 5 rounds\n");
+    simulation(seconds, threads)?;
+    ppo_end_to_end(seconds.max(4.0))?;
+    training_step(seconds)?;
+    Ok(())
+}
+
+fn simulation(seconds: f64, threads: usize) -> Result<()> {
+    println!("simulation (random actions, auto-reset)");
+    println!(
+        "  {:<18} {:>14} {:>16} {:>14} {:>9}",
+        "task", "ctrl steps/s 1c", "physics steps/s 1c", "ctrl steps/s all", "speed-up"
+    );
+    for name in tasks::names() {
+        let info = tasks::info(name).expect("catalog task");
+        let mut rng = Pcg64::seed_from_u64(1);
+        // One core: a single environment stepped on this thread.
+        let mut one = VecEnv::new(name, &TaskParams::default(), 1, 1, 0).expect("catalog task");
+        let mut a = vec![0.0f32; info.action_dim()];
+        let single = median_rate(seconds, 5, || {
+            for _ in 0..100 {
+                a.iter_mut().for_each(|x| *x = rng.random_range(-1.0..1.0));
+                one.step(&a);
+            }
+            100
+        });
+        let n = 32 * threads;
+        let mut many = VecEnv::new(name, &TaskParams::default(), n, 1, 0).expect("catalog task");
+        let mut a = vec![0.0f32; n * info.action_dim()];
+        let all = median_rate(seconds, 5, || {
+            a.iter_mut().for_each(|x| *x = rng.random_range(-1.0..1.0));
+            many.step(&a);
+            n as u64
+        });
+        println!(
+            "  {:<18} {:>14.0} {:>16.0} {:>14.0} {:>8.2}x",
+            name,
+            single,
+            single * info.physics_substeps as f64,
+            all,
+            all / single
+        );
+    }
+    println!();
+    Ok(())
+}
+
+fn ppo_end_to_end(seconds: f64) -> Result<()> {
+    let spec = JobSpec::from_json(
+        r#"{"task": "pendulum", "total_steps": 100000000, "num_envs": 32, "seed": 1,
+            "ppo": {"num_steps_per_env": 64, "actor_hidden": [64, 64], "critic_hidden": [64, 64]}}"#,
+    )?;
+    let mut t = Trainer::new(&spec)?;
+    let (mut steps, mut sim, mut upd) = (0u64, 0.0, 0.0);
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < seconds {
+        let m = t.iterate()?;
+        steps += 32 * 64;
+        sim += m.collection_seconds;
+        upd += m.update_seconds;
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let rate = steps as f64 / wall;
+    println!("PPO-GAGE end to end, pendulum, [64, 64], 32 envs x 64 steps");
+    println!(
+        "  {:.0} env steps/s; rollout (simulation + acting) {:.0} %, update {:.0} %",
+        rate,
+        100.0 * sim / wall,
+        100.0 * upd / wall
+    );
+    println!(
+        "  vs Stable-Baselines3 PPO on Pendulum-v1, ~1,400 steps/s here (quoted): {:.1}x\n",
+        rate / 1400.0
+    );
+    Ok(())
+}
+
+fn training_step(seconds: f64) -> Result<()> {
+    let dev = Device::Cpu;
+    let mut rng = Pcg64::seed_from_u64(2);
+    let batch = 4096;
+    let x: Vec<f32> = (0..batch * 60)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    let y: Vec<f32> = (0..batch * 16)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    let x = Tensor::from_vec(x, (batch, 60), &dev)?;
+    let y = Tensor::from_vec(y, (batch, 16), &dev)?;
+    println!("one training step: MLP 60-256-256-16, batch 4096, MSE, Adam");
+    let mut elu_ms = 0.0;
+    for act in [Activation::Elu, Activation::Relu] {
+        let varmap = VarMap::new();
+        let mlp = Mlp::new(&varmap, "net", &[60, 256, 256, 16], act, &mut rng, &dev)?;
+        let mut opt = Adam::new(named_vars(&varmap), 1e-3)?;
+        let mut step = || -> Result<u64> {
+            let loss = (mlp.forward(&x)? - &y)?.sqr()?.mean_all()?;
+            opt.step_clipped(&loss.backward()?, Some(1.0))?;
+            Ok(1)
+        };
+        step()?;
+        let mut failed = None;
+        let rate = median_rate(seconds, 5, || match step() {
+            Ok(n) => n,
+            Err(e) => {
+                failed = Some(e);
+                1
+            }
+        });
+        if let Some(e) = failed {
+            return Err(e);
+        }
+        let ms = 1000.0 / rate;
+        if act == Activation::Elu {
+            elu_ms = ms;
+            println!(
+                "  ELU:  {ms:.1} ms  (PyTorch 2.15 here, quoted: ~13 ms on 2 cores; ratio {:.2}x)",
+                ms / 13.0
+            );
+        } else {
+            println!(
+                "  ReLU: {ms:.1} ms  (ELU / ReLU in this run: {:.2}x)",
+                elu_ms / ms
+            );
+        }
+    }
     Ok(())
 }

@@ -130,14 +130,23 @@ fn read_spec(path: &Path) -> Result<JobSpec> {
 fn append_metrics(path: &Path, m: &Metrics) -> Result<()> {
     let cols = m.columns();
     let new = !path.exists();
-    let mut f = fs::OpenOptions::new().create(true).append(true).open(path)?;
+    let mut f = fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)?;
     if new {
         let header: Vec<&str> = cols.iter().map(|(k, _)| k.as_str()).collect();
         writeln!(f, "{}", header.join(","))?;
     }
     let row: Vec<String> = cols
         .iter()
-        .map(|(_, v)| if v.is_finite() { format!("{v}") } else { String::new() })
+        .map(|(_, v)| {
+            if v.is_finite() {
+                format!("{v}")
+            } else {
+                String::new()
+            }
+        })
         .collect();
     writeln!(f, "{}", row.join(","))?;
     Ok(())
@@ -150,7 +159,11 @@ fn truncate_metrics(path: &Path, iteration: u64) -> Result<()> {
     };
     let mut keep = Vec::new();
     for (i, line) in text.lines().enumerate() {
-        let it: Option<u64> = line.split(',').next().and_then(|v| v.parse::<f64>().ok()).map(|v| v as u64);
+        let it: Option<u64> = line
+            .split(',')
+            .next()
+            .and_then(|v| v.parse::<f64>().ok())
+            .map(|v| v as u64);
         if i == 0 || it.is_some_and(|it| it <= iteration) {
             keep.push(line);
         }
@@ -181,7 +194,10 @@ fn read_checkpoint(dir: &Path) -> Result<Checkpoint> {
 }
 
 pub fn list_tasks(json: bool) -> Result<()> {
-    let infos: Vec<_> = tasks::names().iter().filter_map(|n| tasks::info(n)).collect();
+    let infos: Vec<_> = tasks::names()
+        .iter()
+        .filter_map(|n| tasks::info(n))
+        .collect();
     if json {
         println!("{}", serde_json::to_string_pretty(&infos)?);
         return Ok(());
@@ -197,8 +213,14 @@ pub fn list_tasks(json: bool) -> Result<()> {
             info.description
         );
         for t in &info.reward_terms {
-            let max = t.max_per_step.map(|m| format!(", max {m}/step")).unwrap_or_default();
-            println!("    {:<12} {:?} weight {}{}: {}", t.name, t.kind, t.weight, max, t.description);
+            let max = t
+                .max_per_step
+                .map(|m| format!(", max {m}/step"))
+                .unwrap_or_default();
+            println!(
+                "    {:<12} {:?} weight {}{}: {}",
+                t.name, t.kind, t.weight, max, t.description
+            );
         }
     }
     Ok(())

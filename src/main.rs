@@ -9,7 +9,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "gage", version, about = "Reinforcement learning with GAGE on rapier3d tasks")]
+#[command(
+    name = "gage",
+    version,
+    about = "Reinforcement learning with GAGE on rapier3d tasks"
+)]
 struct Cli {
     /// Worker threads for physics and tensor math (default: all cores). A fixed count
     /// makes a seeded run reproducible.
@@ -89,3 +93,8 @@ fn main() -> ExitCode {
         }
     }
 }
+
+// candle allocates a fresh buffer for every op; glibc's malloc returns large ones to the
+// kernel each time, and page faults took ~20 % of a training step (FACTS).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;

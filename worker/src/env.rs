@@ -59,7 +59,13 @@ fn copy_rng(seed: u64, epoch: u64, index: usize) -> Pcg64 {
 
 impl VecEnv {
     /// `epoch` separates the seed streams of a resumed run from the original's.
-    pub fn new(task: &str, params: &TaskParams, num_envs: usize, seed: u64, epoch: u64) -> Option<Self> {
+    pub fn new(
+        task: &str,
+        params: &TaskParams,
+        num_envs: usize,
+        seed: u64,
+        epoch: u64,
+    ) -> Option<Self> {
         let info = tasks::info(task)?;
         let model = RewardModel::new(&info, params);
         let (od, ad) = (info.obs_dim(), info.action_dim());
@@ -127,44 +133,50 @@ impl VecEnv {
             .zip(out.final_obs.par_chunks_mut(od))
             .zip(actions.par_chunks(ad))
             .zip(out.rewards.par_iter_mut())
-            .zip(out.terminated.par_iter_mut().zip(out.truncated.par_iter_mut()))
-            .map(|(((((slot, obs), final_obs), action), reward), (term, trunc))| {
-                for ((s, &a), &(lo, hi)) in slot.scaled.iter_mut().zip(action).zip(&bounds) {
-                    *s = lo + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (hi - lo);
-                }
-                let r = slot
-                    .task
-                    .step(&slot.scaled, &mut slot.step_terms, &mut slot.step_metrics);
-                let (total, goal) = model.reward(&slot.step_terms);
-                slot.t += 1;
-                slot.ret += total;
-                slot.goal += goal;
-                for (m, v) in slot.metrics.iter_mut().zip(&slot.step_metrics) {
-                    *m += v;
-                }
-                *reward = total;
-                *term = r.terminated;
-                *trunc = !r.terminated && slot.t >= model.episode_length;
-                if !(*term || *trunc) {
+            .zip(
+                out.terminated
+                    .par_iter_mut()
+                    .zip(out.truncated.par_iter_mut()),
+            )
+            .map(
+                |(((((slot, obs), final_obs), action), reward), (term, trunc))| {
+                    for ((s, &a), &(lo, hi)) in slot.scaled.iter_mut().zip(action).zip(&bounds) {
+                        *s = lo + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (hi - lo);
+                    }
+                    let r =
+                        slot.task
+                            .step(&slot.scaled, &mut slot.step_terms, &mut slot.step_metrics);
+                    let (total, goal) = model.reward(&slot.step_terms);
+                    slot.t += 1;
+                    slot.ret += total;
+                    slot.goal += goal;
+                    for (m, v) in slot.metrics.iter_mut().zip(&slot.step_metrics) {
+                        *m += v;
+                    }
+                    *reward = total;
+                    *term = r.terminated;
+                    *trunc = !r.terminated && slot.t >= model.episode_length;
+                    if !(*term || *trunc) {
+                        slot.task.observe(obs);
+                        return None;
+                    }
+                    slot.task.observe(final_obs);
+                    let episode = Episode {
+                        ret: slot.ret,
+                        goal_achievement: model.goal_achievement(slot.goal),
+                        length: slot.t,
+                        metrics: slot.metrics.clone(),
+                        terminated: r.terminated,
+                    };
+                    slot.task.reset(&mut slot.rng);
                     slot.task.observe(obs);
-                    return None;
-                }
-                slot.task.observe(final_obs);
-                let episode = Episode {
-                    ret: slot.ret,
-                    goal_achievement: model.goal_achievement(slot.goal),
-                    length: slot.t,
-                    metrics: slot.metrics.clone(),
-                    terminated: r.terminated,
-                };
-                slot.task.reset(&mut slot.rng);
-                slot.task.observe(obs);
-                slot.t = 0;
-                slot.ret = 0.0;
-                slot.goal = 0.0;
-                slot.metrics.iter_mut().for_each(|m| *m = 0.0);
-                Some(episode)
-            })
+                    slot.t = 0;
+                    slot.ret = 0.0;
+                    slot.goal = 0.0;
+                    slot.metrics.iter_mut().for_each(|m| *m = 0.0);
+                    Some(episode)
+                },
+            )
             .collect();
         out.finished.clear();
         out.finished.extend(finished.into_iter().flatten());
@@ -180,7 +192,9 @@ mod tests {
         let mut env = VecEnv::new("cartpole", &TaskParams::default(), 4, seed, 0).unwrap();
         let mut episodes = Vec::new();
         for t in 0..steps {
-            let a: Vec<f32> = (0..4).map(|i| ((t * 7 + i * 3) % 5) as f32 / 2.0 - 1.0).collect();
+            let a: Vec<f32> = (0..4)
+                .map(|i| ((t * 7 + i * 3) % 5) as f32 / 2.0 - 1.0)
+                .collect();
             episodes.extend(env.step(&a).finished.iter().cloned());
         }
         (env.obs().to_vec(), episodes)

@@ -1,7 +1,7 @@
 //! The GAGE domain: job specs, rapier3d tasks, PPO with GAGE, and the training loop.
 
-pub mod tasks;
 pub mod env;
 pub mod rl;
 pub mod spec;
+pub mod tasks;
 pub mod train;

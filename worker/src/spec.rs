@@ -210,12 +210,10 @@ impl JobSpec {
                         );
                     }
                 }
-                if matches!(self.goal_source(), GoalSource::GoalTerms) && !info.has_goal_terms()
-                {
+                if matches!(self.goal_source(), GoalSource::GoalTerms) && !info.has_goal_terms() {
                     bad(
                         "goal",
-                        "the task declares no goal terms: give `target_return` with `g_hat`"
-                            .into(),
+                        "the task declares no goal terms: give `target_return` with `g_hat`".into(),
                     );
                 }
             }
@@ -247,10 +245,10 @@ impl JobSpec {
                 if !(0.0..1.0).contains(&g.lambda) {
                     bad("exploration.lambda", "must be in [0, 1)".into());
                 }
-                if !(g.delta_z0 < 0.0) {
+                if g.delta_z0.is_nan() || g.delta_z0 >= 0.0 {
                     bad("exploration.delta_z0", "must be < 0".into());
                 }
-                if !(g.delta_z1 < g.delta_z0) {
+                if g.delta_z1.is_nan() || g.delta_z1 >= g.delta_z0 {
                     bad("exploration.delta_z1", "must be < delta_z0".into());
                 }
                 if !(g.logit_l2 >= 0.0 && g.logit_l2.is_finite()) {
@@ -333,18 +331,27 @@ mod tests {
             .unwrap_err();
         assert!(e.to_string().contains("colour"), "{e}");
         assert_eq!(
-            fields(r#"{"task": "pendulum", "total_steps": 1, "exploration": {"type": "gage", "sigma0": 0}}"#),
+            fields(
+                r#"{"task": "pendulum", "total_steps": 1, "exploration": {"type": "gage", "sigma0": 0}}"#
+            ),
             ["exploration.sigma0"]
         );
         assert_eq!(
-            fields(r#"{"task": "pendulum", "total_steps": 1, "exploration": {"type": "gage", "sigma0": -1, "lambda": 2}}"#),
+            fields(
+                r#"{"task": "pendulum", "total_steps": 1, "exploration": {"type": "gage", "sigma0": -1, "lambda": 2}}"#
+            ),
             ["exploration.sigma0", "exploration.lambda"]
         );
         assert_eq!(
-            fields(r#"{"task": "pendulum", "total_steps": 1, "action_space": {"type": "discrete", "bins": 1}}"#),
+            fields(
+                r#"{"task": "pendulum", "total_steps": 1, "action_space": {"type": "discrete", "bins": 1}}"#
+            ),
             ["action_space.bins"]
         );
-        assert_eq!(fields(r#"{"task": "pendulum", "total_steps": 0}"#), ["total_steps"]);
+        assert_eq!(
+            fields(r#"{"task": "pendulum", "total_steps": 0}"#),
+            ["total_steps"]
+        );
         assert_eq!(
             fields(r#"{"task": "pendulum", "total_steps": "many"}"#),
             ["total_steps"]
@@ -358,11 +365,15 @@ mod tests {
             ["ppo.epochs"]
         );
         assert_eq!(
-            fields(r#"{"task": "pendulum", "total_steps": 5, "task_params": {"weights": {"speed": 1}}}"#),
+            fields(
+                r#"{"task": "pendulum", "total_steps": 5, "task_params": {"weights": {"speed": 1}}}"#
+            ),
             ["task_params.weights.speed"]
         );
         assert_eq!(
-            fields(r#"{"task": "pendulum", "total_steps": 5, "exploration": {"type": "gage", "coef": 1}}"#),
+            fields(
+                r#"{"task": "pendulum", "total_steps": 5, "exploration": {"type": "gage", "coef": 1}}"#
+            ),
             ["exploration"]
         );
         let e = JobSpec::from_json(

@@ -51,6 +51,8 @@ pub struct Metrics {
     pub sigma_mean: f64,
     pub sigma_raw_mean: f64,
     pub sigma_lb: f64,
+    /// Share of this iteration's optimizer steps after which GAGE's clamp raised sigma.
+    pub sigma_clamp_fraction: f64,
     /// Categorical: mean raw logit range, delta_z,LB, the least probability any action had
     /// in the rollout, and the guaranteed floor.
     pub logit_range: f64,
@@ -88,6 +90,7 @@ impl Metrics {
             ("sigma_mean".into(), self.sigma_mean),
             ("sigma_raw_mean".into(), self.sigma_raw_mean),
             ("sigma_lb".into(), self.sigma_lb),
+            ("sigma_clamp_fraction".into(), self.sigma_clamp_fraction),
             ("logit_range".into(), self.logit_range),
             ("delta_z_lb".into(), self.delta_z_lb),
             ("min_action_prob".into(), self.min_action_prob),
@@ -153,8 +156,14 @@ impl Trainer {
 
     fn build(spec: &JobSpec, epoch: u64) -> Result<Self, TrainError> {
         let unknown = || TrainError::UnknownTask(spec.task.clone());
-        let env = VecEnv::new(&spec.task, &spec.task_params, spec.num_envs, spec.seed, epoch)
-            .ok_or_else(unknown)?;
+        let env = VecEnv::new(
+            &spec.task,
+            &spec.task_params,
+            spec.num_envs,
+            spec.seed,
+            epoch,
+        )
+        .ok_or_else(unknown)?;
         let info = env.info().clone();
         let head = match spec.action_space {
             ActionSpace::Continuous => HeadKind::Gaussian,
@@ -261,7 +270,10 @@ impl Trainer {
         let steps = cfg.num_steps_per_env;
         let rows = steps * n;
         // One stream per iteration: a resumed run draws what the original would have.
-        let mut rng = Pcg64::new(((self.spec.seed as u128) << 64) | self.iteration as u128, 0xda7a);
+        let mut rng = Pcg64::new(
+            ((self.spec.seed as u128) << 64) | self.iteration as u128,
+            0xda7a,
+        );
         let head = self.policy.shape.head;
         let dz_lb = self.delta_z_lb();
         let sigma = self.policy.sigma()?;
@@ -284,7 +296,11 @@ impl Trainer {
             }
             let obs = self.policy.prepare(self.env.obs());
             let obs_t = self.policy.batch(&obs)?;
-            let out = self.policy.actor_output(&obs_t)?.flatten_all()?.to_vec1::<f32>()?;
+            let out = self
+                .policy
+                .actor_output(&obs_t)?
+                .flatten_all()?
+                .to_vec1::<f32>()?;
             let values = self.policy.value(&obs_t)?.to_vec1::<f32>()?;
             match head {
                 HeadKind::Gaussian => {
@@ -299,7 +315,13 @@ impl Trainer {
                 }
                 HeadKind::Categorical { bins } => {
                     policy::sample_categorical(
-                        &out, bins, dz_lb, &mut rng, &mut actions, &mut log_probs, &mut probs,
+                        &out,
+                        bins,
+                        dz_lb,
+                        &mut rng,
+                        &mut actions,
+                        &mut log_probs,
+                        &mut probs,
                     );
                     for (e, k) in env_actions.iter_mut().zip(&actions) {
                         *e = policy::bin_value(*k, bins);
@@ -332,7 +354,10 @@ impl Trainer {
                     fin.extend_from_slice(&step.final_obs[i * od..(i + 1) * od]);
                 }
                 let fin = self.policy.prepare(&fin);
-                let v = self.policy.value(&self.policy.batch(&fin)?)?.to_vec1::<f32>()?;
+                let v = self
+                    .policy
+                    .value(&self.policy.batch(&fin)?)?
+                    .to_vec1::<f32>()?;
                 for (&i, v) in truncated.iter().zip(v) {
                     rewards[i] += cfg.gamma as f32 * v;
                 }
@@ -347,7 +372,10 @@ impl Trainer {
         let collection_seconds = started.elapsed().as_secs_f64();
 
         let last_obs = self.policy.prepare(self.env.obs());
-        let last_values = self.policy.value(&self.policy.batch(&last_obs)?)?.to_vec1::<f32>()?;
+        let last_values = self
+            .policy
+            .value(&self.policy.batch(&last_obs)?)?
+            .to_vec1::<f32>()?;
         let (mut adv, returns) = ppo::gae(
             &r.rewards,
             &r.values,
@@ -362,7 +390,11 @@ impl Trainer {
             Exploration::Entropy { coef } => (*coef, 0.0),
             Exploration::None => (0.0, 0.0),
         };
-        let logit_l2 = if matches!(head, HeadKind::Categorical { .. }) { logit_l2 } else { 0.0 };
+        let logit_l2 = if matches!(head, HeadKind::Categorical { .. }) {
+            logit_l2
+        } else {
+            0.0
+        };
         let terms = UpdateTerms {
             entropy_coef,
             dz_lb,
@@ -370,7 +402,16 @@ impl Trainer {
             sigma_lb: Some(self.sigma_floor()),
         };
         let update_started = Instant::now();
-        let stats = ppo::update(&self.policy, &mut self.opt, &cfg, &r, &adv, &returns, terms, &mut rng)?;
+        let stats = ppo::update(
+            &self.policy,
+            &mut self.opt,
+            &cfg,
+            &r,
+            &adv,
+            &returns,
+            terms,
+            &mut rng,
+        )?;
         let update_seconds = update_started.elapsed().as_secs_f64();
         if !(stats.surrogate_loss.is_finite() && stats.value_loss.is_finite()) {
             return Err(TrainError::NonFinite(self.iteration));
@@ -411,10 +452,21 @@ impl Trainer {
             sigma_mean: if categorical { nan } else { avg(&sigma) },
             sigma_raw_mean: if categorical { nan } else { stats.sigma_raw },
             sigma_lb: if categorical { nan } else { self.sigma_lb() },
-            logit_range: if categorical { logit_range_sum / (rows * ad) as f64 } else { nan },
+            sigma_clamp_fraction: if categorical {
+                nan
+            } else {
+                stats.sigma_clamp_fraction
+            },
+            logit_range: if categorical {
+                logit_range_sum / (rows * ad) as f64
+            } else {
+                nan
+            },
             delta_z_lb: dz_lb.unwrap_or(nan),
             min_action_prob: if categorical { min_prob } else { nan },
-            min_action_prob_floor: dz_lb.map(|dz| gage::min_probability_floor(dz, bins)).unwrap_or(nan),
+            min_action_prob_floor: dz_lb
+                .map(|dz| gage::min_probability_floor(dz, bins))
+                .unwrap_or(nan),
             entropy: stats.entropy,
             surrogate_loss: stats.surrogate_loss,
             value_loss: stats.value_loss,
@@ -451,8 +503,9 @@ impl Trainer {
     pub fn checkpoint(&self) -> Result<Checkpoint, TrainError> {
         let mut tensors = self.policy.tensors()?;
         tensors.extend(self.opt.state());
-        let weights = safetensors::tensor::serialize(tensors.iter().map(|(k, t)| (k.as_str(), t)), None)
-            .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+        let weights =
+            safetensors::tensor::serialize(tensors.iter().map(|(k, t)| (k.as_str(), t)), None)
+                .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
         Ok(Checkpoint {
             weights,
             state: TrainState {
@@ -487,29 +540,41 @@ impl Trainer {
     /// Mean return of the deterministic policy (mean action or most probable bin) over
     /// `episodes` fresh episodes, and their mean goal achievement.
     pub fn evaluate(&self, episodes: usize, seed: u64) -> Result<(f64, f64), TrainError> {
-        let mut env = VecEnv::new(&self.spec.task, &self.spec.task_params, episodes, seed, u64::MAX)
-            .ok_or_else(|| TrainError::UnknownTask(self.spec.task.clone()))?;
+        let mut env = VecEnv::new(
+            &self.spec.task,
+            &self.spec.task_params,
+            episodes,
+            seed,
+            u64::MAX,
+        )
+        .ok_or_else(|| TrainError::UnknownTask(self.spec.task.clone()))?;
         let ad = self.info.action_dim();
         let mut done: Vec<Option<Episode>> = vec![None; episodes];
         let mut actions = vec![0.0f32; episodes * ad];
         while done.iter().any(|d| d.is_none()) {
             let obs = self.policy.prepare(env.obs());
-            let out = self.policy.actor_output(&self.policy.batch(&obs)?)?.flatten_all()?.to_vec1::<f32>()?;
+            let out = self
+                .policy
+                .actor_output(&self.policy.batch(&obs)?)?
+                .flatten_all()?
+                .to_vec1::<f32>()?;
             match self.policy.shape.head {
                 HeadKind::Gaussian => actions.copy_from_slice(&out),
                 HeadKind::Categorical { bins } => {
                     policy::argmax_bins(&out, bins, &mut actions);
-                    actions.iter_mut().for_each(|k| *k = policy::bin_value(*k, bins));
+                    actions
+                        .iter_mut()
+                        .for_each(|k| *k = policy::bin_value(*k, bins));
                 }
             }
             let step = env.step(&actions);
-            let mut k = 0;
-            for i in 0..episodes {
+            // `finished` lists the ended episodes in environment order.
+            let mut finished = step.finished.iter();
+            for (i, slot) in done.iter_mut().enumerate() {
                 if step.terminated[i] || step.truncated[i] {
-                    let e = step.finished[k].clone();
-                    k += 1;
-                    if done[i].is_none() {
-                        done[i] = Some(e);
+                    let e = finished.next().cloned();
+                    if slot.is_none() {
+                        *slot = e;
                     }
                 }
             }
@@ -518,5 +583,75 @@ impl Trainer {
         let ret = eps.iter().map(|e| e.ret as f64).sum::<f64>() / eps.len() as f64;
         let ge = eps.iter().map(|e| self.episode_goal(e)).sum::<f64>() / eps.len() as f64;
         Ok((ret, ge))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(text: &str) -> JobSpec {
+        JobSpec::from_json(text).unwrap()
+    }
+
+    /// Algorithm 2, line 10: after every update sigma >= sigma0 (1 - g), and g in [0, 1].
+    /// The initial sigma starts below the floor and a high learning rate pushes it around.
+    #[test]
+    fn sigma_never_falls_below_the_floor_and_g_stays_in_unit_interval() {
+        let mut t = Trainer::new(&spec(
+            r#"{"task": "pendulum", "total_steps": 20480, "num_envs": 8, "seed": 3,
+                "exploration": {"type": "gage", "sigma0": 0.4, "lambda": 0.5},
+                "ppo": {"num_steps_per_env": 128, "actor_hidden": [16], "critic_hidden": [16],
+                        "init_noise_std": 0.01, "learning_rate": 0.01, "schedule": "fixed"}}"#,
+        ))
+        .unwrap();
+        let mut clamped_somewhere = false;
+        let mut g_moved = false;
+        while !t.done() {
+            let m = t.iterate().unwrap();
+            assert!((0.0..=1.0).contains(&m.g));
+            g_moved |= m.g > 0.0;
+            let floor = gage::sigma_lb(0.4, t.g());
+            for s in t.policy().sigma().unwrap() {
+                assert!(s as f64 >= floor - 1e-6, "sigma {s} < sigma_LB {floor}");
+            }
+            clamped_somewhere |= m.sigma_clamp_fraction > 0.0;
+        }
+        assert!(g_moved, "episodes finished and moved g");
+        assert!(clamped_somewhere, "the test must exercise the clamp");
+    }
+
+    #[test]
+    fn entropy_baseline_keeps_the_entropy_term_and_no_floor() {
+        let mut t = Trainer::new(&spec(
+            r#"{"task": "pendulum", "total_steps": 1024, "num_envs": 4, "seed": 3,
+                "exploration": {"type": "entropy", "coef": 0.01},
+                "ppo": {"num_steps_per_env": 256, "actor_hidden": [16], "critic_hidden": [16],
+                        "init_noise_std": 0.01}}"#,
+        ))
+        .unwrap();
+        assert_eq!(t.sigma_lb(), 0.0);
+        let m = t.iterate().unwrap();
+        // Without GAGE the sigma parameter is free to stay far below any GAGE floor.
+        assert!(m.sigma_mean < 0.05, "{}", m.sigma_mean);
+    }
+
+    #[test]
+    fn checkpoint_round_trip_restores_weights_and_state() {
+        let s = spec(
+            r#"{"task": "cartpole", "total_steps": 4096, "num_envs": 4, "seed": 9,
+                "action_space": {"type": "discrete", "bins": 5},
+                "ppo": {"num_steps_per_env": 64, "actor_hidden": [8], "critic_hidden": [8],
+                        "empirical_normalization": true}}"#,
+        );
+        let mut t = Trainer::new(&s).unwrap();
+        t.iterate().unwrap();
+        t.iterate().unwrap();
+        let ck = t.checkpoint().unwrap();
+        let r = Trainer::resume(&s, &ck).unwrap();
+        assert_eq!(r.checkpoint().unwrap().state, ck.state);
+        assert_eq!(r.checkpoint().unwrap().weights, ck.weights);
+        assert_eq!(r.policy().normalizer, t.policy().normalizer);
+        assert!(r.policy().normalizer.as_ref().unwrap().count > 0);
     }
 }

@@ -66,7 +66,11 @@ impl Adam {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
-            let g = if scale != 1.0 { g.affine(scale, 0.0)? } else { g.clone() };
+            let g = if scale != 1.0 {
+                g.affine(scale, 0.0)?
+            } else {
+                g.clone()
+            };
             // m <- b1 m + (1 - b1) g ; v <- b2 v + (1 - b2) g^2
             self.m[i] = ((&self.m[i] * self.beta1)? + (&g * (1.0 - self.beta1))?)?;
             self.v[i] = ((&self.v[i] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
@@ -112,12 +116,18 @@ mod tests {
         let x = Var::from_slice(&[1.0f32, -2.0], 2, &Device::Cpu).unwrap();
         let mut opt = Adam::new(vec![("x".into(), x.clone())], 0.1).unwrap();
         // loss = sum(x^2 * 3): gradient 6x; bias-corrected first step is lr * sign(g).
-        let loss = (x.as_tensor().sqr().unwrap() * 3.0).unwrap().sum_all().unwrap();
+        let loss = (x.as_tensor().sqr().unwrap() * 3.0)
+            .unwrap()
+            .sum_all()
+            .unwrap();
         let grads = loss.backward().unwrap();
         let norm = opt.step_clipped(&grads, None).unwrap();
         assert!((norm - (36.0f64 + 144.0).sqrt()).abs() < 1e-4);
         let after = x.as_tensor().to_vec1::<f32>().unwrap();
-        assert!((after[0] - 0.9).abs() < 1e-5 && (after[1] + 1.9).abs() < 1e-5, "{after:?}");
+        assert!(
+            (after[0] - 0.9).abs() < 1e-5 && (after[1] + 1.9).abs() < 1e-5,
+            "{after:?}"
+        );
     }
 
     #[test]

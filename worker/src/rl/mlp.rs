@@ -53,7 +53,11 @@ impl Mlp {
                 insert(varmap, name, var);
                 Ok(t)
             };
-            let weight = draw(fan_in * fan_out, &[fan_out, fan_in], format!("{prefix}.{i}.weight"))?;
+            let weight = draw(
+                fan_in * fan_out,
+                &[fan_out, fan_in],
+                format!("{prefix}.{i}.weight"),
+            )?;
             let bias = draw(fan_out, &[fan_out], format!("{prefix}.{i}.bias"))?;
             layers.push(Linear::new(weight, Some(bias)));
         }

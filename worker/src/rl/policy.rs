@@ -164,7 +164,12 @@ impl ActorCritic {
     /// log-probability, entropy and value of `actions` under the current parameters.
     /// `actions` is [B, A]: raw Gaussian samples, or bin indices (as f32) per dimension.
     /// `dz_lb` turns on action smoothing (algorithm 3) for categorical heads.
-    pub fn evaluate(&self, obs: &Tensor, actions: &Tensor, dz_lb: Option<f64>) -> Result<Evaluation> {
+    pub fn evaluate(
+        &self,
+        obs: &Tensor,
+        actions: &Tensor,
+        dz_lb: Option<f64>,
+    ) -> Result<Evaluation> {
         let out = self.actor_output(obs)?;
         let value = self.value(obs)?;
         match self.shape.head {
@@ -196,7 +201,8 @@ impl ActorCritic {
                 let scaled = match dz_lb {
                     Some(dz) => {
                         // tau = max(1, delta_z) / |delta_z,LB| (alg. 3): see gage::smoothing_temperature.
-                        let range = (logits.max_keepdim(D::Minus1)? - logits.min_keepdim(D::Minus1)?)?;
+                        let range =
+                            (logits.max_keepdim(D::Minus1)? - logits.min_keepdim(D::Minus1)?)?;
                         let tau = (range.maximum(1.0)? / dz.abs())?;
                         logits.broadcast_div(&tau)?
                     }
@@ -205,7 +211,10 @@ impl ActorCritic {
                 let log_p = candle_nn::ops::log_softmax(&scaled, D::Minus1)?;
                 let p = log_p.exp()?;
                 let idx = actions.to_dtype(DType::U32)?.unsqueeze(D::Minus1)?;
-                let log_prob = log_p.gather(&idx, D::Minus1)?.squeeze(D::Minus1)?.sum(D::Minus1)?;
+                let log_prob = log_p
+                    .gather(&idx, D::Minus1)?
+                    .squeeze(D::Minus1)?
+                    .sum(D::Minus1)?;
                 let entropy = (p.mul(&log_p)?.sum(D::Minus1)?.sum(D::Minus1)? * -1.0)?;
                 Ok(Evaluation {
                     log_prob,
@@ -225,8 +234,14 @@ impl ActorCritic {
             .map(|(k, v)| (k, v.as_tensor().clone()))
             .collect();
         if let Some(n) = &self.normalizer {
-            out.push(("obs_norm.mean".into(), Tensor::new(n.mean.as_slice(), &self.device)?));
-            out.push(("obs_norm.var".into(), Tensor::new(n.var.as_slice(), &self.device)?));
+            out.push((
+                "obs_norm.mean".into(),
+                Tensor::new(n.mean.as_slice(), &self.device)?,
+            ));
+            out.push((
+                "obs_norm.var".into(),
+                Tensor::new(n.var.as_slice(), &self.device)?,
+            ));
             out.push((
                 "obs_norm.count".into(),
                 Tensor::new(&[n.count as f64], &self.device)?,

@@ -115,9 +115,15 @@ impl PpoConfig {
                 "must not exceed num_envs * num_steps_per_env".into(),
             ));
         }
-        for (name, h) in [("actor_hidden", &self.actor_hidden), ("critic_hidden", &self.critic_hidden)] {
+        for (name, h) in [
+            ("actor_hidden", &self.actor_hidden),
+            ("critic_hidden", &self.critic_hidden),
+        ] {
             if h.is_empty() || h.iter().any(|&n| n == 0 || n > 4096) {
-                p.push((name.into(), "must list 1 or more layer sizes in 1..=4096".into()));
+                p.push((
+                    name.into(),
+                    "must list 1 or more layer sizes in 1..=4096".into(),
+                ));
             }
         }
         p
@@ -140,11 +146,11 @@ pub fn gae(
     let t_len = rewards.len() / n;
     let mut adv = vec![0.0; rewards.len()];
     let mut ret = vec![0.0; rewards.len()];
-    for env in 0..n {
+    for (env, &last) in last_values.iter().enumerate() {
         let mut running = 0.0;
         for t in (0..t_len).rev() {
             let i = t * n + env;
-            let next_value = if t + 1 == t_len { last_values[env] } else { values[i + n] };
+            let next_value = if t + 1 == t_len { last } else { values[i + n] };
             let not_done = if dones[i] { 0.0 } else { 1.0 };
             // delta_t = r_t + gamma V(s_t+1) - V(s_t)
             let delta = rewards[i] + not_done * gamma * next_value - values[i];
@@ -170,7 +176,12 @@ pub fn normalize_advantages(adv: &mut [f32]) {
 
 /// Clipped surrogate (PPO eq. 7), as a loss: mean(max(-A r, -A clip(r, 1-eps, 1+eps))),
 /// r = exp(log pi - log pi_old).
-pub fn surrogate_loss(log_prob: &Tensor, old_log_prob: &Tensor, adv: &Tensor, clip: f64) -> Result<Tensor> {
+pub fn surrogate_loss(
+    log_prob: &Tensor,
+    old_log_prob: &Tensor,
+    adv: &Tensor,
+    clip: f64,
+) -> Result<Tensor> {
     let ratio = (log_prob - old_log_prob)?.exp()?;
     let neg_adv = adv.neg()?;
     let surrogate = (&neg_adv * &ratio)?;
@@ -179,7 +190,12 @@ pub fn surrogate_loss(log_prob: &Tensor, old_log_prob: &Tensor, adv: &Tensor, cl
 }
 
 /// Value loss; clipped: mean(max((V - R)^2, (V_old + clip(V - V_old, -eps, eps) - R)^2)).
-pub fn value_loss(value: &Tensor, old_value: &Tensor, returns: &Tensor, clip: Option<f64>) -> Result<Tensor> {
+pub fn value_loss(
+    value: &Tensor,
+    old_value: &Tensor,
+    returns: &Tensor,
+    clip: Option<f64>,
+) -> Result<Tensor> {
     let unclipped = (value - returns)?.sqr()?;
     match clip {
         Some(eps) => {
@@ -294,6 +310,8 @@ pub struct UpdateStats {
     pub grad_norm: f64,
     /// Mean of the sigma parameter right after each optimizer step, before any clamp.
     pub sigma_raw: f64,
+    /// Share of optimizer steps after which the clamp raised some sigma.
+    pub sigma_clamp_fraction: f64,
 }
 
 /// Epochs x minibatches of PPO on `rollout`; returns mean losses. `advantages` and
@@ -330,7 +348,8 @@ pub fn update(
         for mb in indices.chunks(mb_size).take(cfg.num_mini_batches) {
             let b = mb.len();
             let obs = Tensor::from_vec(gather(&rollout.obs, obs_dim, mb), (b, obs_dim), &dev)?;
-            let actions = Tensor::from_vec(gather(&rollout.actions, act_dim, mb), (b, act_dim), &dev)?;
+            let actions =
+                Tensor::from_vec(gather(&rollout.actions, act_dim, mb), (b, act_dim), &dev)?;
             let old_lp = Tensor::from_vec(gather(&rollout.log_probs, 1, mb), b, &dev)?;
             let old_v = Tensor::from_vec(gather(&rollout.values, 1, mb), b, &dev)?;
             let adv = Tensor::from_vec(gather(advantages, 1, mb), b, &dev)?;
@@ -363,10 +382,16 @@ pub fn update(
             )?;
             let entropy = ev.entropy.mean_all()?;
             // L = L_surr + c_v L_V - beta H (+ alpha E||z||^2, eq. 6)
-            let mut loss = ((&surrogate + (&v_loss * cfg.value_loss_coef)?)? - (&entropy * terms.entropy_coef)?)?;
+            let mut loss = ((&surrogate + (&v_loss * cfg.value_loss_coef)?)?
+                - (&entropy * terms.entropy_coef)?)?;
             let mut logit_loss = 0.0;
             if let (Some(z), true) = (&ev.logits, terms.logit_l2 > 0.0) {
-                let l = (z.sqr()?.sum(candle_core::D::Minus1)?.sum(candle_core::D::Minus1)?.mean_all()? * terms.logit_l2)?;
+                let l = (z
+                    .sqr()?
+                    .sum(candle_core::D::Minus1)?
+                    .sum(candle_core::D::Minus1)?
+                    .mean_all()?
+                    * terms.logit_l2)?;
                 logit_loss = l.to_scalar::<f32>()? as f64;
                 loss = (loss + l)?;
             }
@@ -376,7 +401,11 @@ pub fn update(
             stats.sigma_raw += raw.iter().map(|&s| s as f64).sum::<f64>() / raw.len().max(1) as f64;
             // GAGE keeps sigma >= sigma_LB after every step; a tiny floor keeps the
             // baselines' sigma positive (rsl_rl would fail on a negative sigma).
-            policy.clamp_sigma(terms.sigma_lb.unwrap_or(0.0).max(1e-6) as f32)?;
+            let floor = terms.sigma_lb.unwrap_or(0.0).max(1e-6) as f32;
+            if raw.iter().any(|&s| s < floor) {
+                stats.sigma_clamp_fraction += 1.0;
+            }
+            policy.clamp_sigma(floor)?;
 
             stats.surrogate_loss += surrogate.to_scalar::<f32>()? as f64;
             stats.value_loss += v_loss.to_scalar::<f32>()? as f64;
@@ -394,6 +423,7 @@ pub fn update(
     stats.kl /= count;
     stats.grad_norm /= count;
     stats.sigma_raw /= count;
+    stats.sigma_clamp_fraction /= count;
     Ok(stats)
 }
 
@@ -433,7 +463,10 @@ mod tests {
         let lp = t(&[0.5, -0.5, 0.0]);
         let old = t(&[0.0, 0.0, 0.0]);
         let adv = t(&[1.0, 1.0, -2.0]);
-        let loss = surrogate_loss(&lp, &old, &adv, 0.2).unwrap().to_scalar::<f32>().unwrap();
+        let loss = surrogate_loss(&lp, &old, &adv, 0.2)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         // -min(A r, A clip r): A=1,r=1.6487 -> -1.2; A=1,r=0.6065 -> -0.6065; A=-2,r=1 -> 2.
         let expected = (-1.2 - 0.606_530_7 + 2.0) / 3.0;
         assert!((loss - expected).abs() < 1e-5, "{loss} vs {expected}");
@@ -448,14 +481,23 @@ mod tests {
         let ret = t(&[0.0, 1.0]);
         // Row 0: (1-0)^2 = 1 vs clipped (0.2 - 0)^2 = 0.04 -> 1.
         // Row 1: (0-1)^2 = 1 vs clipped (0 - 1)^2 = 1 -> 1.
-        let clipped = value_loss(&value, &old, &ret, Some(0.2)).unwrap().to_scalar::<f32>().unwrap();
+        let clipped = value_loss(&value, &old, &ret, Some(0.2))
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert!((clipped - 1.0).abs() < 1e-6);
         let value = t(&[0.5, 0.0]);
         let ret = t(&[1.0, 0.0]);
         // Row 0: (0.5-1)^2 = 0.25 vs clipped (0.2-1)^2 = 0.64 -> 0.64 (pessimistic).
-        let clipped = value_loss(&value, &old, &ret, Some(0.2)).unwrap().to_scalar::<f32>().unwrap();
+        let clipped = value_loss(&value, &old, &ret, Some(0.2))
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert!((clipped - 0.32).abs() < 1e-6, "{clipped}");
-        let plain = value_loss(&value, &old, &ret, None).unwrap().to_scalar::<f32>().unwrap();
+        let plain = value_loss(&value, &old, &ret, None)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert!((plain - 0.125).abs() < 1e-6);
     }
 

@@ -39,13 +39,9 @@ impl Rig {
     pub fn new(dt: f32, substeps: usize) -> Self {
         let mut w = empty_world(GRAVITY, dt / substeps as f32);
         let ground = w.insert_body(RigidBodyBuilder::fixed());
-        let cart = w.insert_body(
-            RigidBodyBuilder::dynamic().additional_mass_properties(MassProperties::new(
-                Vector::ZERO,
-                CART_MASS,
-                Vector::splat(0.1),
-            )),
-        );
+        let cart = w.insert_body(RigidBodyBuilder::dynamic().additional_mass_properties(
+            MassProperties::new(Vector::ZERO, CART_MASS, Vector::splat(0.1)),
+        ));
         let pole = w.insert_body(
             RigidBodyBuilder::dynamic()
                 .translation(Vector::new(0.0, HALF_LENGTH, 0.0))
@@ -92,7 +88,8 @@ impl Rig {
     /// One control step with a horizontal force (newtons) on the cart.
     pub fn step(&mut self, force: f32) {
         for _ in 0..self.substeps {
-            self.world.set_force(self.cart, Vector::new(force, 0.0, 0.0));
+            self.world
+                .set_force(self.cart, Vector::new(force, 0.0, 0.0));
             self.world.step();
         }
     }
@@ -145,12 +142,12 @@ impl CartPole {
                     kind: TermKind::Goal,
                     weight: 1.0,
                     max_per_step: Some(1.0),
-                    description: "1 for every step the pole is up and the cart on the track"
-                        .into(),
+                    description: "1 for every step the pole is up and the cart on the track".into(),
                 }],
                 episode_metrics: vec![],
                 default_episode_length: 500,
                 control_dt: Self::DT,
+                physics_substeps: Self::SUBSTEPS,
                 reward_scale: 1.0,
             },
             rig: Rig::new(Self::DT, Self::SUBSTEPS),
@@ -248,6 +245,7 @@ impl CartPoleSwingup {
                 episode_metrics: vec![],
                 default_episode_length: 1000,
                 control_dt: Self::DT,
+                physics_substeps: 1,
                 reward_scale: Self::DT,
             },
             rig: Rig::new(Self::DT, 1),
@@ -315,7 +313,9 @@ mod tests {
             let k2 = deriv(add(s, k1, h / 2.0));
             let k3 = deriv(add(s, k2, h / 2.0));
             let k4 = deriv(add(s, k3, h));
-            s = std::array::from_fn(|i| s[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]));
+            s = std::array::from_fn(|i| {
+                s[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            });
         }
         s
     }
@@ -350,7 +350,12 @@ mod tests {
     fn pushed_cart_accelerates_as_the_equations_say() {
         let s = simulate(FORCE_MAG, 0.0, 25);
         let a = analytic([0.0; 4], FORCE_MAG as f64, 0.5);
-        assert!(((s.x as f64) - a[0]).abs() / a[0].abs() < 0.02, "x {} vs {}", s.x, a[0]);
+        assert!(
+            ((s.x as f64) - a[0]).abs() / a[0].abs() < 0.02,
+            "x {} vs {}",
+            s.x,
+            a[0]
+        );
         // Pushing right tips the pole left.
         assert!(s.theta < 0.0 && ((s.theta as f64) - a[2]).abs() / a[2].abs() < 0.02);
     }

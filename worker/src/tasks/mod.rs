@@ -60,6 +60,8 @@ pub struct TaskInfo {
     pub default_episode_length: usize,
     /// Seconds of simulated time per control step.
     pub control_dt: f32,
+    /// rapier3d steps per control step.
+    pub physics_substeps: usize,
     /// Factor on every step's reward. IsaacLab, for which rsl_rl's defaults (table 4) were
     /// tuned, multiplies each term by the control dt; its absolute value-clip of 0.2 then
     /// fits the value scale. Tasks with a gym return to keep (CartPole-v1) use 1.

@@ -129,6 +129,7 @@ fn info() -> TaskInfo {
         episode_metrics: vec!["gym_return".into()],
         default_episode_length: 200,
         control_dt: DT,
+        physics_substeps: SUBSTEPS,
         reward_scale: DT,
     }
 }

@@ -106,7 +106,10 @@ impl World {
         self.physics
             .multibody_joints
             .get(link)
-            .and_then(|(mb, id)| mb.link(id).map(|l| mb.generalized_velocity()[l.assembly_id()]))
+            .and_then(|(mb, id)| {
+                mb.link(id)
+                    .map(|l| mb.generalized_velocity()[l.assembly_id()])
+            })
             .unwrap_or(0.0)
     }
 

@@ -1,0 +1,259 @@
+//! `gage train` end to end: the real binary, real physics, real autograd.
+//!
+//! Learning tests use a fixed seed and thread count, so each outcome is reproducible; the
+//! specs choose small networks and env counts so each run takes well under a minute.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use serde_json::{json, Value};
+
+fn gage(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gage"))
+        .args(["--threads", "2"])
+        .args(args)
+        .output()
+        .expect("the gage binary runs")
+}
+
+fn train(spec: &Value, dir: &Path) -> Value {
+    let spec_path = dir.join("spec-in.json");
+    std::fs::write(&spec_path, spec.to_string()).unwrap();
+    let out = gage(&[
+        "train",
+        spec_path.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "gage train failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    summary(dir)
+}
+
+fn summary(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+fn small(task: &str, total_steps: u64, num_envs: usize, steps_per_env: usize) -> Value {
+    json!({
+        "task": task,
+        "total_steps": total_steps,
+        "seed": 1,
+        "num_envs": num_envs,
+        "ppo": {
+            "num_steps_per_env": steps_per_env,
+            "actor_hidden": [64, 64],
+            "critic_hidden": [64, 64]
+        }
+    })
+}
+
+/// Rows of metrics.csv without the wall-clock columns.
+fn metric_rows(dir: &Path) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|&i| {
+            !["steps_per_second", "collection_seconds", "update_seconds"].contains(&header[i])
+        })
+        .collect();
+    lines
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            keep.iter().map(|&i| cells[i].to_string()).collect()
+        })
+        .collect()
+}
+
+fn column(dir: &Path, name: &str) -> Vec<f64> {
+    let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let mut lines = text.lines();
+    let idx = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name}"));
+    lines
+        .map(|l| l.split(',').nth(idx).unwrap().parse().unwrap_or(f64::NAN))
+        .collect()
+}
+
+#[test]
+fn ppo_gage_balances_cartpole_continuous() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = train(&small("cartpole", 160_000, 16, 128), dir.path());
+    let ret = s["final_episode_return"].as_f64().unwrap();
+    assert!(
+        ret >= 475.0,
+        "mean return of the last 100 episodes {ret} < 475: {s}"
+    );
+    let sigma = column(dir.path(), "sigma_mean");
+    let g = column(dir.path(), "g");
+    assert!(g.iter().all(|g| (0.0..=1.0).contains(g)));
+    assert!(
+        sigma.last().unwrap() < &sigma[0],
+        "sigma falls as the goal is reached"
+    );
+}
+
+#[test]
+fn ppo_gage_balances_cartpole_discrete() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut spec = small("cartpole", 320_000, 16, 128);
+    spec["action_space"] = json!({"type": "discrete", "bins": 11});
+    let s = train(&spec, dir.path());
+    let ret = s["final_episode_return"].as_f64().unwrap();
+    assert!(
+        ret >= 475.0,
+        "mean return of the last 100 episodes {ret} < 475: {s}"
+    );
+    // The floor of paper 3.3 held for every action the rollouts took.
+    let min_p = column(dir.path(), "min_action_prob");
+    let floor = column(dir.path(), "min_action_prob_floor");
+    for (p, f) in min_p.iter().zip(&floor) {
+        assert!(
+            p >= &(f * 0.999),
+            "min action probability {p} under the floor {f}"
+        );
+    }
+}
+
+#[test]
+fn ppo_gage_swings_up_pendulum() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = train(&small("pendulum", 120_000, 32, 64), dir.path());
+    let ge = s["final_goal_achievement"].as_f64().unwrap();
+    assert!(ge >= 0.8, "goal achievement {ge} < 0.8: {s}");
+    let det = s["deterministic_goal_achievement"].as_f64().unwrap();
+    assert!(
+        det >= 0.8,
+        "deterministic goal achievement {det} < 0.8: {s}"
+    );
+}
+
+#[test]
+fn same_spec_seed_and_threads_give_identical_metrics() {
+    let a = tempfile::tempdir().unwrap();
+    let b = tempfile::tempdir().unwrap();
+    for task in ["pendulum", "cartpole"] {
+        let mut spec = small(task, 4096, 8, 128);
+        if task == "cartpole" {
+            spec["action_space"] = json!({"type": "discrete"});
+        }
+        train(&spec, a.path());
+        train(&spec, b.path());
+        let (ra, rb) = (metric_rows(a.path()), metric_rows(b.path()));
+        assert_eq!(ra.len(), 4);
+        assert_eq!(ra, rb, "{task}: metrics differ between identical runs");
+    }
+}
+
+#[test]
+fn a_resumed_run_continues_without_gaps_or_repeats() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec_path = dir.path().join("in.json");
+    std::fs::write(&spec_path, small("pendulum", 8 * 1024, 8, 128).to_string()).unwrap();
+    let d = dir.path().to_str().unwrap();
+    let first = gage(&[
+        "train",
+        spec_path.to_str().unwrap(),
+        "--out",
+        d,
+        "--quiet",
+        "--max-iterations",
+        "5",
+        "--checkpoint-every",
+        "3",
+    ]);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    // The last checkpoint is written at the stop (iteration 5).
+    let state: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("checkpoint/state.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(state["iteration"], 5);
+    let resumed = gage(&["train", "--resume", d, "--quiet"]);
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    let its = column(dir.path(), "iteration");
+    assert_eq!(its, (1..=8).map(|i| i as f64).collect::<Vec<_>>());
+    let steps = column(dir.path(), "env_steps");
+    assert_eq!(*steps.last().unwrap(), 8.0 * 1024.0);
+    assert_eq!(summary(dir.path())["env_steps"], 8 * 1024);
+}
+
+#[test]
+fn bad_specs_fail_with_the_field_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        (json!({"task": "nope", "total_steps": 10}), "task"),
+        (
+            json!({"task": "pendulum", "total_steps": 10, "colour": 1}),
+            "colour",
+        ),
+        (
+            json!({"task": "pendulum", "total_steps": 10, "exploration": {"type": "gage", "sigma0": 0}}),
+            "exploration.sigma0",
+        ),
+        (
+            json!({"task": "pendulum", "total_steps": 10, "exploration": {"type": "gage", "sigma0": -0.5}}),
+            "exploration.sigma0",
+        ),
+        (
+            json!({"task": "cartpole", "total_steps": 10, "action_space": {"type": "discrete", "bins": 1}}),
+            "action_space.bins",
+        ),
+        (json!({"task": "pendulum", "total_steps": 0}), "total_steps"),
+        (
+            json!({"task": "pendulum", "total_steps": -3}),
+            "total_steps",
+        ),
+    ];
+    for (spec, field) in cases {
+        let path = dir.path().join("bad.json");
+        std::fs::write(&path, spec.to_string()).unwrap();
+        let out = gage(&[
+            "train",
+            path.to_str().unwrap(),
+            "--out",
+            dir.path().join("o").to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{spec} was accepted");
+        assert!(
+            err.contains(&format!("{field}:")),
+            "{spec}: error does not name `{field}`: {err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}
+
+#[test]
+fn tasks_lists_the_catalog() {
+    let out = gage(&["tasks", "--json"]);
+    assert!(out.status.success());
+    let catalog: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let names: Vec<&str> = catalog
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["cartpole", "cartpole_swingup", "pendulum"]);
+    let pendulum = &catalog[2];
+    assert_eq!(pendulum["observations"].as_array().unwrap().len(), 3);
+    assert_eq!(pendulum["reward_terms"][0]["kind"], "goal");
+}
