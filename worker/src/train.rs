@@ -502,7 +502,7 @@ impl Trainer {
     /// Weights, normalizer, Adam moments and the loop's state.
     pub fn checkpoint(&self) -> Result<Checkpoint, TrainError> {
         let mut tensors = self.policy.tensors()?;
-        tensors.extend(self.opt.state());
+        tensors.extend(self.opt.state()?);
         let weights =
             safetensors::tensor::serialize(tensors.iter().map(|(k, t)| (k.as_str(), t)), None)
                 .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
@@ -527,7 +527,7 @@ impl Trainer {
         let saved: HashMap<String, Tensor> =
             candle_core::safetensors::load_buffer(&ck.weights, t.policy.device())?;
         t.policy.load(&saved)?;
-        t.opt.load_state(&saved, ck.state.adam_step);
+        t.opt.load_state(&saved, ck.state.adam_step)?;
         t.opt.lr = ck.state.learning_rate;
         t.tracker = ck.state.tracker;
         t.iteration = ck.state.iteration;

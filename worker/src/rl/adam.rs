@@ -9,23 +9,26 @@ use std::collections::HashMap;
 use candle_core::backprop::GradStore;
 use candle_core::{Result, Tensor, Var};
 
+/// The moments live in plain vectors: for the small networks of RL, one loop over the
+/// parameters is far cheaper than a dozen tensor ops (each with its own allocation) per
+/// variable.
 pub struct Adam {
     vars: Vec<(String, Var)>,
-    m: Vec<Tensor>,
-    v: Vec<Tensor>,
+    m: Vec<Vec<f32>>,
+    v: Vec<Vec<f32>>,
     pub step: u64,
     pub lr: f64,
-    beta1: f64,
-    beta2: f64,
-    eps: f64,
+    beta1: f32,
+    beta2: f32,
+    eps: f32,
 }
 
 impl Adam {
     pub fn new(vars: Vec<(String, Var)>, lr: f64) -> Result<Self> {
-        let m = vars
+        let m: Vec<Vec<f32>> = vars
             .iter()
-            .map(|(_, v)| v.as_tensor().zeros_like())
-            .collect::<Result<Vec<_>>>()?;
+            .map(|(_, v)| vec![0.0; v.elem_count()])
+            .collect();
         let v = m.clone();
         Ok(Self {
             vars,
@@ -39,71 +42,96 @@ impl Adam {
         })
     }
 
+    fn gradients(&self, grads: &GradStore) -> Result<Vec<Option<Vec<f32>>>> {
+        self.vars
+            .iter()
+            .map(|(_, var)| {
+                grads
+                    .get(var.as_tensor())
+                    .map(|g| g.flatten_all()?.to_vec1::<f32>())
+                    .transpose()
+            })
+            .collect()
+    }
+
     /// Global L2 norm of the gradients of all variables (missing gradients count as 0).
     pub fn grad_norm(&self, grads: &GradStore) -> Result<f64> {
-        let mut sq = 0.0f64;
-        for (_, var) in &self.vars {
-            if let Some(g) = grads.get(var.as_tensor()) {
-                sq += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
-            }
-        }
-        Ok(sq.sqrt())
+        Ok(global_norm(&self.gradients(grads)?))
     }
 
     /// One Adam step after scaling the gradients so their global norm is at most
     /// `max_norm` (torch's `clip_grad_norm_`, eps 1e-6). Returns the norm before clipping.
     pub fn step_clipped(&mut self, grads: &GradStore, max_norm: Option<f64>) -> Result<f64> {
-        let norm = self.grad_norm(grads)?;
+        let gradients = self.gradients(grads)?;
+        let norm = global_norm(&gradients);
         let scale = match max_norm {
-            Some(max) if norm > max => max / (norm + 1e-6),
+            Some(max) if norm > max => (max / (norm + 1e-6)) as f32,
             _ => 1.0,
         };
         self.step += 1;
         let t = self.step as i32;
         let bc1 = 1.0 - self.beta1.powi(t);
         let bc2 = 1.0 - self.beta2.powi(t);
-        for (i, (_, var)) in self.vars.iter().enumerate() {
-            let Some(g) = grads.get(var.as_tensor()) else {
+        let lr = self.lr as f32;
+        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
+        for (i, g) in gradients.iter().enumerate() {
+            let Some(g) = g else {
                 continue;
             };
-            let g = if scale != 1.0 {
-                g.affine(scale, 0.0)?
-            } else {
-                g.clone()
-            };
-            // m <- b1 m + (1 - b1) g ; v <- b2 v + (1 - b2) g^2
-            self.m[i] = ((&self.m[i] * self.beta1)? + (&g * (1.0 - self.beta1))?)?;
-            self.v[i] = ((&self.v[i] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
-            // theta <- theta - lr * m_hat / (sqrt(v_hat) + eps)
-            let denom = ((&self.v[i] / bc2)?.sqrt()? + self.eps)?;
-            let update = ((&self.m[i] / bc1)? / denom)?;
-            var.set(&(var.as_tensor() - (update * self.lr)?)?)?;
+            let var = &self.vars[i].1;
+            let mut theta = var.flatten_all()?.to_vec1::<f32>()?;
+            for (((p, m), v), &g) in theta
+                .iter_mut()
+                .zip(self.m[i].iter_mut())
+                .zip(self.v[i].iter_mut())
+                .zip(g)
+            {
+                let g = g * scale;
+                // m <- b1 m + (1 - b1) g ; v <- b2 v + (1 - b2) g^2
+                *m = b1 * *m + (1.0 - b1) * g;
+                *v = b2 * *v + (1.0 - b2) * g * g;
+                // theta <- theta - lr * m_hat / (sqrt(v_hat) + eps)
+                *p -= lr * (*m / bc1) / ((*v / bc2).sqrt() + eps);
+            }
+            var.set(&Tensor::from_vec(theta, var.shape(), var.device())?)?;
         }
         Ok(norm)
     }
 
     /// The moments by variable name, for checkpoints (`adam.m.<name>`, `adam.v.<name>`).
-    pub fn state(&self) -> Vec<(String, Tensor)> {
+    pub fn state(&self) -> Result<Vec<(String, Tensor)>> {
         let mut out = Vec::with_capacity(2 * self.vars.len());
-        for (i, (name, _)) in self.vars.iter().enumerate() {
-            out.push((format!("adam.m.{name}"), self.m[i].clone()));
-            out.push((format!("adam.v.{name}"), self.v[i].clone()));
+        for (i, (name, var)) in self.vars.iter().enumerate() {
+            let as_tensor = |x: &[f32]| Tensor::from_slice(x, var.shape(), var.device());
+            out.push((format!("adam.m.{name}"), as_tensor(&self.m[i])?));
+            out.push((format!("adam.v.{name}"), as_tensor(&self.v[i])?));
         }
-        out
+        Ok(out)
     }
 
     /// Restores moments saved by [`Adam::state`]; names not in `saved` keep zeros.
-    pub fn load_state(&mut self, saved: &HashMap<String, Tensor>, step: u64) {
+    pub fn load_state(&mut self, saved: &HashMap<String, Tensor>, step: u64) -> Result<()> {
         for (i, (name, _)) in self.vars.iter().enumerate() {
             if let Some(m) = saved.get(&format!("adam.m.{name}")) {
-                self.m[i] = m.clone();
+                self.m[i] = m.flatten_all()?.to_vec1::<f32>()?;
             }
             if let Some(v) = saved.get(&format!("adam.v.{name}")) {
-                self.v[i] = v.clone();
+                self.v[i] = v.flatten_all()?.to_vec1::<f32>()?;
             }
         }
         self.step = step;
+        Ok(())
     }
+}
+
+fn global_norm(gradients: &[Option<Vec<f32>>]) -> f64 {
+    gradients
+        .iter()
+        .flatten()
+        .flat_map(|g| g.iter())
+        .map(|&x| (x as f64) * (x as f64))
+        .sum::<f64>()
+        .sqrt()
 }
 
 #[cfg(test)]
@@ -136,5 +164,26 @@ mod tests {
         let opt = Adam::new(vec![("x".into(), x.clone())], 0.1).unwrap();
         let grads = x.as_tensor().sum_all().unwrap().backward().unwrap();
         assert!((opt.grad_norm(&grads).unwrap() - 2f64.sqrt()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn clipping_scales_the_gradient_that_enters_the_moments() {
+        let x = Var::from_slice(&[0.0f32], 1, &Device::Cpu).unwrap();
+        let mut opt = Adam::new(vec![("x".into(), x.clone())], 0.1).unwrap();
+        let step = |opt: &mut Adam, slope: f64| {
+            let loss = (x.as_tensor() * slope).unwrap().sum_all().unwrap();
+            opt.step_clipped(&loss.backward().unwrap(), Some(1.0))
+                .unwrap()
+        };
+        assert!((step(&mut opt, 100.0) - 100.0).abs() < 1e-4);
+        step(&mut opt, 0.5);
+        // By hand: g1 = 1 (clipped from 100), g2 = 0.5 (unclipped).
+        let (m1, v1) = (0.1, 0.001);
+        let (m2, v2) = (0.9 * m1 + 0.1 * 0.5, 0.999 * v1 + 0.001 * 0.25);
+        let u1 = 1.0;
+        let u2 = (m2 / (1.0 - 0.81)) / ((v2 / (1.0 - 0.998001f64)).sqrt() + 1e-8);
+        let expected = -0.1 * (u1 + u2);
+        let got = x.as_tensor().to_vec1::<f32>().unwrap()[0] as f64;
+        assert!((got - expected).abs() < 1e-5, "{got} vs {expected}");
     }
 }
