@@ -38,6 +38,7 @@ pub fn run(seconds: f64) -> Result<()> {
     println!("gage bench: {threads} threads, {seconds} s per figure, medians of 5 rounds\n");
     simulation(seconds, threads)?;
     ppo_end_to_end(seconds.max(4.0))?;
+    sac_end_to_end(seconds.max(4.0))?;
     training_step(seconds)?;
     Ok(())
 }
@@ -112,6 +113,50 @@ fn ppo_end_to_end(seconds: f64) -> Result<()> {
     Ok(())
 }
 
+/// SAC with one environment and one update per step after a short warm-up, the setting of
+/// the Stable-Baselines3 reference (190 steps/s on Pendulum-v1 here, [64, 64], batch 256).
+fn sac_end_to_end(seconds: f64) -> Result<()> {
+    println!("SAC-GAGE end to end, 1 env, batch 256, 1 update per env step");
+    println!(
+        "  {:<18} {:>10} {:>14} {:>14} {:>10}",
+        "task", "network", "env steps/s", "updates/s", "vs SB3"
+    );
+    for (task, hidden) in [
+        ("pendulum", 64),
+        ("cartpole_swingup", 64),
+        ("pendulum", 512),
+    ] {
+        let spec = JobSpec::from_json(&format!(
+            r#"{{"task": "{task}", "algorithm": "sac", "total_steps": 100000000, "num_envs": 1,
+                "sac": {{"actor_hidden": [{hidden}, {hidden}], "critic_hidden": [{hidden}, {hidden}],
+                        "learning_starts": 256, "log_every": 64}}}}"#
+        ))?;
+        let mut t = Trainer::new(&spec)?;
+        while t.env_steps() < 256 {
+            t.iterate()?;
+        }
+        let (mut steps, mut updates, mut update_seconds) = (0u64, 0.0, 0.0);
+        let start = Instant::now();
+        while start.elapsed().as_secs_f64() < seconds {
+            let m = t.iterate()?;
+            steps += 64;
+            updates += m.get("updates").unwrap_or(0.0);
+            update_seconds += m.update_seconds;
+        }
+        let rate = steps as f64 / start.elapsed().as_secs_f64();
+        println!(
+            "  {:<18} {:>10} {:>14.0} {:>14.0} {:>9.1}x",
+            task,
+            format!("[{hidden}, {hidden}]"),
+            rate,
+            updates / update_seconds.max(1e-9),
+            rate / 190.0
+        );
+    }
+    println!();
+    Ok(())
+}
+
 fn training_step(seconds: f64) -> Result<()> {
     let dev = Device::Cpu;
     let mut rng = Pcg64::seed_from_u64(2);
@@ -129,7 +174,7 @@ fn training_step(seconds: f64) -> Result<()> {
     for act in [Activation::Elu, Activation::Relu] {
         let varmap = VarMap::new();
         let mlp = Mlp::new(&varmap, "net", &[60, 256, 256, 16], act, &mut rng, &dev)?;
-        let mut opt = Adam::new(named_vars(&varmap), 1e-3)?;
+        let mut opt = Adam::new("adam", named_vars(&varmap), 1e-3)?;
         let mut step = || -> Result<u64> {
             let loss = (mlp.forward(&x)? - &y)?.sqr()?.mean_all()?;
             opt.step_clipped(&loss.backward()?, Some(1.0))?;

@@ -46,7 +46,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
             let spec = read_spec(&dir.join("spec.json"))?;
             let ck = read_checkpoint(dir)?;
             let trainer = Trainer::resume(&spec, &ck)?;
-            truncate_metrics(&dir.join("metrics.csv"), ck.state.iteration)?;
+            truncate_metrics(&dir.join("metrics.csv"), ck.state.progress.iteration)?;
             (dir.clone(), spec, trainer)
         }
         (None, Some(path), Some(out)) => {

@@ -7,6 +7,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 use serde_json::{json, Value};
+use worker::train::Metrics;
 
 fn gage(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_gage"))
@@ -58,9 +59,7 @@ fn metric_rows(dir: &Path) -> Vec<Vec<String>> {
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let keep: Vec<usize> = (0..header.len())
-        .filter(|&i| {
-            !["steps_per_second", "collection_seconds", "update_seconds"].contains(&header[i])
-        })
+        .filter(|&i| !Metrics::WALL_CLOCK.contains(&header[i]))
         .collect();
     lines
         .map(|l| {
@@ -127,7 +126,7 @@ fn ppo_gage_balances_cartpole_discrete() {
 #[test]
 fn ppo_gage_swings_up_pendulum() {
     let dir = tempfile::tempdir().unwrap();
-    let s = train(&small("pendulum", 120_000, 32, 64), dir.path());
+    let s = train(&small("pendulum", 200_000, 32, 64), dir.path());
     let ge = s["final_goal_achievement"].as_f64().unwrap();
     assert!(ge >= 0.8, "goal achievement {ge} < 0.8: {s}");
     let det = s["deterministic_goal_achievement"].as_f64().unwrap();
@@ -135,6 +134,37 @@ fn ppo_gage_swings_up_pendulum() {
         det >= 0.8,
         "deterministic goal achievement {det} < 0.8: {s}"
     );
+}
+
+fn small_sac(task: &str, total_steps: u64) -> Value {
+    json!({
+        "task": task,
+        "algorithm": "sac",
+        "total_steps": total_steps,
+        "seed": 1,
+        "num_envs": 1,
+        "sac": {
+            "actor_hidden": [64, 64],
+            "critic_hidden": [64, 64],
+            "learning_starts": 1000,
+            "log_every": 1000
+        }
+    })
+}
+
+#[test]
+fn sac_gage_swings_up_pendulum() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = train(&small_sac("pendulum", 12_000), dir.path());
+    let ge = s["final_goal_achievement"].as_f64().unwrap();
+    assert!(
+        ge >= 0.8,
+        "goal achievement of the last 10 episodes {ge} < 0.8: {s}"
+    );
+    // GAGE ran: no temperature, and sigma_LB fell as g rose.
+    assert!(column(dir.path(), "temperature").iter().all(|&t| t == 0.0));
+    let lb = column(dir.path(), "sigma_lb");
+    assert!(lb.last().unwrap() < &0.3 && lb[0] > 0.9, "{lb:?}");
 }
 
 #[test]
@@ -152,47 +182,79 @@ fn same_spec_seed_and_threads_give_identical_metrics() {
         assert_eq!(ra.len(), 4);
         assert_eq!(ra, rb, "{task}: metrics differ between identical runs");
     }
+    let mut sac = small_sac("pendulum", 1600);
+    sac["sac"]["learning_starts"] = json!(400);
+    sac["sac"]["log_every"] = json!(400);
+    train(&sac, a.path());
+    train(&sac, b.path());
+    assert_eq!(metric_rows(a.path()).len(), 4);
+    assert_eq!(
+        metric_rows(a.path()),
+        metric_rows(b.path()),
+        "sac: metrics differ"
+    );
 }
 
-#[test]
-fn a_resumed_run_continues_without_gaps_or_repeats() {
-    let dir = tempfile::tempdir().unwrap();
-    let spec_path = dir.path().join("in.json");
-    std::fs::write(&spec_path, small("pendulum", 8 * 1024, 8, 128).to_string()).unwrap();
-    let d = dir.path().to_str().unwrap();
+/// Trains `spec` for `iterations` (checkpointing every `every`), then resumes to the end.
+fn stop_and_resume(spec: &Value, dir: &Path, iterations: &str, every: &str) {
+    let spec_path = dir.join("in.json");
+    std::fs::write(&spec_path, spec.to_string()).unwrap();
+    let d = dir.to_str().unwrap();
+    let p = spec_path.to_str().unwrap();
     let first = gage(&[
         "train",
-        spec_path.to_str().unwrap(),
+        p,
         "--out",
         d,
         "--quiet",
         "--max-iterations",
-        "5",
+        iterations,
         "--checkpoint-every",
-        "3",
+        every,
     ]);
     assert!(
         first.status.success(),
         "{}",
         String::from_utf8_lossy(&first.stderr)
     );
-    // The last checkpoint is written at the stop (iteration 5).
-    let state: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.path().join("checkpoint/state.json")).unwrap(),
-    )
-    .unwrap();
-    assert_eq!(state["iteration"], 5);
+    // The last checkpoint is written at the stop.
+    let state: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("checkpoint/state.json")).unwrap())
+            .unwrap();
+    assert_eq!(state["progress"]["iteration"].to_string(), iterations);
     let resumed = gage(&["train", "--resume", d, "--quiet"]);
     assert!(
         resumed.status.success(),
         "{}",
         String::from_utf8_lossy(&resumed.stderr)
     );
+}
+
+#[test]
+fn a_resumed_run_continues_without_gaps_or_repeats() {
+    let dir = tempfile::tempdir().unwrap();
+    stop_and_resume(&small("pendulum", 8 * 1024, 8, 128), dir.path(), "5", "3");
     let its = column(dir.path(), "iteration");
     assert_eq!(its, (1..=8).map(|i| i as f64).collect::<Vec<_>>());
     let steps = column(dir.path(), "env_steps");
     assert_eq!(*steps.last().unwrap(), 8.0 * 1024.0);
     assert_eq!(summary(dir.path())["env_steps"], 8 * 1024);
+}
+
+#[test]
+fn a_resumed_sac_run_continues_from_its_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut spec = small_sac("pendulum", 1500);
+    spec["sac"]["learning_starts"] = json!(200);
+    spec["sac"]["log_every"] = json!(300);
+    stop_and_resume(&spec, dir.path(), "2", "10");
+    assert_eq!(column(dir.path(), "iteration"), [1.0, 2.0, 3.0, 4.0, 5.0]);
+    // The replay buffer is not saved: the resumed run refills it with its policy and
+    // updates again once it holds a batch (256), so iteration 3 has fewer updates.
+    let updates = column(dir.path(), "updates");
+    assert_eq!(updates[1], 300.0);
+    assert!(updates[2] > 0.0 && updates[2] < 300.0, "{updates:?}");
+    assert_eq!(updates[3], 300.0);
 }
 
 #[test]

@@ -5,3 +5,4 @@ pub mod rl;
 pub mod spec;
 pub mod tasks;
 pub mod train;
+mod validate;

@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::rl::ppo::PpoConfig;
+use crate::rl::sac::SacConfig;
 use crate::tasks::{self, TaskParams};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -33,8 +34,12 @@ pub struct JobSpec {
     /// Parallel environments (table 4: 1024).
     #[serde(default = "default_num_envs")]
     pub num_envs: usize,
+    /// PPO hyper-parameters (used when `algorithm` is `ppo`).
     #[serde(default)]
     pub ppo: PpoConfig,
+    /// SAC hyper-parameters (used when `algorithm` is `sac`).
+    #[serde(default)]
+    pub sac: SacConfig,
 }
 
 fn default_num_envs() -> usize {
@@ -46,6 +51,7 @@ fn default_num_envs() -> usize {
 pub enum Algorithm {
     #[default]
     Ppo,
+    Sac,
 }
 
 /// Continuous Gaussian actions, or each dimension discretized into `bins` evenly spaced
@@ -71,8 +77,13 @@ fn default_bins() -> usize {
 pub enum Exploration {
     /// GAGE: a flatness floor that falls as goal achievement rises; no entropy term.
     Gage(GageParams),
-    /// The maximum-entropy baseline: an entropy bonus with this coefficient.
-    Entropy { coef: f64 },
+    /// The maximum-entropy baseline. PPO: an entropy bonus with coefficient `coef`
+    /// (required). SAC: a fixed temperature `coef`, or, without it, SAC-v2's temperature
+    /// tuned towards `sac.target_entropy`.
+    Entropy {
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        coef: Option<f64>,
+    },
     /// Neither.
     None,
 }
@@ -83,13 +94,25 @@ impl Default for Exploration {
     }
 }
 
+impl Exploration {
+    /// The goal-achievement averaging factor (GAGE's `lambda`; 0.9 for the baselines,
+    /// whose g is logged but not used).
+    pub fn lambda(&self) -> f64 {
+        match self {
+            Exploration::Gage(g) => g.lambda,
+            _ => default_lambda(),
+        }
+    }
+}
+
 /// GAGE's hyper-parameters (paper section 3.2, appendix D.2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GageParams {
-    /// sigma_LB at g = 0 for continuous actions (eq. 2).
-    #[serde(default = "default_sigma0")]
-    pub sigma0: f64,
+    /// sigma_LB at g = 0 for continuous actions (eq. 2); 0.5 for PPO, 1.0 for SAC
+    /// (appendix D.2) when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma0: Option<f64>,
     /// Goal-achievement moving-average factor: g <- lambda g + (1 - lambda) g_e.
     /// The paper gives no value; 0.9 tracks a change within about ten updates.
     #[serde(default = "default_lambda")]
@@ -103,11 +126,20 @@ pub struct GageParams {
     /// alpha of the logit L2 penalty (eq. 6), discrete actions only.
     #[serde(default = "default_logit_l2")]
     pub logit_l2: f64,
+    /// L2 penalty on SAC's pre-tanh actor mean (section 4.1), SAC only.
+    #[serde(default = "default_alpha_mean")]
+    pub alpha_mean: f64,
 }
 
-fn default_sigma0() -> f64 {
-    0.5
+impl GageParams {
+    pub fn sigma0(&self, algorithm: Algorithm) -> f64 {
+        self.sigma0.unwrap_or(match algorithm {
+            Algorithm::Ppo => 0.5,
+            Algorithm::Sac => 1.0,
+        })
+    }
 }
+
 fn default_lambda() -> f64 {
     0.9
 }
@@ -120,15 +152,19 @@ fn default_delta_z1() -> f64 {
 fn default_logit_l2() -> f64 {
     0.01
 }
+fn default_alpha_mean() -> f64 {
+    0.01
+}
 
 impl Default for GageParams {
     fn default() -> Self {
         Self {
-            sigma0: default_sigma0(),
+            sigma0: None,
             lambda: default_lambda(),
             delta_z0: default_delta_z0(),
             delta_z1: default_delta_z1(),
             logit_l2: default_logit_l2(),
+            alpha_mean: default_alpha_mean(),
         }
     }
 }
@@ -239,8 +275,10 @@ impl JobSpec {
         }
         match &self.exploration {
             Exploration::Gage(g) => {
-                if !(g.sigma0 > 0.0 && g.sigma0.is_finite()) {
-                    bad("exploration.sigma0", "must be > 0".into());
+                if let Some(s0) = g.sigma0 {
+                    if !(s0 > 0.0 && s0.is_finite()) {
+                        bad("exploration.sigma0", "must be > 0".into());
+                    }
                 }
                 if !(0.0..1.0).contains(&g.lambda) {
                     bad("exploration.lambda", "must be in [0, 1)".into());
@@ -254,12 +292,19 @@ impl JobSpec {
                 if !(g.logit_l2 >= 0.0 && g.logit_l2.is_finite()) {
                     bad("exploration.logit_l2", "must be >= 0".into());
                 }
-            }
-            Exploration::Entropy { coef } => {
-                if !(*coef >= 0.0 && coef.is_finite()) {
-                    bad("exploration.coef", "must be >= 0".into());
+                if !(g.alpha_mean >= 0.0 && g.alpha_mean.is_finite()) {
+                    bad("exploration.alpha_mean", "must be >= 0".into());
                 }
             }
+            Exploration::Entropy { coef } => match coef {
+                Some(c) if !(*c >= 0.0 && c.is_finite()) => {
+                    bad("exploration.coef", "must be >= 0".into())
+                }
+                None if self.algorithm == Algorithm::Ppo => {
+                    bad("exploration.coef", "required for ppo".into())
+                }
+                _ => {}
+            },
             Exploration::None => {}
         }
         if let Some(GoalSource::TargetReturn { g_hat }) = &self.goal {
@@ -276,8 +321,23 @@ impl JobSpec {
         if self.num_envs > 65_536 {
             bad("num_envs", "must be <= 65536".into());
         }
-        for (field, message) in self.ppo.problems(self.num_envs) {
-            bad(&format!("ppo.{field}"), message);
+        match self.algorithm {
+            Algorithm::Ppo => {
+                for (field, message) in self.ppo.problems(self.num_envs) {
+                    bad(&format!("ppo.{field}"), message);
+                }
+            }
+            Algorithm::Sac => {
+                for (field, message) in self.sac.problems() {
+                    bad(&format!("sac.{field}"), message);
+                }
+                if matches!(self.action_space, ActionSpace::Discrete { .. }) {
+                    bad(
+                        "action_space",
+                        "sac supports continuous actions only".into(),
+                    );
+                }
+            }
         }
         if p.is_empty() {
             Ok(())

@@ -13,6 +13,8 @@ use candle_core::{Result, Tensor, Var};
 /// parameters is far cheaper than a dozen tensor ops (each with its own allocation) per
 /// variable.
 pub struct Adam {
+    /// Prefix of this optimizer's entries in a checkpoint.
+    name: String,
     vars: Vec<(String, Var)>,
     m: Vec<Vec<f32>>,
     v: Vec<Vec<f32>>,
@@ -24,13 +26,14 @@ pub struct Adam {
 }
 
 impl Adam {
-    pub fn new(vars: Vec<(String, Var)>, lr: f64) -> Result<Self> {
+    pub fn new(name: &str, vars: Vec<(String, Var)>, lr: f64) -> Result<Self> {
         let m: Vec<Vec<f32>> = vars
             .iter()
             .map(|(_, v)| vec![0.0; v.elem_count()])
             .collect();
         let v = m.clone();
         Ok(Self {
+            name: name.to_string(),
             vars,
             m,
             v,
@@ -40,6 +43,10 @@ impl Adam {
             beta2: 0.999,
             eps: 1e-8,
         })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
     }
 
     fn gradients(&self, grads: &GradStore) -> Result<Vec<Option<Vec<f32>>>> {
@@ -98,13 +105,13 @@ impl Adam {
         Ok(norm)
     }
 
-    /// The moments by variable name, for checkpoints (`adam.m.<name>`, `adam.v.<name>`).
+    /// The moments by variable name, for checkpoints (`<optimizer>.m.<var>`, `.v.<var>`).
     pub fn state(&self) -> Result<Vec<(String, Tensor)>> {
         let mut out = Vec::with_capacity(2 * self.vars.len());
         for (i, (name, var)) in self.vars.iter().enumerate() {
             let as_tensor = |x: &[f32]| Tensor::from_slice(x, var.shape(), var.device());
-            out.push((format!("adam.m.{name}"), as_tensor(&self.m[i])?));
-            out.push((format!("adam.v.{name}"), as_tensor(&self.v[i])?));
+            out.push((format!("{}.m.{name}", self.name), as_tensor(&self.m[i])?));
+            out.push((format!("{}.v.{name}", self.name), as_tensor(&self.v[i])?));
         }
         Ok(out)
     }
@@ -112,10 +119,10 @@ impl Adam {
     /// Restores moments saved by [`Adam::state`]; names not in `saved` keep zeros.
     pub fn load_state(&mut self, saved: &HashMap<String, Tensor>, step: u64) -> Result<()> {
         for (i, (name, _)) in self.vars.iter().enumerate() {
-            if let Some(m) = saved.get(&format!("adam.m.{name}")) {
+            if let Some(m) = saved.get(&format!("{}.m.{name}", self.name)) {
                 self.m[i] = m.flatten_all()?.to_vec1::<f32>()?;
             }
-            if let Some(v) = saved.get(&format!("adam.v.{name}")) {
+            if let Some(v) = saved.get(&format!("{}.v.{name}", self.name)) {
                 self.v[i] = v.flatten_all()?.to_vec1::<f32>()?;
             }
         }
@@ -142,7 +149,7 @@ mod tests {
     #[test]
     fn first_step_moves_each_weight_by_lr_against_its_gradient_sign() {
         let x = Var::from_slice(&[1.0f32, -2.0], 2, &Device::Cpu).unwrap();
-        let mut opt = Adam::new(vec![("x".into(), x.clone())], 0.1).unwrap();
+        let mut opt = Adam::new("adam", vec![("x".into(), x.clone())], 0.1).unwrap();
         // loss = sum(x^2 * 3): gradient 6x; bias-corrected first step is lr * sign(g).
         let loss = (x.as_tensor().sqr().unwrap() * 3.0)
             .unwrap()
@@ -161,7 +168,7 @@ mod tests {
     #[test]
     fn grad_norm_is_the_global_l2_norm() {
         let x = Var::from_slice(&[3.0f32, 4.0], 2, &Device::Cpu).unwrap();
-        let opt = Adam::new(vec![("x".into(), x.clone())], 0.1).unwrap();
+        let opt = Adam::new("adam", vec![("x".into(), x.clone())], 0.1).unwrap();
         let grads = x.as_tensor().sum_all().unwrap().backward().unwrap();
         assert!((opt.grad_norm(&grads).unwrap() - 2f64.sqrt()).abs() < 1e-6);
     }
@@ -169,7 +176,7 @@ mod tests {
     #[test]
     fn clipping_scales_the_gradient_that_enters_the_moments() {
         let x = Var::from_slice(&[0.0f32], 1, &Device::Cpu).unwrap();
-        let mut opt = Adam::new(vec![("x".into(), x.clone())], 0.1).unwrap();
+        let mut opt = Adam::new("adam", vec![("x".into(), x.clone())], 0.1).unwrap();
         let step = |opt: &mut Adam, slope: f64| {
             let loss = (x.as_tensor() * slope).unwrap().sum_all().unwrap();
             opt.step_clipped(&loss.backward().unwrap(), Some(1.0))

@@ -6,3 +6,5 @@ pub mod mlp;
 pub mod normalizer;
 pub mod policy;
 pub mod ppo;
+pub mod replay;
+pub mod sac;

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::adam::Adam;
 use super::mlp::Activation;
 use super::policy::{ActorCritic, HeadKind};
+use crate::validate::Checks;
 
 /// PPO hyper-parameters; defaults are the paper's table 4 (rsl_rl PPO).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -81,52 +82,26 @@ impl Default for PpoConfig {
 impl PpoConfig {
     /// Field-level problems, as (field, reason).
     pub fn problems(&self, num_envs: usize) -> Vec<(String, String)> {
-        let mut p = Vec::new();
-        let mut positive = |name: &str, v: f64| {
-            if !(v > 0.0 && v.is_finite()) {
-                p.push((name.to_string(), "must be > 0".to_string()));
-            }
-        };
-        positive("learning_rate", self.learning_rate);
-        positive("clip_param", self.clip_param);
-        positive("desired_kl", self.desired_kl);
-        positive("max_grad_norm", self.max_grad_norm);
-        positive("init_noise_std", self.init_noise_std);
-        if !(self.value_loss_coef >= 0.0 && self.value_loss_coef.is_finite()) {
-            p.push(("value_loss_coef".into(), "must be >= 0".into()));
-        }
-        for (name, v) in [("gamma", self.gamma), ("lam", self.lam)] {
-            if !(0.0..=1.0).contains(&v) {
-                p.push((name.into(), "must be in [0, 1]".into()));
-            }
-        }
-        for (name, v) in [
-            ("num_steps_per_env", self.num_steps_per_env),
-            ("num_learning_epochs", self.num_learning_epochs),
-            ("num_mini_batches", self.num_mini_batches),
-        ] {
-            if v == 0 {
-                p.push((name.into(), "must be >= 1".into()));
-            }
-        }
-        if self.num_mini_batches > self.num_steps_per_env * num_envs {
-            p.push((
-                "num_mini_batches".into(),
-                "must not exceed num_envs * num_steps_per_env".into(),
-            ));
-        }
-        for (name, h) in [
-            ("actor_hidden", &self.actor_hidden),
-            ("critic_hidden", &self.critic_hidden),
-        ] {
-            if h.is_empty() || h.iter().any(|&n| n == 0 || n > 4096) {
-                p.push((
-                    name.into(),
-                    "must list 1 or more layer sizes in 1..=4096".into(),
-                ));
-            }
-        }
-        p
+        let mut c = Checks::default();
+        c.positive("learning_rate", self.learning_rate);
+        c.positive("clip_param", self.clip_param);
+        c.positive("desired_kl", self.desired_kl);
+        c.positive("max_grad_norm", self.max_grad_norm);
+        c.positive("init_noise_std", self.init_noise_std);
+        c.non_negative("value_loss_coef", self.value_loss_coef);
+        c.unit_interval("gamma", self.gamma);
+        c.unit_interval("lam", self.lam);
+        c.at_least_one("num_steps_per_env", self.num_steps_per_env);
+        c.at_least_one("num_learning_epochs", self.num_learning_epochs);
+        c.at_least_one("num_mini_batches", self.num_mini_batches);
+        c.require(
+            self.num_mini_batches <= self.num_steps_per_env * num_envs,
+            "num_mini_batches",
+            "must not exceed num_envs * num_steps_per_env",
+        );
+        c.layers("actor_hidden", &self.actor_hidden);
+        c.layers("critic_hidden", &self.critic_hidden);
+        c.problems
     }
 }
 

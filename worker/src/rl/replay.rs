@@ -49,7 +49,14 @@ impl ReplayBuffer {
         self.len == 0
     }
 
-    pub fn push(&mut self, obs: &[f32], action: &[f32], reward: f32, next_obs: &[f32], terminated: bool) {
+    pub fn push(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: f32,
+        next_obs: &[f32],
+        terminated: bool,
+    ) {
         let t = if terminated { 1.0 } else { 0.0 };
         if self.len < self.capacity {
             self.obs.extend_from_slice(obs);
@@ -82,9 +89,11 @@ impl ReplayBuffer {
         for _ in 0..size {
             let i = rng.random_range(0..self.len);
             b.obs.extend_from_slice(&self.obs[i * od..(i + 1) * od]);
-            b.actions.extend_from_slice(&self.actions[i * ad..(i + 1) * ad]);
+            b.actions
+                .extend_from_slice(&self.actions[i * ad..(i + 1) * ad]);
             b.rewards.push(self.rewards[i]);
-            b.next_obs.extend_from_slice(&self.next_obs[i * od..(i + 1) * od]);
+            b.next_obs
+                .extend_from_slice(&self.next_obs[i * od..(i + 1) * od]);
             b.terminated.push(self.terminated[i]);
         }
         b

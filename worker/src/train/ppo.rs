@@ -1,0 +1,464 @@
+//! The PPO run: rollouts from the vectorized environments, GAE, PPO epochs, GAGE's g and
+//! floors, once per iteration.
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use candle_core::Tensor;
+use rand::SeedableRng;
+use rand_pcg::Pcg64;
+
+use super::{
+    serialize, Checkpoint, Metrics, OptimizerState, Progress, Timing, TrainError, TrainState,
+};
+use crate::env::{Episode, VecEnv};
+use crate::rl::adam::Adam;
+use crate::rl::gage;
+use crate::rl::mlp::named_vars;
+use crate::rl::policy::{self, ActorCritic, HeadKind, PolicyShape};
+use crate::rl::ppo::{self, Rollout, UpdateTerms};
+use crate::spec::{ActionSpace, Exploration, JobSpec};
+use crate::tasks::TaskInfo;
+
+pub struct PpoRun {
+    pub(super) spec: JobSpec,
+    pub(super) progress: Progress,
+    info: TaskInfo,
+    env: VecEnv,
+    policy: ActorCritic,
+    opt: Adam,
+}
+
+impl PpoRun {
+    /// `epoch` separates the environments' seed streams of a resumed run.
+    pub fn new(spec: &JobSpec, epoch: u64) -> Result<Self, TrainError> {
+        let unknown = || TrainError::UnknownTask(spec.task.clone());
+        let env = VecEnv::new(
+            &spec.task,
+            &spec.task_params,
+            spec.num_envs,
+            spec.seed,
+            epoch,
+        )
+        .ok_or_else(unknown)?;
+        let info = env.info().clone();
+        let head = match spec.action_space {
+            ActionSpace::Continuous => HeadKind::Gaussian,
+            ActionSpace::Discrete { bins } => HeadKind::Categorical { bins },
+        };
+        let shape = PolicyShape {
+            obs_dim: info.obs_dim(),
+            action_dim: info.action_dim(),
+            head,
+            actor_hidden: spec.ppo.actor_hidden.clone(),
+            critic_hidden: spec.ppo.critic_hidden.clone(),
+            activation: spec.ppo.activation,
+            init_noise_std: spec.ppo.init_noise_std as f32,
+        };
+        let mut init_rng = Pcg64::seed_from_u64(spec.seed);
+        let policy = ActorCritic::new(shape, spec.ppo.empirical_normalization, &mut init_rng)?;
+        let opt = Adam::new("adam", named_vars(&policy.varmap), spec.ppo.learning_rate)?;
+        let t = Self {
+            spec: spec.clone(),
+            progress: Progress::new(spec.exploration.lambda(), super::PPO_EPISODE_WINDOW),
+            info,
+            env,
+            policy,
+            opt,
+        };
+        t.policy.clamp_sigma(t.sigma_floor() as f32)?;
+        Ok(t)
+    }
+
+    pub fn policy(&self) -> &ActorCritic {
+        &self.policy
+    }
+
+    pub fn g(&self) -> f64 {
+        self.progress.tracker.g
+    }
+
+    pub fn done(&self) -> bool {
+        self.progress.env_steps >= self.spec.total_steps
+    }
+
+    fn gage(&self) -> Option<&crate::spec::GageParams> {
+        match &self.spec.exploration {
+            Exploration::Gage(g) => Some(g),
+            _ => None,
+        }
+    }
+
+    /// sigma_LB now (0 without GAGE).
+    pub fn sigma_lb(&self) -> f64 {
+        self.gage()
+            .map(|g| gage::sigma_lb(g.sigma0(self.spec.algorithm), self.g()))
+            .unwrap_or(0.0)
+    }
+
+    fn sigma_floor(&self) -> f64 {
+        match self.policy.shape.head {
+            HeadKind::Gaussian => self.sigma_lb().max(1e-6),
+            HeadKind::Categorical { .. } => 0.0,
+        }
+    }
+
+    /// delta_z,LB now, for categorical heads under GAGE.
+    pub fn delta_z_lb(&self) -> Option<f64> {
+        match (self.policy.shape.head, self.gage()) {
+            (HeadKind::Categorical { .. }, Some(g)) => {
+                Some(gage::delta_z_lb(g.delta_z0, g.delta_z1, self.g()))
+            }
+            _ => None,
+        }
+    }
+
+    /// Collects one rollout, updates the policy, updates g; returns the iteration's metrics.
+    pub fn iterate(&mut self) -> Result<Metrics, TrainError> {
+        let started = Instant::now();
+        let cfg = self.spec.ppo.clone();
+        let n = self.env.num_envs();
+        let (od, ad) = (self.info.obs_dim(), self.info.action_dim());
+        let steps = cfg.num_steps_per_env;
+        let rows = steps * n;
+        // One stream per iteration: a resumed run draws what the original would have.
+        let mut rng = Pcg64::new(
+            ((self.spec.seed as u128) << 64) | self.progress.iteration as u128,
+            0xda7a,
+        );
+        let head = self.policy.shape.head;
+        let dz_lb = self.delta_z_lb();
+        let sigma = self.policy.sigma()?;
+        let mut r = Rollout::with_capacity(rows * od);
+        let dist_width = match head {
+            HeadKind::Gaussian => ad,
+            HeadKind::Categorical { bins } => ad * bins,
+        };
+        let mut actions = vec![0.0f32; n * ad];
+        let mut log_probs = vec![0.0f32; n];
+        let mut probs = vec![0.0f32; n * dist_width];
+        let mut env_actions = vec![0.0f32; n * ad];
+        let mut logit_range_sum = 0.0f64;
+        let mut min_prob = 1.0f64;
+        let mut finished_goal = Vec::new();
+
+        for _ in 0..steps {
+            if let Some(norm) = &mut self.policy.normalizer {
+                norm.update(self.env.obs());
+            }
+            let obs = self.policy.prepare(self.env.obs());
+            let obs_t = self.policy.batch(&obs)?;
+            let out = self
+                .policy
+                .actor_output(&obs_t)?
+                .flatten_all()?
+                .to_vec1::<f32>()?;
+            let values = self.policy.value(&obs_t)?.to_vec1::<f32>()?;
+            match head {
+                HeadKind::Gaussian => {
+                    policy::sample_gaussian(&out, &sigma, &mut rng, &mut actions, &mut log_probs);
+                    for (e, a) in env_actions.iter_mut().zip(&actions) {
+                        *e = *a;
+                    }
+                    r.dist.extend_from_slice(&out);
+                    for _ in 0..n {
+                        r.sigma.extend_from_slice(&sigma);
+                    }
+                }
+                HeadKind::Categorical { bins } => {
+                    policy::sample_categorical(
+                        &out,
+                        bins,
+                        dz_lb,
+                        &mut rng,
+                        &mut actions,
+                        &mut log_probs,
+                        &mut probs,
+                    );
+                    for (e, k) in env_actions.iter_mut().zip(&actions) {
+                        *e = policy::bin_value(*k, bins);
+                    }
+                    for z in out.chunks(bins) {
+                        let max = z.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                        let min = z.iter().copied().fold(f32::INFINITY, f32::min);
+                        logit_range_sum += (max - min) as f64;
+                    }
+                    min_prob = probs.iter().fold(min_prob, |m, &p| m.min(p as f64));
+                    r.dist.extend_from_slice(&probs);
+                }
+            }
+            r.obs.extend_from_slice(&obs);
+            r.actions.extend_from_slice(&actions);
+            r.log_probs.extend_from_slice(&log_probs);
+            r.values.extend_from_slice(&values);
+
+            let step = self.env.step(&env_actions);
+            let mut rewards = step.rewards.clone();
+            let truncated: Vec<usize> = (0..n).filter(|&i| step.truncated[i]).collect();
+            for i in 0..n {
+                r.dones.push(step.terminated[i] || step.truncated[i]);
+            }
+            let finished: Vec<Episode> = step.finished.clone();
+            if !truncated.is_empty() {
+                // Time-out: r += gamma V(s_final), then the episode boundary cuts GAE.
+                let mut fin = Vec::with_capacity(truncated.len() * od);
+                for &i in &truncated {
+                    fin.extend_from_slice(&step.final_obs[i * od..(i + 1) * od]);
+                }
+                let fin = self.policy.prepare(&fin);
+                let v = self
+                    .policy
+                    .value(&self.policy.batch(&fin)?)?
+                    .to_vec1::<f32>()?;
+                for (&i, v) in truncated.iter().zip(v) {
+                    rewards[i] += cfg.gamma as f32 * v;
+                }
+            }
+            r.rewards.extend_from_slice(&rewards);
+            let source = self.spec.goal_source();
+            for e in &finished {
+                finished_goal.push(self.progress.record(e, &source));
+            }
+        }
+        let collection_seconds = started.elapsed().as_secs_f64();
+
+        let last_obs = self.policy.prepare(self.env.obs());
+        let last_values = self
+            .policy
+            .value(&self.policy.batch(&last_obs)?)?
+            .to_vec1::<f32>()?;
+        let (mut adv, returns) = ppo::gae(
+            &r.rewards,
+            &r.values,
+            &r.dones,
+            &last_values,
+            cfg.gamma as f32,
+            cfg.lam as f32,
+        );
+        ppo::normalize_advantages(&mut adv);
+        let (entropy_coef, logit_l2) = match &self.spec.exploration {
+            Exploration::Gage(g) => (0.0, g.logit_l2),
+            Exploration::Entropy { coef } => (coef.unwrap_or(0.0), 0.0),
+            Exploration::None => (0.0, 0.0),
+        };
+        let logit_l2 = if matches!(head, HeadKind::Categorical { .. }) {
+            logit_l2
+        } else {
+            0.0
+        };
+        let terms = UpdateTerms {
+            entropy_coef,
+            dz_lb,
+            logit_l2,
+            sigma_lb: Some(self.sigma_floor()),
+        };
+        let update_started = Instant::now();
+        let stats = ppo::update(
+            &self.policy,
+            &mut self.opt,
+            &cfg,
+            &r,
+            &adv,
+            &returns,
+            terms,
+            &mut rng,
+        )?;
+        let update_seconds = update_started.elapsed().as_secs_f64();
+        if !(stats.surrogate_loss.is_finite() && stats.value_loss.is_finite()) {
+            return Err(TrainError::NonFinite(self.progress.iteration));
+        }
+
+        // g_k+1 = lambda g_k + (1 - lambda) R over this iteration's episodes (alg. 2 line 9),
+        // then sigma >= sigma_LB(g_k+1) (line 10).
+        if !finished_goal.is_empty() {
+            let mean = finished_goal.iter().sum::<f64>() / finished_goal.len() as f64;
+            self.progress.tracker.update(mean);
+        }
+        self.policy.clamp_sigma(self.sigma_floor() as f32)?;
+
+        self.progress.iteration += 1;
+        self.progress.env_steps += rows as u64;
+        let bins = match head {
+            HeadKind::Categorical { bins } => bins,
+            HeadKind::Gaussian => 0,
+        };
+        let avg = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>() / v.len().max(1) as f64;
+        let mut values: Vec<(&str, f64)> = Vec::new();
+        if bins == 0 {
+            values.extend([
+                ("sigma_mean", avg(&sigma)),
+                ("sigma_raw_mean", stats.sigma_raw),
+                ("sigma_lb", self.sigma_lb()),
+                ("sigma_clamp_fraction", stats.sigma_clamp_fraction),
+            ]);
+        } else {
+            let nan = f64::NAN;
+            values.extend([
+                ("logit_range", logit_range_sum / (rows * ad) as f64),
+                ("delta_z_lb", dz_lb.unwrap_or(nan)),
+                ("min_action_prob", min_prob),
+                (
+                    "min_action_prob_floor",
+                    dz_lb
+                        .map(|dz| gage::min_probability_floor(dz, bins))
+                        .unwrap_or(nan),
+                ),
+            ]);
+        }
+        values.extend([
+            ("entropy", stats.entropy),
+            ("surrogate_loss", stats.surrogate_loss),
+            ("value_loss", stats.value_loss),
+            ("logit_loss", stats.logit_loss),
+            ("kl", stats.kl),
+            ("grad_norm", stats.grad_norm),
+            ("learning_rate", self.opt.lr),
+        ]);
+        let timing = Timing {
+            steps: rows as u64,
+            total_seconds: started.elapsed().as_secs_f64(),
+            collection_seconds,
+            update_seconds,
+        };
+        Ok(self.progress.metrics(
+            &self.info,
+            values
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), v))
+                .collect(),
+            timing,
+        ))
+    }
+
+    /// Weights, normalizer, Adam moments and the loop's state.
+    pub fn checkpoint(&self) -> Result<Checkpoint, TrainError> {
+        let mut tensors = self.policy.tensors()?;
+        tensors.extend(self.opt.state()?);
+        Ok(Checkpoint {
+            weights: serialize(&tensors)?,
+            state: TrainState {
+                progress: self.progress.clone(),
+                optimizers: vec![OptimizerState {
+                    name: "adam".into(),
+                    step: self.opt.step,
+                    learning_rate: self.opt.lr,
+                }],
+            },
+        })
+    }
+
+    pub fn resume(spec: &JobSpec, ck: &Checkpoint) -> Result<Self, TrainError> {
+        let mut t = Self::new(spec, ck.state.progress.iteration)?;
+        let saved: HashMap<String, Tensor> =
+            candle_core::safetensors::load_buffer(&ck.weights, t.policy.device())?;
+        t.policy.load(&saved)?;
+        let o = ck
+            .state
+            .optimizers
+            .first()
+            .ok_or_else(|| TrainError::Checkpoint("no optimizer state".into()))?;
+        t.opt.load_state(&saved, o.step)?;
+        t.opt.lr = o.learning_rate;
+        t.progress = ck.state.progress.clone();
+        Ok(t)
+    }
+
+    /// The deterministic policy's actions (policy units): the mean, or the most probable
+    /// bin of each dimension.
+    pub fn deterministic_actions(&self, raw_obs: &[f32]) -> Result<Vec<f32>, TrainError> {
+        let obs = self.policy.prepare(raw_obs);
+        let out = self
+            .policy
+            .actor_output(&self.policy.batch(&obs)?)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        Ok(match self.policy.shape.head {
+            HeadKind::Gaussian => out,
+            HeadKind::Categorical { bins } => {
+                let mut actions = vec![0.0; out.len() / bins];
+                policy::argmax_bins(&out, bins, &mut actions);
+                actions
+                    .iter()
+                    .map(|&k| policy::bin_value(k, bins))
+                    .collect()
+            }
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(text: &str) -> JobSpec {
+        JobSpec::from_json(text).unwrap()
+    }
+
+    /// Algorithm 2, line 10: after every update sigma >= sigma0 (1 - g), and g in [0, 1].
+    /// The initial sigma starts below the floor and a high learning rate pushes it around.
+    #[test]
+    fn sigma_never_falls_below_the_floor_and_g_stays_in_unit_interval() {
+        let mut t = PpoRun::new(
+            &spec(
+                r#"{"task": "pendulum", "total_steps": 20480, "num_envs": 8, "seed": 3,
+                "exploration": {"type": "gage", "sigma0": 0.4, "lambda": 0.5},
+                "ppo": {"num_steps_per_env": 128, "actor_hidden": [16], "critic_hidden": [16],
+                        "init_noise_std": 0.01, "learning_rate": 0.01, "schedule": "fixed"}}"#,
+            ),
+            0,
+        )
+        .unwrap();
+        let mut clamped_somewhere = false;
+        let mut g_moved = false;
+        while !t.done() {
+            let m = t.iterate().unwrap();
+            assert!((0.0..=1.0).contains(&m.g));
+            g_moved |= m.g > 0.0;
+            let floor = gage::sigma_lb(0.4, t.g());
+            for s in t.policy().sigma().unwrap() {
+                assert!(s as f64 >= floor - 1e-6, "sigma {s} < sigma_LB {floor}");
+            }
+            clamped_somewhere |= m.get("sigma_clamp_fraction").unwrap() > 0.0;
+        }
+        assert!(g_moved, "episodes finished and moved g");
+        assert!(clamped_somewhere, "the test must exercise the clamp");
+    }
+
+    #[test]
+    fn entropy_baseline_keeps_the_entropy_term_and_no_floor() {
+        let mut t = PpoRun::new(
+            &spec(
+                r#"{"task": "pendulum", "total_steps": 1024, "num_envs": 4, "seed": 3,
+                "exploration": {"type": "entropy", "coef": 0.01},
+                "ppo": {"num_steps_per_env": 256, "actor_hidden": [16], "critic_hidden": [16],
+                        "init_noise_std": 0.01}}"#,
+            ),
+            0,
+        )
+        .unwrap();
+        assert_eq!(t.sigma_lb(), 0.0);
+        let m = t.iterate().unwrap();
+        // Without GAGE the sigma parameter is free to stay far below any GAGE floor.
+        let sigma = m.get("sigma_mean").unwrap();
+        assert!(sigma < 0.05, "{sigma}");
+    }
+
+    #[test]
+    fn checkpoint_round_trip_restores_weights_and_state() {
+        let s = spec(
+            r#"{"task": "cartpole", "total_steps": 4096, "num_envs": 4, "seed": 9,
+                "action_space": {"type": "discrete", "bins": 5},
+                "ppo": {"num_steps_per_env": 64, "actor_hidden": [8], "critic_hidden": [8],
+                        "empirical_normalization": true}}"#,
+        );
+        let mut t = PpoRun::new(&s, 0).unwrap();
+        t.iterate().unwrap();
+        t.iterate().unwrap();
+        let ck = t.checkpoint().unwrap();
+        let r = PpoRun::resume(&s, &ck).unwrap();
+        assert_eq!(r.checkpoint().unwrap().state, ck.state);
+        assert_eq!(r.checkpoint().unwrap().weights, ck.weights);
+        assert_eq!(r.policy().normalizer, t.policy().normalizer);
+        assert!(r.policy().normalizer.as_ref().unwrap().count > 0);
+    }
+}
