@@ -2,7 +2,9 @@
 
 mod bench;
 mod local;
+mod service;
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -55,6 +57,28 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run the HTTP API with embedded workers.
+    Serve {
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        listen: SocketAddr,
+        #[arg(long, default_value = "sqlite://gage.db")]
+        database: String,
+        /// Embedded worker tasks (0: the API alone).
+        #[arg(long, default_value_t = 1)]
+        workers: usize,
+        #[command(flatten)]
+        runner: RunnerArgs,
+    },
+    /// Run a worker process against a shared database.
+    Worker {
+        #[arg(long, default_value = "sqlite://gage.db")]
+        database: String,
+        /// Jobs this process trains at once.
+        #[arg(long, default_value_t = 1)]
+        concurrency: usize,
+        #[command(flatten)]
+        runner: RunnerArgs,
+    },
     /// Measure simulation, network and training throughput.
     Bench {
         /// Seconds to spend on each measurement.
@@ -63,8 +87,32 @@ enum Command {
     },
 }
 
+#[derive(clap::Args)]
+struct RunnerArgs {
+    /// Seconds a job's lease lasts without a heartbeat.
+    #[arg(long, default_value_t = 15.0)]
+    lease_seconds: f64,
+    /// Iterations between checkpoints written to the database.
+    #[arg(long, default_value_t = 5)]
+    checkpoint_every: u64,
+}
+
+fn block_on(f: impl std::future::Future<Output = anyhow::Result<()>>) -> anyhow::Result<()> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?
+        .block_on(f)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
     // candle sizes its matmul parallelism and its element-wise pool from these variables
     // at its first op; the environments' rayon pool is sized explicitly below.
     let tensor_threads = cli.tensor_threads.max(1).to_string();
@@ -97,6 +145,26 @@ fn main() -> ExitCode {
             quiet,
         }),
         Command::Tasks { json } => local::list_tasks(json),
+        Command::Serve {
+            listen,
+            database,
+            workers,
+            runner,
+        } => block_on(service::serve(service::ServeArgs {
+            listen,
+            database,
+            workers,
+            runner: service::runner_config(runner.lease_seconds, runner.checkpoint_every),
+        })),
+        Command::Worker {
+            database,
+            concurrency,
+            runner,
+        } => block_on(service::worker(
+            &database,
+            concurrency,
+            service::runner_config(runner.lease_seconds, runner.checkpoint_every),
+        )),
         Command::Bench { seconds } => bench::run(seconds),
     };
     match result {

@@ -2,7 +2,9 @@
 
 pub mod env;
 pub mod rl;
+pub mod runner;
 pub mod spec;
+pub mod store;
 pub mod tasks;
 pub mod train;
 mod validate;

@@ -1,0 +1,305 @@
+//! The HTTP API under /v1: jobs, their metrics and events, the task catalog, health.
+
+mod problem;
+
+use std::time::Duration;
+
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{Path, Query, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::middleware::map_response;
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde::Deserialize;
+use serde_json::json;
+use tower_http::limit::RequestBodyLimitLayer;
+use tower_http::timeout::TimeoutLayer;
+use worker::spec::JobSpec;
+use worker::store::{Job, Status, Store};
+use worker::tasks;
+
+pub use problem::Problem;
+
+/// The single tenant of an open (key-less, loopback) server.
+pub const OPEN_TENANT: &str = "default";
+/// Largest accepted request body.
+pub const BODY_LIMIT: usize = 1 << 20;
+
+#[derive(Clone)]
+pub struct AppState {
+    pub store: Store,
+    pub max_attempts: i64,
+}
+
+pub fn router(state: AppState) -> Router {
+    Router::new()
+        .route("/v1/jobs", post(create_job).get(list_jobs))
+        .route("/v1/jobs/{id}", get(get_job))
+        .route("/v1/jobs/{id}/cancel", post(cancel_job))
+        .route("/v1/jobs/{id}/metrics", get(job_metrics))
+        .route("/v1/jobs/{id}/events", get(job_events))
+        .route("/v1/tasks", get(list_tasks))
+        .route("/v1/tasks/{name}", get(get_task))
+        .route("/healthz", get(|| async { Json(json!({"status": "ok"})) }))
+        .route("/readyz", get(ready))
+        .fallback(|| async { Problem::not_found("such route") })
+        // Refuses an over-long Content-Length before reading the body.
+        .layer(RequestBodyLimitLayer::new(BODY_LIMIT))
+        .layer(TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            Duration::from_secs(30),
+        ))
+        .layer(map_response(problem::bare_errors_as_problems))
+        .with_state(state)
+}
+
+async fn ready(State(s): State<AppState>) -> Response {
+    match s.store.ping().await {
+        Ok(()) => Json(json!({"status": "ready"})).into_response(),
+        Err(e) => Problem::from(e).into_response(),
+    }
+}
+
+fn job_json(j: &Job) -> serde_json::Value {
+    json!(j)
+}
+
+async fn create_job(
+    State(s): State<AppState>,
+    headers: HeaderMap,
+    body: Result<axum::body::Bytes, BytesRejection>,
+) -> Result<Response, Problem> {
+    let body = body.map_err(|e| {
+        Problem::new(
+            e.status(),
+            "body-rejected",
+            "The request body was rejected",
+            format!("{} (the limit is {BODY_LIMIT} bytes)", e.body_text()),
+        )
+    })?;
+    if let Some(ct) = headers.get(header::CONTENT_TYPE) {
+        if !ct.to_str().unwrap_or("").starts_with("application/json") {
+            return Err(Problem::new(
+                StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                "unsupported-media-type",
+                "Unsupported media type",
+                "send the job spec as application/json",
+            ));
+        }
+    }
+    let text = std::str::from_utf8(&body)
+        .map_err(|_| Problem::invalid("the body is not UTF-8", vec![]))?;
+    let spec = JobSpec::from_json(text).map_err(|e| Problem::invalid(e.to_string(), e.problems))?;
+    let id = uuid::Uuid::new_v4().to_string();
+    let job = s
+        .store
+        .create_job(OPEN_TENANT, &id, &spec, s.max_attempts)
+        .await?;
+    Ok((
+        StatusCode::CREATED,
+        [(header::LOCATION, format!("/v1/jobs/{id}"))],
+        Json(job_json(&job)),
+    )
+        .into_response())
+}
+
+async fn get_job(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Json<serde_json::Value>, Problem> {
+    let job = s
+        .store
+        .get_job(OPEN_TENANT, &id)
+        .await?
+        .ok_or_else(|| Problem::not_found("such job"))?;
+    Ok(Json(job_json(&job)))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ListQuery {
+    after: Option<String>,
+    limit: Option<i64>,
+    status: Option<String>,
+    task: Option<String>,
+}
+
+fn bad_query(field: &str, message: &str) -> Problem {
+    Problem::invalid(
+        format!("{field}: {message}"),
+        vec![worker::spec::Problem {
+            field: field.into(),
+            message: message.into(),
+        }],
+    )
+}
+
+fn query<T>(q: Result<Query<T>, QueryRejection>) -> Result<T, Problem> {
+    q.map(|Query(q)| q)
+        .map_err(|e| Problem::invalid(e.body_text(), vec![]))
+}
+
+/// Cursors are opaque to clients: `c` + the last job's sequence number in hex.
+fn decode_cursor(c: &str) -> Option<i64> {
+    c.strip_prefix('c')
+        .and_then(|h| i64::from_str_radix(h, 16).ok())
+        .filter(|&v| v > 0)
+}
+
+async fn list_jobs(
+    State(s): State<AppState>,
+    q: Result<Query<ListQuery>, QueryRejection>,
+) -> Result<Json<serde_json::Value>, Problem> {
+    let q = query(q)?;
+    let limit = q.limit.unwrap_or(20);
+    if !(1..=100).contains(&limit) {
+        return Err(bad_query("limit", "must be in 1..=100"));
+    }
+    let before = match &q.after {
+        Some(c) => Some(
+            decode_cursor(c)
+                .ok_or_else(|| bad_query("after", "not a cursor this server issued"))?,
+        ),
+        None => None,
+    };
+    let status = match &q.status {
+        Some(st) => Some(Status::parse(st).ok_or_else(|| bad_query("status", "unknown status"))?),
+        None => None,
+    };
+    let mut jobs = s
+        .store
+        .list_jobs(OPEN_TENANT, before, limit + 1, status, q.task.as_deref())
+        .await?;
+    let has_more = jobs.len() as i64 > limit;
+    jobs.truncate(limit as usize);
+    let next = if has_more {
+        jobs.last().map(|j| format!("c{:x}", j.seq))
+    } else {
+        None
+    };
+    Ok(Json(json!({
+        "jobs": jobs.iter().map(job_json).collect::<Vec<_>>(),
+        "has_more": has_more,
+        "next_cursor": next,
+    })))
+}
+
+async fn cancel_job(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, Problem> {
+    let before = s
+        .store
+        .get_job(OPEN_TENANT, &id)
+        .await?
+        .ok_or_else(|| Problem::not_found("such job"))?;
+    if before.status.is_final() {
+        return Err(Problem::new(
+            StatusCode::CONFLICT,
+            "job-finished",
+            "The job has already finished",
+            format!("job {id} is {}", before.status.as_str()),
+        ));
+    }
+    let job = s
+        .store
+        .request_cancel(OPEN_TENANT, &id)
+        .await?
+        .ok_or_else(|| Problem::not_found("such job"))?;
+    Ok((StatusCode::ACCEPTED, Json(job_json(&job))).into_response())
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MetricsQuery {
+    after_step: Option<i64>,
+    limit: Option<i64>,
+    format: Option<String>,
+}
+
+async fn job_metrics(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    q: Result<Query<MetricsQuery>, QueryRejection>,
+) -> Result<Response, Problem> {
+    let q = query(q)?;
+    s.store
+        .get_job(OPEN_TENANT, &id)
+        .await?
+        .ok_or_else(|| Problem::not_found("such job"))?;
+    let limit = q.limit.unwrap_or(1000);
+    if !(1..=10_000).contains(&limit) {
+        return Err(bad_query("limit", "must be in 1..=10000"));
+    }
+    let rows = s
+        .store
+        .metrics(&id, q.after_step.unwrap_or(-1), limit)
+        .await?;
+    match q.format.as_deref() {
+        None | Some("json") => Ok(Json(json!({ "metrics": rows })).into_response()),
+        Some("csv") => Ok(([(header::CONTENT_TYPE, "text/csv")], to_csv(&rows)).into_response()),
+        Some(_) => Err(bad_query("format", "must be json or csv")),
+    }
+}
+
+fn to_csv(rows: &[serde_json::Value]) -> String {
+    let Some(first) = rows.first().and_then(|r| r.as_object()) else {
+        return String::new();
+    };
+    let keys: Vec<&String> = first.keys().collect();
+    let mut out = keys
+        .iter()
+        .map(|k| k.as_str())
+        .collect::<Vec<_>>()
+        .join(",")
+        + "\n";
+    for r in rows {
+        let cells: Vec<String> = keys
+            .iter()
+            .map(|k| match r.get(k.as_str()) {
+                Some(serde_json::Value::Number(n)) => n.to_string(),
+                _ => String::new(),
+            })
+            .collect();
+        out.push_str(&cells.join(","));
+        out.push('\n');
+    }
+    out
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EventsQuery {
+    after: Option<i64>,
+    limit: Option<i64>,
+}
+
+async fn job_events(
+    State(s): State<AppState>,
+    Path(id): Path<String>,
+    q: Result<Query<EventsQuery>, QueryRejection>,
+) -> Result<Json<serde_json::Value>, Problem> {
+    let q = query(q)?;
+    s.store
+        .get_job(OPEN_TENANT, &id)
+        .await?
+        .ok_or_else(|| Problem::not_found("such job"))?;
+    let limit = q.limit.unwrap_or(100).clamp(1, 1000);
+    let events = s.store.events(&id, q.after.unwrap_or(0), limit).await?;
+    Ok(Json(json!({ "events": events })))
+}
+
+async fn list_tasks() -> Json<serde_json::Value> {
+    let infos: Vec<_> = tasks::names()
+        .iter()
+        .filter_map(|n| tasks::info(n))
+        .collect();
+    Json(json!({ "tasks": infos }))
+}
+
+async fn get_task(Path(name): Path<String>) -> Result<Json<serde_json::Value>, Problem> {
+    tasks::info(&name)
+        .map(|i| Json(json!(i)))
+        .ok_or_else(|| Problem::not_found("such task"))
+}

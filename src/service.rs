@@ -1,0 +1,122 @@
+//! `gage serve` and `gage worker`: the API with embedded workers, and worker processes.
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use tokio::sync::watch;
+use worker::runner::{self, RunnerConfig};
+use worker::store::Store;
+
+pub struct ServeArgs {
+    pub listen: SocketAddr,
+    pub database: String,
+    pub workers: usize,
+    pub runner: RunnerConfig,
+}
+
+/// Flips to true on SIGINT or SIGTERM.
+fn shutdown_signal() -> watch::Receiver<bool> {
+    let (tx, rx) = watch::channel(false);
+    tokio::spawn(async move {
+        let ctrl_c = tokio::signal::ctrl_c();
+        #[cfg(unix)]
+        {
+            let mut term =
+                match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                    Ok(s) => s,
+                    Err(_) => {
+                        let _ = ctrl_c.await;
+                        let _ = tx.send(true);
+                        return;
+                    }
+                };
+            tokio::select! {
+                _ = ctrl_c => {}
+                _ = term.recv() => {}
+            }
+        }
+        #[cfg(not(unix))]
+        let _ = ctrl_c.await;
+        tracing::info!("shutting down: running jobs checkpoint and go back to the queue");
+        let _ = tx.send(true);
+    });
+    rx
+}
+
+fn spawn_workers(
+    store: &Store,
+    cfg: &RunnerConfig,
+    n: usize,
+    stop: &watch::Receiver<bool>,
+) -> Vec<tokio::task::JoinHandle<()>> {
+    (0..n)
+        .map(|i| {
+            let (store, stop) = (store.clone(), stop.clone());
+            let cfg = RunnerConfig {
+                name: format!("{}-{i}", cfg.name),
+                ..cfg.clone()
+            };
+            tokio::spawn(async move {
+                if let Err(e) = runner::run(store, cfg, stop).await {
+                    tracing::error!(error = %e, "worker stopped");
+                }
+            })
+        })
+        .collect()
+}
+
+pub async fn serve(args: ServeArgs) -> Result<()> {
+    if !args.listen.ip().is_loopback() {
+        bail!(
+            "refusing to listen on {} without API keys; API keys are not implemented yet, \
+             so listen on a loopback address",
+            args.listen
+        );
+    }
+    let store = Store::open(&args.database)
+        .await
+        .with_context(|| format!("opening {}", args.database))?;
+    let listener = tokio::net::TcpListener::bind(args.listen)
+        .await
+        .with_context(|| format!("binding {}", args.listen))?;
+    let addr = listener.local_addr()?;
+    tracing::warn!("no API keys: serving one open tenant on loopback {addr}");
+    // Tests and scripts read the bound port from this line.
+    println!("listening on http://{addr}");
+    let stop = shutdown_signal();
+    let workers = spawn_workers(&store, &args.runner, args.workers, &stop);
+    let app = server::router(server::AppState {
+        store,
+        max_attempts: 3,
+    });
+    let mut stop_http = stop.clone();
+    axum::serve(listener, app)
+        .with_graceful_shutdown(async move {
+            let _ = stop_http.wait_for(|s| *s).await;
+        })
+        .await?;
+    for w in workers {
+        let _ = w.await;
+    }
+    Ok(())
+}
+
+pub async fn worker(database: &str, concurrency: usize, runner: RunnerConfig) -> Result<()> {
+    let store = Store::open(database)
+        .await
+        .with_context(|| format!("opening {database}"))?;
+    let stop = shutdown_signal();
+    for w in spawn_workers(&store, &runner, concurrency.max(1), &stop) {
+        let _ = w.await;
+    }
+    Ok(())
+}
+
+pub fn runner_config(lease_seconds: f64, checkpoint_every: u64) -> RunnerConfig {
+    RunnerConfig {
+        lease: Duration::from_secs_f64(lease_seconds.max(0.1)),
+        checkpoint_every,
+        ..RunnerConfig::default()
+    }
+}

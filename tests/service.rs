@@ -1,0 +1,473 @@
+//! The service end to end: the real `gage` binary on port 0, a temporary SQLite file,
+//! real HTTP.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+use worker::train::Metrics;
+
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn db_url(dir: &Path) -> String {
+    format!("sqlite://{}", dir.join("gage.db").display())
+}
+
+/// Starts `gage serve` and returns it with its base URL.
+fn serve(dir: &Path, workers: usize) -> (Proc, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gage"))
+        .args([
+            "--threads",
+            "2",
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--database",
+        ])
+        .arg(db_url(dir))
+        .args([
+            "--workers",
+            &workers.to_string(),
+            "--lease-seconds",
+            "2",
+            "--checkpoint-every",
+            "2",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("gage serve starts");
+    let stdout = child.stdout.take().unwrap();
+    let mut line = String::new();
+    BufReader::new(stdout).read_line(&mut line).unwrap();
+    let url = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("unexpected first line: {line:?}"))
+        .to_string();
+    (Proc(child), url)
+}
+
+fn worker_process(dir: &Path) -> Proc {
+    Proc(
+        Command::new(env!("CARGO_BIN_EXE_gage"))
+            .args(["--threads", "2", "worker", "--database"])
+            .arg(db_url(dir))
+            .args(["--lease-seconds", "2", "--checkpoint-every", "2"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("gage worker starts"),
+    )
+}
+
+fn agent() -> ureq::Agent {
+    ureq::Agent::config_builder()
+        .http_status_as_error(false)
+        .build()
+        .into()
+}
+
+/// (status, content type, body as JSON or a string)
+fn call(method: &str, url: &str, body: Option<&str>) -> (u16, String, Value) {
+    let a = agent();
+    let mut resp = match (method, body) {
+        ("GET", _) => a.get(url).call(),
+        ("POST", Some(b)) => a
+            .post(url)
+            .header("content-type", "application/json")
+            .send(b.as_bytes()),
+        ("POST", None) => a.post(url).send_empty(),
+        _ => unreachable!(),
+    }
+    .expect("the server answers");
+    let status = resp.status().as_u16();
+    let ct = resp
+        .headers()
+        .get("content-type")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_string();
+    let text = resp
+        .body_mut()
+        .with_config()
+        .limit(50 << 20)
+        .read_to_string()
+        .unwrap_or_default();
+    let body = serde_json::from_str(&text).unwrap_or(Value::String(text));
+    (status, ct, body)
+}
+
+/// Sends only the head of a POST announcing `length` bytes and reads the answer: a server
+/// may refuse a body from its length alone, and a client sending it all would then fail
+/// with a broken pipe instead of seeing the response.
+fn raw_post_headers(url: &str, path: &str, length: usize) -> (u16, String) {
+    use std::io::{Read, Write};
+    let addr = url.strip_prefix("http://").unwrap();
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    write!(
+        s,
+        "POST {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\n\
+         Content-Length: {length}\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut resp = String::new();
+    let _ = s.read_to_string(&mut resp);
+    let status = resp
+        .split(' ')
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let ct = resp
+        .lines()
+        .find_map(|l| {
+            l.to_ascii_lowercase()
+                .strip_prefix("content-type: ")
+                .map(str::to_string)
+        })
+        .unwrap_or_default();
+    (status, ct)
+}
+
+fn small_job(total_steps: u64) -> Value {
+    json!({
+        "task": "pendulum",
+        "total_steps": total_steps,
+        "seed": 4,
+        "num_envs": 8,
+        "ppo": {"num_steps_per_env": 128, "actor_hidden": [32, 32], "critic_hidden": [32, 32]}
+    })
+}
+
+fn submit(url: &str, spec: &Value) -> String {
+    let (status, _, job) = call("POST", &format!("{url}/v1/jobs"), Some(&spec.to_string()));
+    assert_eq!(status, 201, "{job}");
+    job["id"].as_str().unwrap().to_string()
+}
+
+fn wait_for(url: &str, id: &str, done: impl Fn(&Value) -> bool, secs: u64) -> Value {
+    let start = Instant::now();
+    loop {
+        let (_, _, job) = call("GET", &format!("{url}/v1/jobs/{id}"), None);
+        if done(&job) {
+            return job;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(secs),
+            "timed out; job: {job}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn metric_rows(url: &str, id: &str) -> Vec<Value> {
+    let (status, _, body) = call("GET", &format!("{url}/v1/jobs/{id}/metrics"), None);
+    assert_eq!(status, 200);
+    body["metrics"].as_array().unwrap().clone()
+}
+
+fn iterations(rows: &[Value]) -> Vec<u64> {
+    rows.iter()
+        .map(|r| r["iteration"].as_f64().unwrap() as u64)
+        .collect()
+}
+
+#[test]
+fn a_job_runs_to_success_with_complete_metrics_and_events() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 1);
+    let id = submit(&url, &small_job(4096));
+    let job = wait_for(&url, &id, |j| j["status"] == "succeeded", 120);
+    assert_eq!(job["progress"]["env_steps"], 4096);
+    let rows = metric_rows(&url, &id);
+    assert_eq!(iterations(&rows), [1, 2, 3, 4]);
+    let (_, _, events) = call("GET", &format!("{url}/v1/jobs/{id}/events"), None);
+    let kinds: Vec<&str> = events["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds, ["queued", "running", "succeeded"]);
+    let (status, ct, csv) = call(
+        "GET",
+        &format!("{url}/v1/jobs/{id}/metrics?format=csv"),
+        None,
+    );
+    assert_eq!(status, 200);
+    assert!(ct.starts_with("text/csv"));
+    assert_eq!(csv.as_str().unwrap().lines().count(), 5);
+    let (_, _, list) = call("GET", &format!("{url}/v1/jobs?status=succeeded"), None);
+    assert_eq!(list["jobs"][0]["id"], id.as_str());
+}
+
+#[test]
+fn the_service_and_gage_train_give_the_same_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = small_job(3072);
+    let (_server, url) = serve(dir.path(), 1);
+    let id = submit(&url, &spec);
+    wait_for(&url, &id, |j| j["status"] == "succeeded", 120);
+    let rows = metric_rows(&url, &id);
+
+    let spec_path = dir.path().join("spec.json");
+    std::fs::write(&spec_path, spec.to_string()).unwrap();
+    let out = dir.path().join("local");
+    let status = Command::new(env!("CARGO_BIN_EXE_gage"))
+        .args(["--threads", "2", "train"])
+        .arg(&spec_path)
+        .arg("--out")
+        .arg(&out)
+        .arg("--quiet")
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let local: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(local.len(), rows.len());
+    for (row, cells) in rows.iter().zip(&local) {
+        for (name, cell) in header.iter().zip(cells) {
+            if Metrics::WALL_CLOCK.contains(name) {
+                continue;
+            }
+            let served = row[*name].as_f64();
+            let local = cell.parse::<f64>().ok();
+            assert_eq!(served, local, "column {name}");
+        }
+    }
+}
+
+#[test]
+fn a_killed_worker_loses_only_the_work_since_its_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 0);
+    // 12 iterations of 1024 steps; checkpoints every 2.
+    let id = submit(&url, &small_job(12 * 1024));
+    let mut first = worker_process(dir.path());
+    let start = Instant::now();
+    while metric_rows(&url, &id).len() < 5 {
+        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    first.0.kill().unwrap(); // SIGKILL
+    first.0.wait().unwrap();
+    let _second = worker_process(dir.path());
+    let job = wait_for(&url, &id, |j| j["status"] == "succeeded", 180);
+    assert_eq!(job["attempt"], 2);
+    let rows = metric_rows(&url, &id);
+    assert_eq!(
+        iterations(&rows),
+        (1..=12).collect::<Vec<u64>>(),
+        "gap-free, duplicate-free"
+    );
+    let (_, _, events) = call("GET", &format!("{url}/v1/jobs/{id}/events"), None);
+    let kinds: Vec<&str> = events["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["kind"].as_str().unwrap())
+        .collect();
+    assert!(
+        kinds.contains(&"requeued") && kinds.contains(&"resumed"),
+        "{kinds:?}"
+    );
+}
+
+#[test]
+fn a_cancelled_job_ends_cancelled() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 1);
+    let id = submit(&url, &small_job(10_000_000));
+    wait_for(
+        &url,
+        &id,
+        |j| j["status"] == "running" && !j["progress"].is_null(),
+        60,
+    );
+    let (status, _, _) = call("POST", &format!("{url}/v1/jobs/{id}/cancel"), None);
+    assert_eq!(status, 202);
+    wait_for(&url, &id, |j| j["status"] == "cancelled", 20);
+    let (status, ct, body) = call("POST", &format!("{url}/v1/jobs/{id}/cancel"), None);
+    assert_eq!(status, 409, "{body}");
+    assert_eq!(ct, "application/problem+json");
+    // A queued job is cancelled at once.
+    let dir0 = tempfile::tempdir().unwrap();
+    let (_server0, url0) = serve(dir0.path(), 0);
+    let q = submit(&url0, &small_job(1000));
+    let (status, _, job) = call("POST", &format!("{url0}/v1/jobs/{q}/cancel"), None);
+    assert_eq!(status, 202);
+    assert_eq!(job["status"], "cancelled");
+}
+
+#[test]
+fn bad_input_gets_a_problem_naming_it_never_a_500() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 0);
+    let jobs = format!("{url}/v1/jobs");
+    let cases: Vec<(String, u16, &str)> = vec![
+        (json!({"task": "nope", "total_steps": 5}).to_string(), 422, "task"),
+        (json!({"task": "pendulum", "total_steps": 5, "colour": 1}).to_string(), 422, "colour"),
+        (json!({"task": "pendulum", "total_steps": "five"}).to_string(), 422, "total_steps"),
+        (json!({"task": "pendulum", "total_steps": -5}).to_string(), 422, "total_steps"),
+        (
+            json!({"task": "pendulum", "total_steps": 5, "exploration": {"type": "gage", "sigma0": -1}}).to_string(),
+            422,
+            "exploration.sigma0",
+        ),
+        ("{\"task\": ".to_string(), 422, ""),
+    ];
+    for (body, want, field) in cases {
+        let (status, ct, problem) = call("POST", &jobs, Some(&body));
+        assert_eq!(status, want, "{body}: {problem}");
+        assert_eq!(ct, "application/problem+json", "{body}");
+        assert!(problem["type"].as_str().unwrap().starts_with("/problems/"));
+        if !field.is_empty() {
+            let fields: Vec<&str> = problem["errors"]
+                .as_array()
+                .unwrap_or_else(|| panic!("{problem}"))
+                .iter()
+                .map(|e| e["field"].as_str().unwrap())
+                .collect();
+            assert!(fields.contains(&field), "{body}: {fields:?}");
+        }
+    }
+    // A 10 MB body is refused from its Content-Length, before it is read.
+    let (status, ct) = raw_post_headers(&url, "/v1/jobs", 10 << 20);
+    assert_eq!((status, ct.as_str()), (413, "application/problem+json"));
+    let (status, ct, _) = call("GET", &format!("{url}/v1/jobs/no-such-job"), None);
+    assert_eq!((status, ct.as_str()), (404, "application/problem+json"));
+    let (status, _, p) = call("GET", &format!("{url}/v1/jobs?after=tampered"), None);
+    assert_eq!(status, 422, "{p}");
+    let (status, _, _) = call("GET", &format!("{url}/v1/jobs?limit=1000"), None);
+    assert_eq!(status, 422);
+    let (status, _, _) = call("GET", &format!("{url}/v1/jobs?limit=abc"), None);
+    assert_eq!(status, 422);
+    let (status, _, _) = call("GET", &format!("{url}/v1/tasks/nope"), None);
+    assert_eq!(status, 404);
+}
+
+#[test]
+fn list_pages_newest_first_with_a_cursor() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 0);
+    let ids: Vec<String> = (0..5).map(|_| submit(&url, &small_job(1000))).collect();
+    let (_, _, page1) = call("GET", &format!("{url}/v1/jobs?limit=2"), None);
+    assert_eq!(page1["has_more"], true);
+    let got: Vec<&str> = page1["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(got, [ids[4].as_str(), ids[3].as_str()]);
+    let cursor = page1["next_cursor"].as_str().unwrap();
+    let (_, _, page2) = call(
+        "GET",
+        &format!("{url}/v1/jobs?limit=3&after={cursor}"),
+        None,
+    );
+    let got: Vec<&str> = page2["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(got, [ids[2].as_str(), ids[1].as_str(), ids[0].as_str()]);
+    assert_eq!(page2["has_more"], false);
+    let (status, _, _) = call("GET", &format!("{url}/readyz"), None);
+    assert_eq!(status, 200);
+    let (_, _, tasks) = call("GET", &format!("{url}/v1/tasks"), None);
+    assert_eq!(tasks["tasks"].as_array().unwrap().len(), 3);
+}
+
+fn signal(p: &Proc, sig: &str) {
+    let ok = Command::new("kill")
+        .args([sig, &p.0.id().to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "kill {sig}");
+}
+
+fn event_kinds(url: &str, id: &str) -> Vec<(String, Value)> {
+    let (_, _, events) = call("GET", &format!("{url}/v1/jobs/{id}/events"), None);
+    events["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| (e["kind"].as_str().unwrap().to_string(), e["detail"].clone()))
+        .collect()
+}
+
+#[test]
+fn a_stopped_worker_past_its_lease_writes_nothing_more() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 0);
+    let id = submit(&url, &small_job(16 * 1024));
+    let first = worker_process(dir.path());
+    let start = Instant::now();
+    while metric_rows(&url, &id).len() < 3 {
+        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    signal(&first, "-STOP");
+    let _second = worker_process(dir.path());
+    wait_for(&url, &id, |j| j["attempt"] == 2, 60);
+    signal(&first, "-CONT");
+    let job = wait_for(&url, &id, |j| j["status"] == "succeeded", 180);
+    assert_eq!(job["attempt"], 2);
+    assert_eq!(
+        iterations(&metric_rows(&url, &id)),
+        (1..=16).collect::<Vec<u64>>()
+    );
+    // Only the second attempt finished the job.
+    let finishes: Vec<Value> = event_kinds(&url, &id)
+        .into_iter()
+        .filter(|(k, _)| k == "succeeded")
+        .map(|(_, d)| d["attempt"].clone())
+        .collect();
+    assert_eq!(finishes, [json!(2)]);
+}
+
+#[test]
+fn several_workers_run_a_burst_of_jobs_exactly_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 0);
+    let _workers: Vec<Proc> = (0..3).map(|_| worker_process(dir.path())).collect();
+    let ids: Vec<String> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..4)
+            .map(|_| {
+                s.spawn(|| {
+                    (0..4)
+                        .map(|_| submit(&url, &small_job(1024)))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap())
+            .collect()
+    });
+    assert_eq!(ids.len(), 16);
+    for id in &ids {
+        let job = wait_for(&url, id, |j| j["status"] == "succeeded", 180);
+        assert_eq!(job["attempt"], 1, "{job}");
+        let runs = event_kinds(&url, id)
+            .iter()
+            .filter(|(k, _)| k == "running")
+            .count();
+        assert_eq!(runs, 1, "job {id} ran {runs} times");
+    }
+}

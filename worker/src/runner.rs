@@ -1,0 +1,184 @@
+//! The job runner: claim a job, train it with heartbeats and checkpoints, then finish it
+//! or hand it back. Training runs on a blocking thread; the store is reached through the
+//! async runtime's handle.
+
+use std::time::Duration;
+
+use tokio::runtime::Handle;
+use tokio::sync::watch;
+
+use crate::store::{Beat, Claim, JobError, JobProgress, Status, Store, StoreError};
+use crate::train::{Checkpoint, Metrics, TrainError, TrainState, Trainer};
+
+#[derive(Clone, Debug)]
+pub struct RunnerConfig {
+    /// Names this worker in the job's events.
+    pub name: String,
+    /// A lease not renewed for this long is taken over by another worker.
+    pub lease: Duration,
+    /// Idle wait between looks at the queue.
+    pub poll: Duration,
+    /// Iterations between checkpoints written to the database.
+    pub checkpoint_every: u64,
+    /// Base delay before an expired job runs again (times its attempt number).
+    pub backoff: Duration,
+}
+
+impl Default for RunnerConfig {
+    fn default() -> Self {
+        Self {
+            name: format!("worker-{}", std::process::id()),
+            lease: Duration::from_secs(15),
+            poll: Duration::from_millis(250),
+            checkpoint_every: 5,
+            backoff: Duration::from_secs(1),
+        }
+    }
+}
+
+/// Claims and runs jobs until `shutdown` turns true. A job running at shutdown is
+/// checkpointed and put back in the queue.
+pub async fn run(
+    store: Store,
+    cfg: RunnerConfig,
+    mut shutdown: watch::Receiver<bool>,
+) -> Result<(), StoreError> {
+    loop {
+        if *shutdown.borrow() {
+            return Ok(());
+        }
+        store.reap(cfg.backoff.as_millis() as i64).await?;
+        match store.claim(&cfg.name, cfg.lease.as_millis() as i64).await? {
+            Some(claim) => {
+                let (store, cfg, stop) = (store.clone(), cfg.clone(), shutdown.clone());
+                let handle = Handle::current();
+                tokio::task::spawn_blocking(move || {
+                    train_job(&handle, &store, &cfg, &claim, &stop)
+                })
+                .await
+                .map_err(|e| {
+                    StoreError::Db(sqlx::Error::Protocol(format!("training thread: {e}")))
+                })??;
+            }
+            None => {
+                tokio::select! {
+                    _ = tokio::time::sleep(cfg.poll) => {}
+                    _ = shutdown.changed() => {}
+                }
+            }
+        }
+    }
+}
+
+fn error(code: &str, message: impl ToString) -> JobError {
+    JobError {
+        code: code.into(),
+        message: message.to_string(),
+    }
+}
+
+/// One metrics row as a JSON object (non-finite values as null).
+pub fn metrics_json(m: &Metrics) -> serde_json::Value {
+    let mut map = serde_json::Map::new();
+    for (k, v) in m.columns() {
+        let value = if v.is_finite() {
+            serde_json::json!(v)
+        } else {
+            serde_json::Value::Null
+        };
+        map.insert(k, value);
+    }
+    serde_json::Value::Object(map)
+}
+
+fn progress(m: &Metrics, total_steps: u64) -> JobProgress {
+    let finite = |v: f64| v.is_finite().then_some(v);
+    let remaining = total_steps.saturating_sub(m.env_steps) as f64;
+    JobProgress {
+        env_steps: m.env_steps,
+        total_steps,
+        episode_return: finite(m.episode_return),
+        goal_achievement: finite(m.goal_achievement),
+        g: finite(m.g),
+        sigma: m.get("sigma_mean").and_then(finite),
+        steps_per_second: finite(m.steps_per_second),
+        eta_seconds: finite(remaining / m.steps_per_second),
+    }
+}
+
+fn train_job(
+    handle: &Handle,
+    store: &Store,
+    cfg: &RunnerConfig,
+    claim: &Claim,
+    shutdown: &watch::Receiver<bool>,
+) -> Result<(), StoreError> {
+    let (id, attempt) = (claim.id.as_str(), claim.attempt);
+    let lease = cfg.lease.as_millis() as i64;
+    let fail = |e: JobError| {
+        handle
+            .block_on(store.finish(id, attempt, Status::Failed, Some(&e)))
+            .map(|_| ())
+    };
+    let trainer = match handle.block_on(store.resume_point(id, attempt))? {
+        Some(ck) => match serde_json::from_str::<TrainState>(&ck.state) {
+            Ok(state) => Trainer::resume(
+                &claim.spec,
+                &Checkpoint {
+                    weights: ck.weights,
+                    state,
+                },
+            ),
+            Err(e) => return fail(error("bad_checkpoint", e)),
+        },
+        None => Trainer::new(&claim.spec),
+    };
+    let mut trainer = match trainer {
+        Ok(t) => t,
+        // Retrying cannot fix a spec the engine refuses: fail at once with the reason.
+        Err(e) => return fail(error("invalid_spec", e)),
+    };
+    let save = |t: &Trainer| -> Result<bool, StoreError> {
+        let ck = match t.checkpoint() {
+            Ok(ck) => ck,
+            Err(_) => return Ok(true),
+        };
+        let state = serde_json::to_string(&ck.state)?;
+        handle.block_on(store.save_checkpoint(id, attempt, t.iteration(), &ck.weights, &state))
+    };
+    while !trainer.done() {
+        let m = match trainer.iterate() {
+            Ok(m) => m,
+            Err(e @ TrainError::NonFinite(_)) => return fail(error("non_finite", e)),
+            Err(e) => return fail(error("train_error", e)),
+        };
+        let row = (m.iteration, m.env_steps, metrics_json(&m).to_string());
+        if !handle.block_on(store.write_metrics(id, attempt, &[row]))? {
+            return Ok(()); // another attempt owns the job now
+        }
+        match handle.block_on(store.heartbeat(
+            id,
+            attempt,
+            lease,
+            &progress(&m, claim.spec.total_steps),
+        ))? {
+            Beat::Lost => return Ok(()),
+            Beat::Cancel => {
+                handle.block_on(store.finish(id, attempt, Status::Cancelled, None))?;
+                return Ok(());
+            }
+            Beat::Continue => {}
+        }
+        if *shutdown.borrow() {
+            if save(&trainer)? {
+                handle.block_on(store.release(id, attempt))?;
+            }
+            return Ok(());
+        }
+        if m.iteration % cfg.checkpoint_every.max(1) == 0 && !save(&trainer)? {
+            return Ok(());
+        }
+    }
+    handle.block_on(store.finish(id, attempt, Status::Succeeded, None))?;
+    Ok(())
+}
