@@ -79,11 +79,27 @@ enum Command {
         #[command(flatten)]
         runner: RunnerArgs,
     },
+    /// Manage API keys.
+    Keys {
+        #[command(subcommand)]
+        command: KeysCommand,
+    },
     /// Measure simulation, network and training throughput.
     Bench {
         /// Seconds to spend on each measurement.
         #[arg(long, default_value_t = 2.0)]
         seconds: f64,
+    },
+}
+
+#[derive(Subcommand)]
+enum KeysCommand {
+    /// Create a key for a tenant and print it once; only its hash is stored.
+    Create {
+        #[arg(long)]
+        tenant: String,
+        #[arg(long, default_value = "sqlite://gage.db")]
+        database: String,
     },
 }
 
@@ -165,6 +181,9 @@ fn main() -> ExitCode {
             concurrency,
             service::runner_config(runner.lease_seconds, runner.checkpoint_every),
         )),
+        Command::Keys {
+            command: KeysCommand::Create { tenant, database },
+        } => block_on(service::create_key(&database, &tenant)),
         Command::Bench { seconds } => bench::run(seconds),
     };
     match result {

@@ -67,21 +67,24 @@ fn spawn_workers(
 }
 
 pub async fn serve(args: ServeArgs) -> Result<()> {
-    if !args.listen.ip().is_loopback() {
-        bail!(
-            "refusing to listen on {} without API keys; API keys are not implemented yet, \
-             so listen on a loopback address",
-            args.listen
-        );
-    }
     let store = Store::open(&args.database)
         .await
         .with_context(|| format!("opening {}", args.database))?;
+    let keys = store.has_keys().await?;
+    if !keys && !args.listen.ip().is_loopback() {
+        bail!(
+            "refusing to listen on {} without API keys: create one with \
+             `gage keys create --tenant NAME`, or listen on a loopback address",
+            args.listen
+        );
+    }
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| format!("binding {}", args.listen))?;
     let addr = listener.local_addr()?;
-    tracing::warn!("no API keys: serving one open tenant on loopback {addr}");
+    if !keys {
+        tracing::warn!("no API keys: serving one open tenant on loopback {addr}");
+    }
     // Tests and scripts read the bound port from this line.
     println!("listening on http://{addr}");
     let stop = shutdown_signal();
@@ -110,6 +113,17 @@ pub async fn worker(database: &str, concurrency: usize, runner: RunnerConfig) ->
     for w in spawn_workers(&store, &runner, concurrency.max(1), &stop) {
         let _ = w.await;
     }
+    Ok(())
+}
+
+pub async fn create_key(database: &str, tenant: &str) -> Result<()> {
+    if tenant.is_empty() || tenant.len() > 64 {
+        bail!("--tenant must be 1 to 64 characters");
+    }
+    let store = Store::open(database)
+        .await
+        .with_context(|| format!("opening {database}"))?;
+    println!("{}", store.create_key(tenant).await?);
     Ok(())
 }
 

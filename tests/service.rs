@@ -79,14 +79,35 @@ fn agent() -> ureq::Agent {
 
 /// (status, content type, body as JSON or a string)
 fn call(method: &str, url: &str, body: Option<&str>) -> (u16, String, Value) {
+    call_with(method, url, body, &[])
+}
+
+/// `call` with extra request headers.
+fn call_with(
+    method: &str,
+    url: &str,
+    body: Option<&str>,
+    headers: &[(&str, &str)],
+) -> (u16, String, Value) {
     let a = agent();
     let mut resp = match (method, body) {
-        ("GET", _) => a.get(url).call(),
-        ("POST", Some(b)) => a
-            .post(url)
-            .header("content-type", "application/json")
-            .send(b.as_bytes()),
-        ("POST", None) => a.post(url).send_empty(),
+        ("GET", _) => {
+            let mut r = a.get(url);
+            for (k, v) in headers {
+                r = r.header(*k, *v);
+            }
+            r.call()
+        }
+        ("POST", body) => {
+            let mut r = a.post(url).header("content-type", "application/json");
+            for (k, v) in headers {
+                r = r.header(*k, *v);
+            }
+            match body {
+                Some(b) => r.send(b.as_bytes()),
+                None => r.send_empty(),
+            }
+        }
         _ => unreachable!(),
     }
     .expect("the server answers");
@@ -470,4 +491,126 @@ fn several_workers_run_a_burst_of_jobs_exactly_once() {
             .count();
         assert_eq!(runs, 1, "job {id} ran {runs} times");
     }
+}
+
+fn create_key(dir: &Path, tenant: &str) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_gage"))
+        .args(["keys", "create", "--tenant", tenant, "--database"])
+        .arg(db_url(dir))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap().trim().to_string()
+}
+
+#[test]
+fn tenants_see_only_their_own_jobs() {
+    let dir = tempfile::tempdir().unwrap();
+    let key_a = create_key(dir.path(), "a");
+    let key_b = create_key(dir.path(), "b");
+    assert!(key_a.starts_with("gage_") && key_a != key_b);
+    let (_server, url) = serve(dir.path(), 0);
+    let auth = |k: &str| format!("Bearer {k}");
+    let (a, b) = (auth(&key_a), auth(&key_b));
+    let spec = small_job(1000).to_string();
+    let (status, _, job) = call_with(
+        "POST",
+        &format!("{url}/v1/jobs"),
+        Some(&spec),
+        &[("authorization", &a)],
+    );
+    assert_eq!(status, 201, "{job}");
+    let id = job["id"].as_str().unwrap();
+    for path in [
+        format!("/v1/jobs/{id}"),
+        format!("/v1/jobs/{id}/metrics"),
+        format!("/v1/jobs/{id}/events"),
+    ] {
+        let (status, _, _) = call_with(
+            "GET",
+            &format!("{url}{path}"),
+            None,
+            &[("authorization", &b)],
+        );
+        assert_eq!(status, 404, "tenant b reached {path}");
+        let (status, _, _) = call_with(
+            "GET",
+            &format!("{url}{path}"),
+            None,
+            &[("authorization", &a)],
+        );
+        assert_eq!(status, 200, "tenant a could not reach {path}");
+    }
+    let (status, _, _) = call_with(
+        "POST",
+        &format!("{url}/v1/jobs/{id}/cancel"),
+        None,
+        &[("authorization", &b)],
+    );
+    assert_eq!(status, 404);
+    let (_, _, list_b) = call_with(
+        "GET",
+        &format!("{url}/v1/jobs"),
+        None,
+        &[("authorization", &b)],
+    );
+    assert_eq!(list_b["jobs"].as_array().unwrap().len(), 0);
+    let (status, ct, _) = call("GET", &format!("{url}/v1/jobs/{id}"), None);
+    assert_eq!((status, ct.as_str()), (401, "application/problem+json"));
+    let (status, _, _) = call_with(
+        "GET",
+        &format!("{url}/v1/jobs/{id}"),
+        None,
+        &[("authorization", "Bearer gage_wrong")],
+    );
+    assert_eq!(status, 401);
+    let (status, _, _) = call_with(
+        "POST",
+        &format!("{url}/v1/jobs/{id}/cancel"),
+        None,
+        &[("authorization", &a)],
+    );
+    assert_eq!(status, 202);
+}
+
+#[test]
+fn a_server_without_keys_refuses_a_public_address() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_gage"))
+        .args([
+            "serve",
+            "--listen",
+            "0.0.0.0:0",
+            "--workers",
+            "0",
+            "--database",
+        ])
+        .arg(db_url(dir.path()))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("without API keys"));
+}
+
+#[test]
+fn an_idempotency_key_replays_the_original_job() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 0);
+    let jobs = format!("{url}/v1/jobs");
+    let spec = small_job(1000).to_string();
+    let key = [("idempotency-key", "job-1")];
+    let (s1, _, j1) = call_with("POST", &jobs, Some(&spec), &key);
+    let (s2, _, j2) = call_with("POST", &jobs, Some(&spec), &key);
+    assert_eq!((s1, s2), (201, 201));
+    assert_eq!(j1["id"], j2["id"]);
+    let other = small_job(2000).to_string();
+    let (s3, _, p) = call_with("POST", &jobs, Some(&other), &key);
+    assert_eq!(s3, 422, "{p}");
+    assert_eq!(p["errors"][0]["field"], "Idempotency-Key");
+    let (_, _, list) = call("GET", &jobs, None);
+    assert_eq!(list["jobs"].as_array().unwrap().len(), 1);
 }

@@ -1,5 +1,6 @@
 //! The HTTP API under /v1: jobs, their metrics and events, the task catalog, health.
 
+mod auth;
 mod problem;
 
 use std::time::Duration;
@@ -16,13 +17,14 @@ use serde_json::json;
 use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::timeout::TimeoutLayer;
 use worker::spec::JobSpec;
-use worker::store::{Job, Status, Store};
+use worker::store::{sha256_hex, Job, Reservation, Status, Store};
+
+use auth::Tenant;
 use worker::tasks;
 
+pub use auth::OPEN_TENANT;
 pub use problem::Problem;
 
-/// The single tenant of an open (key-less, loopback) server.
-pub const OPEN_TENANT: &str = "default";
 /// Largest accepted request body.
 pub const BODY_LIMIT: usize = 1 << 20;
 
@@ -67,6 +69,7 @@ fn job_json(j: &Job) -> serde_json::Value {
 
 async fn create_job(
     State(s): State<AppState>,
+    Tenant(tenant): Tenant,
     headers: HeaderMap,
     body: Result<axum::body::Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
@@ -91,26 +94,89 @@ async fn create_job(
     let text = std::str::from_utf8(&body)
         .map_err(|_| Problem::invalid("the body is not UTF-8", vec![]))?;
     let spec = JobSpec::from_json(text).map_err(|e| Problem::invalid(e.to_string(), e.problems))?;
+    let key = idempotency_key(&headers)?;
+    if let Some(key) = &key {
+        match s
+            .store
+            .reserve_idempotency(&tenant, key, &sha256_hex(&body))
+            .await?
+        {
+            Reservation::New => {}
+            Reservation::InFlight => {
+                return Err(Problem::new(
+                    StatusCode::CONFLICT,
+                    "idempotency-in-flight",
+                    "The same request is in progress",
+                    "a request with this Idempotency-Key is being handled; retry shortly",
+                ))
+            }
+            Reservation::OtherRequest => {
+                return Err(bad_query(
+                    "Idempotency-Key",
+                    "already used with a different request body",
+                ))
+            }
+            Reservation::Done(id) => {
+                let job = s
+                    .store
+                    .get_job(&tenant, &id)
+                    .await?
+                    .ok_or_else(|| Problem::not_found("such job"))?;
+                return Ok(created(&job));
+            }
+        }
+    }
     let id = uuid::Uuid::new_v4().to_string();
-    let job = s
+    let job = match s
         .store
-        .create_job(OPEN_TENANT, &id, &spec, s.max_attempts)
-        .await?;
-    Ok((
+        .create_job(&tenant, &id, &spec, s.max_attempts)
+        .await
+    {
+        Ok(job) => job,
+        Err(e) => {
+            if let Some(key) = &key {
+                // Free the key so that the client's retry is not refused as in flight.
+                let _ = s.store.abandon_idempotency(&tenant, key).await;
+            }
+            return Err(e.into());
+        }
+    };
+    if let Some(key) = &key {
+        s.store.complete_idempotency(&tenant, key, &id).await?;
+    }
+    Ok(created(&job))
+}
+
+fn created(job: &Job) -> Response {
+    (
         StatusCode::CREATED,
-        [(header::LOCATION, format!("/v1/jobs/{id}"))],
-        Json(job_json(&job)),
+        [(header::LOCATION, format!("/v1/jobs/{}", job.id))],
+        Json(job_json(job)),
     )
-        .into_response())
+        .into_response()
+}
+
+fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, Problem> {
+    let Some(v) = headers.get("idempotency-key") else {
+        return Ok(None);
+    };
+    match v.to_str() {
+        Ok(k) if !k.is_empty() && k.len() <= 255 => Ok(Some(k.to_string())),
+        _ => Err(bad_query(
+            "Idempotency-Key",
+            "must be 1 to 255 visible ASCII characters",
+        )),
+    }
 }
 
 async fn get_job(
     State(s): State<AppState>,
+    Tenant(tenant): Tenant,
     Path(id): Path<String>,
 ) -> Result<Json<serde_json::Value>, Problem> {
     let job = s
         .store
-        .get_job(OPEN_TENANT, &id)
+        .get_job(&tenant, &id)
         .await?
         .ok_or_else(|| Problem::not_found("such job"))?;
     Ok(Json(job_json(&job)))
@@ -149,6 +215,7 @@ fn decode_cursor(c: &str) -> Option<i64> {
 
 async fn list_jobs(
     State(s): State<AppState>,
+    Tenant(tenant): Tenant,
     q: Result<Query<ListQuery>, QueryRejection>,
 ) -> Result<Json<serde_json::Value>, Problem> {
     let q = query(q)?;
@@ -169,7 +236,7 @@ async fn list_jobs(
     };
     let mut jobs = s
         .store
-        .list_jobs(OPEN_TENANT, before, limit + 1, status, q.task.as_deref())
+        .list_jobs(&tenant, before, limit + 1, status, q.task.as_deref())
         .await?;
     let has_more = jobs.len() as i64 > limit;
     jobs.truncate(limit as usize);
@@ -187,11 +254,12 @@ async fn list_jobs(
 
 async fn cancel_job(
     State(s): State<AppState>,
+    Tenant(tenant): Tenant,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
     let before = s
         .store
-        .get_job(OPEN_TENANT, &id)
+        .get_job(&tenant, &id)
         .await?
         .ok_or_else(|| Problem::not_found("such job"))?;
     if before.status.is_final() {
@@ -204,7 +272,7 @@ async fn cancel_job(
     }
     let job = s
         .store
-        .request_cancel(OPEN_TENANT, &id)
+        .request_cancel(&tenant, &id)
         .await?
         .ok_or_else(|| Problem::not_found("such job"))?;
     Ok((StatusCode::ACCEPTED, Json(job_json(&job))).into_response())
@@ -220,12 +288,13 @@ struct MetricsQuery {
 
 async fn job_metrics(
     State(s): State<AppState>,
+    Tenant(tenant): Tenant,
     Path(id): Path<String>,
     q: Result<Query<MetricsQuery>, QueryRejection>,
 ) -> Result<Response, Problem> {
     let q = query(q)?;
     s.store
-        .get_job(OPEN_TENANT, &id)
+        .get_job(&tenant, &id)
         .await?
         .ok_or_else(|| Problem::not_found("such job"))?;
     let limit = q.limit.unwrap_or(1000);
@@ -277,12 +346,13 @@ struct EventsQuery {
 
 async fn job_events(
     State(s): State<AppState>,
+    Tenant(tenant): Tenant,
     Path(id): Path<String>,
     q: Result<Query<EventsQuery>, QueryRejection>,
 ) -> Result<Json<serde_json::Value>, Problem> {
     let q = query(q)?;
     s.store
-        .get_job(OPEN_TENANT, &id)
+        .get_job(&tenant, &id)
         .await?
         .ok_or_else(|| Problem::not_found("such job"))?;
     let limit = q.limit.unwrap_or(100).clamp(1, 1000);

@@ -144,6 +144,24 @@ pub struct StoredCheckpoint {
     pub state: String,
 }
 
+/// What an `Idempotency-Key` already stands for.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Reservation {
+    /// First use: go ahead and create the job.
+    New,
+    /// The same request is being handled right now.
+    InFlight,
+    /// The key was used for a different request.
+    OtherRequest,
+    /// The same request created this job.
+    Done(String),
+}
+
+pub fn sha256_hex(data: &[u8]) -> String {
+    use sha2::Digest;
+    hex::encode(sha2::Sha256::digest(data))
+}
+
 #[derive(Clone)]
 pub struct Store {
     pool: SqlitePool,
@@ -559,6 +577,94 @@ impl Store {
         Ok(touched)
     }
 
+    /// Creates an API key for `tenant`; returns the key, which is stored only as a hash.
+    pub async fn create_key(&self, tenant: &str) -> Result<String> {
+        use rand::RngCore;
+        let mut bytes = [0u8; 24];
+        rand::rng().fill_bytes(&mut bytes);
+        let key = format!("gage_{}", hex::encode(bytes));
+        sqlx::query("INSERT INTO api_keys (hash, tenant, created_at) VALUES (?, ?, ?)")
+            .bind(sha256_hex(key.as_bytes()))
+            .bind(tenant)
+            .bind(now_ms())
+            .execute(&self.pool)
+            .await?;
+        Ok(key)
+    }
+
+    pub async fn has_keys(&self) -> Result<bool> {
+        Ok(sqlx::query("SELECT 1 FROM api_keys LIMIT 1")
+            .fetch_optional(&self.pool)
+            .await?
+            .is_some())
+    }
+
+    /// The tenant a key belongs to, or `None` for an unknown key.
+    pub async fn tenant_for_key(&self, key: &str) -> Result<Option<String>> {
+        let row = sqlx::query("SELECT tenant FROM api_keys WHERE hash = ?")
+            .bind(sha256_hex(key.as_bytes()))
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(|r| r.try_get("tenant")).transpose()?)
+    }
+
+    /// Reserves an idempotency key for a request (by its hash) before the job exists.
+    pub async fn reserve_idempotency(
+        &self,
+        tenant: &str,
+        key: &str,
+        request_hash: &str,
+    ) -> Result<Reservation> {
+        let inserted = sqlx::query(
+            "INSERT INTO idempotency (tenant, key, request_hash, created_at) VALUES (?, ?, ?, ?) \
+             ON CONFLICT (tenant, key) DO NOTHING",
+        )
+        .bind(tenant)
+        .bind(key)
+        .bind(request_hash)
+        .bind(now_ms())
+        .execute(&self.pool)
+        .await?;
+        if inserted.rows_affected() == 1 {
+            return Ok(Reservation::New);
+        }
+        let row = sqlx::query(
+            "SELECT request_hash, job_id FROM idempotency WHERE tenant = ? AND key = ?",
+        )
+        .bind(tenant)
+        .bind(key)
+        .fetch_one(&self.pool)
+        .await?;
+        let hash: String = row.try_get("request_hash")?;
+        let job: Option<String> = row.try_get("job_id")?;
+        Ok(match (hash == request_hash, job) {
+            (false, _) => Reservation::OtherRequest,
+            (true, None) => Reservation::InFlight,
+            (true, Some(id)) => Reservation::Done(id),
+        })
+    }
+
+    /// Links a reserved idempotency key to the job it created.
+    pub async fn complete_idempotency(&self, tenant: &str, key: &str, job_id: &str) -> Result<()> {
+        sqlx::query("UPDATE idempotency SET job_id = ? WHERE tenant = ? AND key = ?")
+            .bind(job_id)
+            .bind(tenant)
+            .bind(key)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// Frees a reservation whose request failed, so the client may retry with the key.
+    pub async fn abandon_idempotency(&self, tenant: &str, key: &str) -> Result<()> {
+        sqlx::query("DELETE FROM idempotency WHERE tenant = ? AND key = ? AND job_id IS NULL")
+            .bind(tenant)
+            .bind(key)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
     /// Metric rows (JSON objects) with `env_steps > after_step`, oldest first.
     pub async fn metrics(
         &self,
@@ -597,5 +703,69 @@ impl Store {
                 })
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn a_concurrent_duplicate_is_in_flight_until_completed() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&format!("sqlite://{}", dir.path().join("t.db").display()))
+            .await
+            .unwrap();
+        assert_eq!(
+            store.reserve_idempotency("t", "k", "h1").await.unwrap(),
+            Reservation::New
+        );
+        assert_eq!(
+            store.reserve_idempotency("t", "k", "h1").await.unwrap(),
+            Reservation::InFlight
+        );
+        assert_eq!(
+            store.reserve_idempotency("t", "k", "h2").await.unwrap(),
+            Reservation::OtherRequest
+        );
+        // Another tenant's key of the same name is its own.
+        assert_eq!(
+            store.reserve_idempotency("u", "k", "h2").await.unwrap(),
+            Reservation::New
+        );
+        let spec = JobSpec::from_json(r#"{"task": "pendulum", "total_steps": 10}"#).unwrap();
+        store.create_job("t", "j1", &spec, 3).await.unwrap();
+        store.complete_idempotency("t", "k", "j1").await.unwrap();
+        assert_eq!(
+            store.reserve_idempotency("t", "k", "h1").await.unwrap(),
+            Reservation::Done("j1".into())
+        );
+    }
+
+    #[tokio::test]
+    async fn stale_attempts_write_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&format!("sqlite://{}", dir.path().join("t.db").display()))
+            .await
+            .unwrap();
+        let spec = JobSpec::from_json(r#"{"task": "pendulum", "total_steps": 10}"#).unwrap();
+        store.create_job("t", "j", &spec, 3).await.unwrap();
+        let first = store.claim("w1", -1).await.unwrap().unwrap(); // lease already expired
+        assert_eq!(store.reap(0).await.unwrap(), 1);
+        let second = store.claim("w2", 60_000).await.unwrap().unwrap();
+        assert_eq!((first.attempt, second.attempt), (1, 2));
+        let p = JobProgress::default();
+        assert_eq!(store.heartbeat("j", 1, 1000, &p).await.unwrap(), Beat::Lost);
+        assert!(!store
+            .write_metrics("j", 1, &[(1, 10, "{}".into())])
+            .await
+            .unwrap());
+        assert!(!store.save_checkpoint("j", 1, 1, b"w", "{}").await.unwrap());
+        assert!(!store.finish("j", 1, Status::Succeeded, None).await.unwrap());
+        assert_eq!(
+            store.heartbeat("j", 2, 1000, &p).await.unwrap(),
+            Beat::Continue
+        );
+        assert!(store.finish("j", 2, Status::Succeeded, None).await.unwrap());
     }
 }
