@@ -614,3 +614,69 @@ fn an_idempotency_key_replays_the_original_job() {
     let (_, _, list) = call("GET", &jobs, None);
     assert_eq!(list["jobs"].as_array().unwrap().len(), 1);
 }
+
+/// (id, event, data) of each event in an SSE body.
+fn sse_events(body: &str) -> Vec<(Option<i64>, String, String)> {
+    body.split("\n\n")
+        .filter(|block| !block.trim().is_empty())
+        .filter_map(|block| {
+            let (mut id, mut event, mut data) = (None, None, String::new());
+            for line in block.lines() {
+                if let Some(v) = line
+                    .strip_prefix("id: ")
+                    .or_else(|| line.strip_prefix("id:"))
+                {
+                    id = v.trim().parse().ok();
+                } else if let Some(v) = line
+                    .strip_prefix("event: ")
+                    .or_else(|| line.strip_prefix("event:"))
+                {
+                    event = Some(v.trim().to_string());
+                } else if let Some(v) = line
+                    .strip_prefix("data: ")
+                    .or_else(|| line.strip_prefix("data:"))
+                {
+                    data.push_str(v);
+                }
+            }
+            event.map(|e| (id, e, data))
+        })
+        .collect()
+}
+
+#[test]
+fn the_event_stream_reports_progress_and_ends_with_done_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 1);
+    let id = submit(&url, &small_job(4096));
+    let stream = format!("{url}/v1/jobs/{id}/events/stream");
+    let (status, ct, body) = call("GET", &stream, None);
+    assert_eq!(status, 200);
+    assert!(ct.starts_with("text/event-stream"), "{ct}");
+    let events = sse_events(body.as_str().unwrap());
+    let kinds: Vec<&str> = events.iter().map(|(_, k, _)| k.as_str()).collect();
+    let states: Vec<&str> = kinds.iter().copied().filter(|k| *k != "progress").collect();
+    assert_eq!(
+        states,
+        ["queued", "running", "succeeded", "done"],
+        "{kinds:?}"
+    );
+    assert!(kinds.contains(&"progress"));
+    // Resuming after the first event replays nothing up to it.
+    let first = events[0].0.unwrap();
+    let (_, _, again) = call_with(
+        "GET",
+        &stream,
+        None,
+        &[("last-event-id", &first.to_string())],
+    );
+    let resumed: Vec<String> = sse_events(again.as_str().unwrap())
+        .into_iter()
+        .filter(|(_, k, _)| k != "progress")
+        .map(|(_, k, _)| k)
+        .collect();
+    assert_eq!(resumed, ["running", "succeeded", "done"]);
+    // Another tenant's (here: a missing) job has no stream.
+    let (status, _, _) = call("GET", &format!("{url}/v1/jobs/nope/events/stream"), None);
+    assert_eq!(status, 404);
+}

@@ -2,6 +2,7 @@
 
 mod auth;
 mod problem;
+mod stream;
 
 use std::time::Duration;
 
@@ -52,6 +53,11 @@ pub fn router(state: AppState) -> Router {
             StatusCode::REQUEST_TIMEOUT,
             Duration::from_secs(30),
         ))
+        // The event stream is long-lived: it is added after the timeout layer.
+        .route(
+            "/v1/jobs/{id}/events/stream",
+            get(stream::job_events_stream),
+        )
         .layer(map_response(problem::bare_errors_as_problems))
         .with_state(state)
 }

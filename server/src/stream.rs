@@ -1,0 +1,111 @@
+//! `GET /v1/jobs/{id}/events/stream`: server-sent events of a job's state changes (with
+//! their event number as the SSE id, so `Last-Event-ID` resumes after it) and of its
+//! progress, ending with a `done` event once the job has finished.
+
+use std::convert::Infallible;
+use std::time::Duration;
+
+use axum::extract::{Path, State};
+use axum::http::HeaderMap;
+use axum::response::sse::{Event, KeepAlive, Sse};
+use futures_util::stream::{self, Stream};
+use worker::store::{JobProgress, Store};
+
+use crate::auth::Tenant;
+use crate::{AppState, Problem};
+
+/// How often the stream looks for news in the store.
+const POLL: Duration = Duration::from_millis(250);
+
+struct Cursor {
+    store: Store,
+    tenant: String,
+    id: String,
+    after: i64,
+    progress: Option<JobProgress>,
+    pending: Vec<Event>,
+    finished: bool,
+}
+
+impl Cursor {
+    /// Loads the next batch of SSE events; `false` once the stream is over.
+    async fn refill(&mut self) -> bool {
+        loop {
+            let events = match self.store.events(&self.id, self.after, 100).await {
+                Ok(e) => e,
+                Err(_) => return false,
+            };
+            for e in &events {
+                self.after = e.seq;
+                self.pending.push(
+                    Event::default()
+                        .id(e.seq.to_string())
+                        .event(e.kind.clone())
+                        .data(serde_json::json!({"at": e.at, "detail": e.detail}).to_string()),
+                );
+            }
+            let job = match self.store.get_job(&self.tenant, &self.id).await {
+                Ok(Some(j)) => j,
+                _ => return false,
+            };
+            if job.progress != self.progress {
+                self.progress = job.progress.clone();
+                if let Some(p) = &job.progress {
+                    self.pending.push(
+                        Event::default()
+                            .event("progress")
+                            .data(serde_json::json!(p).to_string()),
+                    );
+                }
+            }
+            // All events up to the final state are out once a poll finds no new ones.
+            if job.status.is_final() && events.is_empty() {
+                self.pending.push(
+                    Event::default()
+                        .event("done")
+                        .data(serde_json::json!({"status": job.status}).to_string()),
+                );
+                self.finished = true;
+            }
+            if !self.pending.is_empty() {
+                self.pending.reverse();
+                return true;
+            }
+            tokio::time::sleep(POLL).await;
+        }
+    }
+}
+
+pub async fn job_events_stream(
+    State(s): State<AppState>,
+    Tenant(tenant): Tenant,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, Problem> {
+    s.store
+        .get_job(&tenant, &id)
+        .await?
+        .ok_or_else(|| Problem::not_found("such job"))?;
+    let after = headers
+        .get("last-event-id")
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().parse::<i64>().ok())
+        .unwrap_or(0);
+    let cursor = Cursor {
+        store: s.store.clone(),
+        tenant,
+        id,
+        after,
+        progress: None,
+        pending: Vec::new(),
+        finished: false,
+    };
+    let events = stream::unfold(cursor, |mut c| async move {
+        if c.pending.is_empty() && (c.finished || !c.refill().await) {
+            return None;
+        }
+        let e = c.pending.pop()?;
+        Some((Ok(e), c))
+    });
+    Ok(Sse::new(events).keep_alive(KeepAlive::default()))
+}
