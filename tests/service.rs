@@ -410,6 +410,14 @@ fn list_pages_newest_first_with_a_cursor() {
     assert_eq!(status, 200);
     let (_, _, tasks) = call("GET", &format!("{url}/v1/tasks"), None);
     assert_eq!(tasks["tasks"].as_array().unwrap().len(), 3);
+    let (status, _, text) = call("GET", &format!("{url}/metrics"), None);
+    assert_eq!(status, 200);
+    let text = text.as_str().unwrap();
+    assert!(text.contains("gage_jobs{status=\"queued\"} 5"), "{text}");
+    assert!(
+        text.contains("gage_http_requests_total{route=\"/v1/jobs\",status=\"201\"} 5"),
+        "{text}"
+    );
 }
 
 fn signal(p: &Proc, sig: &str) {

@@ -2,6 +2,7 @@
 
 mod auth;
 mod problem;
+mod prometheus;
 mod stream;
 
 use std::time::Duration;
@@ -9,7 +10,7 @@ use std::time::Duration;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::extract::{Path, Query, State};
 use axum::http::{header, HeaderMap, StatusCode};
-use axum::middleware::map_response;
+use axum::middleware::{from_fn_with_state, map_response};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
@@ -33,6 +34,17 @@ pub const BODY_LIMIT: usize = 1 << 20;
 pub struct AppState {
     pub store: Store,
     pub max_attempts: i64,
+    pub requests: prometheus::RequestCounts,
+}
+
+impl AppState {
+    pub fn new(store: Store, max_attempts: i64) -> Self {
+        Self {
+            store,
+            max_attempts,
+            requests: prometheus::RequestCounts::default(),
+        }
+    }
 }
 
 pub fn router(state: AppState) -> Router {
@@ -46,6 +58,7 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/tasks/{name}", get(get_task))
         .route("/healthz", get(|| async { Json(json!({"status": "ok"})) }))
         .route("/readyz", get(ready))
+        .route("/metrics", get(prometheus::render))
         .fallback(|| async { Problem::not_found("such route") })
         // Refuses an over-long Content-Length before reading the body.
         .layer(RequestBodyLimitLayer::new(BODY_LIMIT))
@@ -59,6 +72,10 @@ pub fn router(state: AppState) -> Router {
             get(stream::job_events_stream),
         )
         .layer(map_response(problem::bare_errors_as_problems))
+        .layer(from_fn_with_state(
+            state.clone(),
+            prometheus::count_requests,
+        ))
         .with_state(state)
 }
 
