@@ -688,3 +688,27 @@ fn the_event_stream_reports_progress_and_ends_with_done_and_resumes() {
     let (status, _, _) = call("GET", &format!("{url}/v1/jobs/nope/events/stream"), None);
     assert_eq!(status, 404);
 }
+
+#[test]
+fn sigterm_checkpoints_running_jobs_and_requeues_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut server, url) = serve(dir.path(), 1);
+    let id = submit(&url, &small_job(10_000_000));
+    let start = Instant::now();
+    while metric_rows(&url, &id).len() < 3 {
+        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    signal(&server, "-TERM");
+    let exit = server.0.wait().unwrap();
+    assert!(exit.success(), "{exit:?}");
+    let (_again, url) = serve(dir.path(), 0);
+    let (_, _, job) = call("GET", &format!("{url}/v1/jobs/{id}"), None);
+    assert_eq!(job["status"], "queued", "{job}");
+    let events = event_kinds(&url, &id);
+    let (kind, detail) = events.last().unwrap();
+    assert_eq!(
+        (kind.as_str(), &detail["reason"]),
+        ("requeued", &json!("shutdown"))
+    );
+}
