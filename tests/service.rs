@@ -533,56 +533,41 @@ fn tenants_see_only_their_own_jobs() {
     );
     assert_eq!(status, 201, "{job}");
     let id = job["id"].as_str().unwrap();
+    let as_tenant = |method: &str, path: &str, auth: &str| {
+        call_with(
+            method,
+            &format!("{url}{path}"),
+            None,
+            &[("authorization", auth)],
+        )
+    };
     for path in [
         format!("/v1/jobs/{id}"),
         format!("/v1/jobs/{id}/metrics"),
         format!("/v1/jobs/{id}/events"),
     ] {
-        let (status, _, _) = call_with(
-            "GET",
-            &format!("{url}{path}"),
-            None,
-            &[("authorization", &b)],
+        assert_eq!(
+            as_tenant("GET", &path, &b).0,
+            404,
+            "tenant b reached {path}"
         );
-        assert_eq!(status, 404, "tenant b reached {path}");
-        let (status, _, _) = call_with(
-            "GET",
-            &format!("{url}{path}"),
-            None,
-            &[("authorization", &a)],
+        assert_eq!(
+            as_tenant("GET", &path, &a).0,
+            200,
+            "tenant a could not reach {path}"
         );
-        assert_eq!(status, 200, "tenant a could not reach {path}");
     }
-    let (status, _, _) = call_with(
-        "POST",
-        &format!("{url}/v1/jobs/{id}/cancel"),
-        None,
-        &[("authorization", &b)],
-    );
-    assert_eq!(status, 404);
-    let (_, _, list_b) = call_with(
-        "GET",
-        &format!("{url}/v1/jobs"),
-        None,
-        &[("authorization", &b)],
-    );
+    let cancel = format!("/v1/jobs/{id}/cancel");
+    assert_eq!(as_tenant("POST", &cancel, &b).0, 404);
+    let (_, _, list_b) = as_tenant("GET", "/v1/jobs", &b);
     assert_eq!(list_b["jobs"].as_array().unwrap().len(), 0);
     let (status, ct, _) = call("GET", &format!("{url}/v1/jobs/{id}"), None);
     assert_eq!((status, ct.as_str()), (401, "application/problem+json"));
-    let (status, _, _) = call_with(
-        "GET",
-        &format!("{url}/v1/jobs/{id}"),
-        None,
-        &[("authorization", "Bearer gage_wrong")],
+    assert_eq!(
+        as_tenant("GET", &format!("/v1/jobs/{id}"), "Bearer gage_wrong").0,
+        401
     );
-    assert_eq!(status, 401);
-    let (status, _, _) = call_with(
-        "POST",
-        &format!("{url}/v1/jobs/{id}/cancel"),
-        None,
-        &[("authorization", &a)],
-    );
-    assert_eq!(status, 202);
+    assert_eq!(as_tenant("POST", &cancel, &a).0, 202);
 }
 
 #[test]

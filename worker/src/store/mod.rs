@@ -751,29 +751,22 @@ impl Store {
 mod tests {
     use super::*;
 
+    async fn temp_store(dir: &std::path::Path) -> Store {
+        Store::open(&format!("sqlite://{}", dir.join("t.db").display()))
+            .await
+            .unwrap()
+    }
+
     #[tokio::test]
     async fn a_concurrent_duplicate_is_in_flight_until_completed() {
         let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&format!("sqlite://{}", dir.path().join("t.db").display()))
-            .await
-            .unwrap();
-        assert_eq!(
-            store.reserve_idempotency("t", "k", "h1").await.unwrap(),
-            Reservation::New
-        );
-        assert_eq!(
-            store.reserve_idempotency("t", "k", "h1").await.unwrap(),
-            Reservation::InFlight
-        );
-        assert_eq!(
-            store.reserve_idempotency("t", "k", "h2").await.unwrap(),
-            Reservation::OtherRequest
-        );
+        let store = temp_store(dir.path()).await;
+        let reserve = |t: &'static str, h: &'static str| store.reserve_idempotency(t, "k", h);
+        assert_eq!(reserve("t", "h1").await.unwrap(), Reservation::New);
+        assert_eq!(reserve("t", "h1").await.unwrap(), Reservation::InFlight);
+        assert_eq!(reserve("t", "h2").await.unwrap(), Reservation::OtherRequest);
         // Another tenant's key of the same name is its own.
-        assert_eq!(
-            store.reserve_idempotency("u", "k", "h2").await.unwrap(),
-            Reservation::New
-        );
+        assert_eq!(reserve("u", "h2").await.unwrap(), Reservation::New);
         let spec = JobSpec::from_json(r#"{"task": "pendulum", "total_steps": 10}"#).unwrap();
         store.create_job("t", "j1", &spec, 3).await.unwrap();
         store.complete_idempotency("t", "k", "j1").await.unwrap();
@@ -786,9 +779,7 @@ mod tests {
     #[tokio::test]
     async fn stale_attempts_write_nothing() {
         let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&format!("sqlite://{}", dir.path().join("t.db").display()))
-            .await
-            .unwrap();
+        let store = temp_store(dir.path()).await;
         let spec = JobSpec::from_json(r#"{"task": "pendulum", "total_steps": 10}"#).unwrap();
         store.create_job("t", "j", &spec, 3).await.unwrap();
         let first = store.claim("w1", -1).await.unwrap().unwrap(); // lease already expired
