@@ -697,3 +697,108 @@ fn sigterm_checkpoints_running_jobs_and_requeues_them() {
         ("requeued", &json!("shutdown"))
     );
 }
+
+/// (method, path) of every operation in openapi.yaml: paths sit at two spaces under
+/// `paths:`, their methods at four.
+fn documented_operations(doc: &str) -> Vec<(String, String)> {
+    let mut ops = Vec::new();
+    let mut in_paths = false;
+    let mut path = String::new();
+    for line in doc.lines() {
+        if !line.starts_with(' ') {
+            in_paths = line == "paths:";
+            continue;
+        }
+        if !in_paths {
+            continue;
+        }
+        if let Some(p) = line.strip_prefix("  /") {
+            path = format!("/{}", p.trim_end_matches(':'));
+        } else if let Some(m) = line.strip_prefix("    ") {
+            let m = m.trim_end_matches(':');
+            if ["get", "post", "put", "delete", "patch"].contains(&m) {
+                ops.push((m.to_uppercase(), path.clone()));
+            }
+        }
+    }
+    ops
+}
+
+/// Property names of a schema under `components/schemas` (six-space `properties:`,
+/// eight-space names).
+fn schema_properties(doc: &str, schema: &str) -> Vec<String> {
+    let start = doc
+        .find(&format!("\n    {schema}:\n"))
+        .unwrap_or_else(|| panic!("no schema {schema}"));
+    let mut names = Vec::new();
+    let mut in_props = false;
+    for line in doc[start + 1..].lines().skip(1) {
+        if !line.starts_with("      ") {
+            break;
+        }
+        if line == "      properties:" {
+            in_props = true;
+        } else if in_props {
+            if let Some(rest) = line.strip_prefix("        ") {
+                if !rest.starts_with(' ') {
+                    names.push(rest.split(':').next().unwrap().to_string());
+                }
+            } else {
+                in_props = false;
+            }
+        }
+    }
+    names
+}
+
+#[test]
+fn the_served_openapi_document_matches_the_code() {
+    let committed =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi.yaml")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 0);
+    let (status, _, served) = call("GET", &format!("{url}/openapi.yaml"), None);
+    assert_eq!(status, 200);
+    assert_eq!(
+        served.as_str().unwrap(),
+        committed,
+        "the served document is the committed one"
+    );
+
+    // Every documented operation is routed (a cancelled job, so that its stream ends).
+    let id = submit(&url, &small_job(1000));
+    call("POST", &format!("{url}/v1/jobs/{id}/cancel"), None);
+    let ops = documented_operations(&committed);
+    assert!(ops.len() >= 13, "{ops:?}");
+    for (method, path) in &ops {
+        let concrete = path.replace("{id}", &id).replace("{name}", "pendulum");
+        let body = (method == "POST" && path == "/v1/jobs").then(|| small_job(10).to_string());
+        let (status, _, resp) = call(method, &format!("{url}{concrete}"), body.as_deref());
+        let fallback = status == 404 && resp["detail"] == "no such route";
+        assert!(
+            !fallback && status != 405,
+            "{method} {path} is documented but not routed: {status}"
+        );
+    }
+
+    // The JobSpec schema lists exactly the fields the spec type (de)serializes.
+    let spec: Value = serde_json::to_value(
+        worker::spec::JobSpec::from_json(
+            r#"{"task": "pendulum", "total_steps": 1, "goal": {"source": "goal_terms"},
+                "task_params": {"episode_length": 5}}"#,
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let mut fields: Vec<String> = spec.as_object().unwrap().keys().cloned().collect();
+    let mut documented = schema_properties(&committed, "JobSpec");
+    fields.sort();
+    documented.sort();
+    assert_eq!(documented, fields);
+    let (_, _, job) = call("GET", &format!("{url}/v1/jobs/{id}"), None);
+    let mut job_fields: Vec<String> = job.as_object().unwrap().keys().cloned().collect();
+    let mut job_documented = schema_properties(&committed, "Job");
+    job_fields.sort();
+    job_documented.sort();
+    assert_eq!(job_documented, job_fields);
+}

@@ -59,6 +59,7 @@ pub fn router(state: AppState) -> Router {
         .route("/healthz", get(|| async { Json(json!({"status": "ok"})) }))
         .route("/readyz", get(ready))
         .route("/metrics", get(prometheus::render))
+        .route("/openapi.yaml", get(openapi))
         .fallback(|| async { Problem::not_found("such route") })
         // Refuses an over-long Content-Length before reading the body.
         .layer(RequestBodyLimitLayer::new(BODY_LIMIT))
@@ -77,6 +78,13 @@ pub fn router(state: AppState) -> Router {
             prometheus::count_requests,
         ))
         .with_state(state)
+}
+
+/// The committed API contract, served as it is in the repository.
+pub const OPENAPI: &str = include_str!("../../openapi.yaml");
+
+async fn openapi() -> Response {
+    ([(header::CONTENT_TYPE, "application/yaml")], OPENAPI).into_response()
 }
 
 async fn ready(State(s): State<AppState>) -> Response {

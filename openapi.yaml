@@ -1,0 +1,325 @@
+openapi: 3.0.3
+info:
+  title: GAGE training service
+  version: "1"
+  description: |
+    Submit reinforcement-learning jobs (PPO or SAC, with GAGE or the maximum-entropy
+    baselines) on rapier3d tasks, watch them train, read their metrics.
+    Errors are application/problem+json (RFC 9457) with a stable `type`.
+    With API keys configured, send `Authorization: Bearer <key>`; another tenant's job is a 404.
+servers:
+  - url: http://127.0.0.1:8080
+security:
+  - bearer: []
+paths:
+  /v1/jobs:
+    post:
+      operationId: createJob
+      summary: Submit a job
+      parameters:
+        - name: Idempotency-Key
+          in: header
+          required: false
+          schema: { type: string, maxLength: 255 }
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/JobSpec" }
+      responses:
+        "201":
+          description: Created
+          headers:
+            Location: { schema: { type: string } }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Job" }
+        "409": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+    get:
+      operationId: listJobs
+      summary: List jobs, newest first
+      parameters:
+        - { name: after, in: query, required: false, schema: { type: string } }
+        - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 100, default: 20 } }
+        - { name: status, in: query, required: false, schema: { $ref: "#/components/schemas/Status" } }
+        - { name: task, in: query, required: false, schema: { type: string } }
+      responses:
+        "200":
+          description: A page of jobs
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/JobPage" }
+        "422": { $ref: "#/components/responses/Problem" }
+  /v1/jobs/{id}:
+    get:
+      operationId: getJob
+      parameters: [{ $ref: "#/components/parameters/JobId" }]
+      responses:
+        "200":
+          description: The job
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Job" }
+        "404": { $ref: "#/components/responses/Problem" }
+  /v1/jobs/{id}/cancel:
+    post:
+      operationId: cancelJob
+      parameters: [{ $ref: "#/components/parameters/JobId" }]
+      responses:
+        "202":
+          description: Cancellation accepted
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Job" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "409": { $ref: "#/components/responses/Problem" }
+  /v1/jobs/{id}/metrics:
+    get:
+      operationId: getJobMetrics
+      parameters:
+        - { $ref: "#/components/parameters/JobId" }
+        - { name: after_step, in: query, required: false, schema: { type: integer } }
+        - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 10000, default: 1000 } }
+        - { name: format, in: query, required: false, schema: { type: string, enum: [json, csv] } }
+      responses:
+        "200":
+          description: One row per iteration (PPO) or per log_every steps (SAC)
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [metrics]
+                properties:
+                  metrics: { type: array, items: { type: object, additionalProperties: { type: number, nullable: true } } }
+            text/csv:
+              schema: { type: string }
+        "404": { $ref: "#/components/responses/Problem" }
+  /v1/jobs/{id}/events:
+    get:
+      operationId: getJobEvents
+      parameters:
+        - { $ref: "#/components/parameters/JobId" }
+        - { name: after, in: query, required: false, schema: { type: integer } }
+        - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 1000, default: 100 } }
+      responses:
+        "200":
+          description: State changes, retries and errors
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [events]
+                properties:
+                  events: { type: array, items: { $ref: "#/components/schemas/Event" } }
+        "404": { $ref: "#/components/responses/Problem" }
+  /v1/jobs/{id}/events/stream:
+    get:
+      operationId: streamJobEvents
+      description: Server-sent events; each state change has its event number as id (resume with Last-Event-ID); `progress` events; a final `done`.
+      parameters:
+        - { $ref: "#/components/parameters/JobId" }
+        - { name: Last-Event-ID, in: header, required: false, schema: { type: string } }
+      responses:
+        "200":
+          description: An event stream
+          content:
+            text/event-stream:
+              schema: { type: string }
+        "404": { $ref: "#/components/responses/Problem" }
+  /v1/tasks:
+    get:
+      operationId: listTasks
+      security: []
+      responses:
+        "200":
+          description: The task catalog
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [tasks]
+                properties:
+                  tasks: { type: array, items: { $ref: "#/components/schemas/Task" } }
+  /v1/tasks/{name}:
+    get:
+      operationId: getTask
+      security: []
+      parameters:
+        - { name: name, in: path, required: true, schema: { type: string } }
+      responses:
+        "200":
+          description: One task
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Task" }
+        "404": { $ref: "#/components/responses/Problem" }
+  /healthz:
+    get:
+      operationId: health
+      security: []
+      responses:
+        "200": { description: The process is up }
+  /readyz:
+    get:
+      operationId: ready
+      security: []
+      responses:
+        "200": { description: The database is reachable }
+        "503": { $ref: "#/components/responses/Problem" }
+  /metrics:
+    get:
+      operationId: prometheusMetrics
+      security: []
+      responses:
+        "200":
+          description: Prometheus text exposition
+          content:
+            text/plain:
+              schema: { type: string }
+  /openapi.yaml:
+    get:
+      operationId: openapi
+      security: []
+      responses:
+        "200":
+          description: This document
+          content:
+            application/yaml:
+              schema: { type: string }
+components:
+  securitySchemes:
+    bearer: { type: http, scheme: bearer }
+  parameters:
+    JobId: { name: id, in: path, required: true, schema: { type: string } }
+  responses:
+    Problem:
+      description: A problem (RFC 9457)
+      content:
+        application/problem+json:
+          schema: { $ref: "#/components/schemas/Problem" }
+  schemas:
+    Status:
+      type: string
+      enum: [queued, running, cancelling, succeeded, failed, cancelled]
+    JobSpec:
+      type: object
+      required: [task, total_steps]
+      additionalProperties: false
+      properties:
+        task: { type: string, description: "A name from /v1/tasks" }
+        task_params:
+          type: object
+          additionalProperties: false
+          properties:
+            episode_length: { type: integer, minimum: 1 }
+            weights: { type: object, additionalProperties: { type: number } }
+        algorithm: { type: string, enum: [ppo, sac], default: ppo }
+        action_space:
+          type: object
+          required: [type]
+          properties:
+            type: { type: string, enum: [continuous, discrete] }
+            bins: { type: integer, minimum: 2, maximum: 255, default: 11 }
+        exploration:
+          type: object
+          required: [type]
+          description: "gage (sigma0, lambda, delta_z0, delta_z1, logit_l2, alpha_mean), entropy (coef), or none"
+          properties:
+            type: { type: string, enum: [gage, entropy, none] }
+            sigma0: { type: number, exclusiveMinimum: true, minimum: 0 }
+            lambda: { type: number, minimum: 0, maximum: 1 }
+            delta_z0: { type: number, default: -4 }
+            delta_z1: { type: number, default: -15 }
+            logit_l2: { type: number, minimum: 0, default: 0.01 }
+            alpha_mean: { type: number, minimum: 0, default: 0.01 }
+            coef: { type: number, minimum: 0 }
+        goal:
+          type: object
+          required: [source]
+          properties:
+            source: { type: string, enum: [goal_terms, target_return] }
+            g_hat: { type: number, exclusiveMinimum: true, minimum: 0 }
+        total_steps: { type: integer, minimum: 1 }
+        seed: { type: integer, minimum: 0, default: 0 }
+        num_envs: { type: integer, minimum: 1, maximum: 65536, default: 1024 }
+        ppo: { type: object, description: "PPO hyper-parameters (paper table 4 defaults); see the README" }
+        sac: { type: object, description: "SAC hyper-parameters (paper table 5 defaults); see the README" }
+    Job:
+      type: object
+      required: [id, status, task, attempt, max_attempts, created_at, spec]
+      properties:
+        id: { type: string }
+        status: { $ref: "#/components/schemas/Status" }
+        task: { type: string }
+        attempt: { type: integer }
+        max_attempts: { type: integer }
+        created_at: { type: integer, description: "Unix milliseconds" }
+        started_at: { type: integer, nullable: true }
+        finished_at: { type: integer, nullable: true }
+        spec: { $ref: "#/components/schemas/JobSpec" }
+        progress:
+          type: object
+          nullable: true
+          properties:
+            env_steps: { type: integer }
+            total_steps: { type: integer }
+            episode_return: { type: number, nullable: true }
+            goal_achievement: { type: number, nullable: true }
+            g: { type: number, nullable: true }
+            sigma: { type: number, nullable: true }
+            steps_per_second: { type: number, nullable: true }
+            eta_seconds: { type: number, nullable: true }
+        error:
+          type: object
+          nullable: true
+          required: [code, message]
+          properties:
+            code: { type: string }
+            message: { type: string }
+    JobPage:
+      type: object
+      required: [jobs, has_more]
+      properties:
+        jobs: { type: array, items: { $ref: "#/components/schemas/Job" } }
+        has_more: { type: boolean }
+        next_cursor: { type: string, nullable: true }
+    Event:
+      type: object
+      required: [seq, at, kind, detail]
+      properties:
+        seq: { type: integer }
+        at: { type: integer }
+        kind: { type: string }
+        detail: { type: object }
+    Task:
+      type: object
+      required: [name, observations, actions, reward_terms]
+      properties:
+        name: { type: string }
+        description: { type: string }
+        observations: { type: array, items: { type: object } }
+        actions: { type: array, items: { type: object } }
+        reward_terms: { type: array, items: { type: object } }
+        episode_metrics: { type: array, items: { type: string } }
+        default_episode_length: { type: integer }
+        control_dt: { type: number }
+        physics_substeps: { type: integer }
+        reward_scale: { type: number }
+    Problem:
+      type: object
+      required: [type, title, status, detail]
+      properties:
+        type: { type: string }
+        title: { type: string }
+        status: { type: integer }
+        detail: { type: string }
+        errors:
+          type: array
+          items:
+            type: object
+            required: [field, message]
+            properties:
+              field: { type: string }
+              message: { type: string }
