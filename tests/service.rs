@@ -802,3 +802,69 @@ fn the_served_openapi_document_matches_the_code() {
     job_documented.sort();
     assert_eq!(job_documented, job_fields);
 }
+
+/// A virtual environment with openapi-python-client (made on first use), or `None`
+/// where Python is missing.
+fn python_venv() -> Option<std::path::PathBuf> {
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/py-venv");
+    let generator = venv.join("bin/openapi-python-client");
+    if generator.exists() {
+        return Some(venv);
+    }
+    if Command::new("python3").arg("--version").output().is_err() {
+        return None;
+    }
+    let ok = Command::new("python3")
+        .arg("-m")
+        .arg("venv")
+        .arg(&venv)
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "python3 -m venv failed");
+    let ok = Command::new(venv.join("bin/pip"))
+        .args(["install", "--quiet", "openapi-python-client"])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "pip install openapi-python-client failed");
+    Some(venv)
+}
+
+#[test]
+fn a_client_generated_from_openapi_yaml_submits_and_reads_a_job() {
+    let Some(venv) = python_venv() else {
+        assert!(std::env::var_os("CI").is_none(), "CI must have Python");
+        eprintln!("SKIPPED: python3 is not installed, so the generated client cannot run");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let generated = dir.path().join("client");
+    let root = env!("CARGO_MANIFEST_DIR");
+    let out = Command::new(venv.join("bin/openapi-python-client"))
+        .args(["generate", "--path"])
+        .arg(Path::new(root).join("openapi.yaml"))
+        .arg("--output-path")
+        .arg(&generated)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "generation failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (_server, url) = serve(dir.path(), 0);
+    let out = Command::new(venv.join("bin/python"))
+        .arg(Path::new(root).join("tests/python/client_roundtrip.py"))
+        .arg(&url)
+        .env("PYTHONPATH", &generated)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.starts_with("ok "), "{stdout}");
+}
