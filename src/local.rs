@@ -15,12 +15,24 @@ use worker::spec::JobSpec;
 use worker::tasks;
 use worker::train::{Checkpoint, Metrics, TrainState, Trainer};
 
+#[derive(clap::Args)]
 pub struct TrainArgs {
+    /// The job spec (JSON). Not needed with --resume.
     pub spec: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Continue the run in this directory from its checkpoint.
+    #[arg(long, conflicts_with_all = ["spec", "out"])]
     pub resume: Option<PathBuf>,
+    /// Iterations between checkpoints.
+    #[arg(long, default_value_t = 10)]
     pub checkpoint_every: u64,
+    /// Stop after this many iterations in this invocation (the run can be resumed).
+    #[arg(long)]
     pub max_iterations: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
     pub quiet: bool,
 }
 

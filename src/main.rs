@@ -5,7 +5,6 @@ mod local;
 mod service;
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -32,25 +31,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Train one job spec locally, writing metrics.csv, summary.json and a checkpoint.
-    Train {
-        /// The job spec (JSON). Not needed with --resume.
-        spec: Option<PathBuf>,
-        /// Output directory.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Continue the run in this directory from its checkpoint.
-        #[arg(long, conflicts_with_all = ["spec", "out"])]
-        resume: Option<PathBuf>,
-        /// Iterations between checkpoints.
-        #[arg(long, default_value_t = 10)]
-        checkpoint_every: u64,
-        /// Stop after this many iterations in this invocation (the run can be resumed).
-        #[arg(long)]
-        max_iterations: Option<u64>,
-        /// No progress bar.
-        #[arg(long)]
-        quiet: bool,
-    },
+    Train(local::TrainArgs),
     /// List the tasks with their sizes and reward terms.
     Tasks {
         /// Print the catalog as JSON.
@@ -145,21 +126,7 @@ fn main() -> ExitCode {
         return ExitCode::from(2);
     }
     let result = match cli.command {
-        Command::Train {
-            spec,
-            out,
-            resume,
-            checkpoint_every,
-            max_iterations,
-            quiet,
-        } => local::train(local::TrainArgs {
-            spec,
-            out,
-            resume,
-            checkpoint_every,
-            max_iterations,
-            quiet,
-        }),
+        Command::Train(args) => local::train(args),
         Command::Tasks { json } => local::list_tasks(json),
         Command::Serve {
             listen,

@@ -94,6 +94,14 @@ async fn ready(State(s): State<AppState>) -> Response {
     }
 }
 
+/// The tenant's job, or a 404 (also for another tenant's job).
+async fn tenant_job(store: &Store, tenant: &str, id: &str) -> Result<Job, Problem> {
+    store
+        .get_job(tenant, id)
+        .await?
+        .ok_or_else(|| Problem::not_found("such job"))
+}
+
 fn job_json(j: &Job) -> serde_json::Value {
     json!(j)
 }
@@ -148,11 +156,7 @@ async fn create_job(
                 ))
             }
             Reservation::Done(id) => {
-                let job = s
-                    .store
-                    .get_job(&tenant, &id)
-                    .await?
-                    .ok_or_else(|| Problem::not_found("such job"))?;
+                let job = tenant_job(&s.store, &tenant, &id).await?;
                 return Ok(created(&job));
             }
         }
@@ -205,11 +209,7 @@ async fn get_job(
     Tenant(tenant): Tenant,
     Path(id): Path<String>,
 ) -> Result<Json<serde_json::Value>, Problem> {
-    let job = s
-        .store
-        .get_job(&tenant, &id)
-        .await?
-        .ok_or_else(|| Problem::not_found("such job"))?;
+    let job = tenant_job(&s.store, &tenant, &id).await?;
     Ok(Json(job_json(&job)))
 }
 
@@ -288,11 +288,7 @@ async fn cancel_job(
     Tenant(tenant): Tenant,
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
-    let before = s
-        .store
-        .get_job(&tenant, &id)
-        .await?
-        .ok_or_else(|| Problem::not_found("such job"))?;
+    let before = tenant_job(&s.store, &tenant, &id).await?;
     if before.status.is_final() {
         return Err(Problem::new(
             StatusCode::CONFLICT,
@@ -324,10 +320,7 @@ async fn job_metrics(
     q: Result<Query<MetricsQuery>, QueryRejection>,
 ) -> Result<Response, Problem> {
     let q = query(q)?;
-    s.store
-        .get_job(&tenant, &id)
-        .await?
-        .ok_or_else(|| Problem::not_found("such job"))?;
+    tenant_job(&s.store, &tenant, &id).await?;
     let limit = q.limit.unwrap_or(1000);
     if !(1..=10_000).contains(&limit) {
         return Err(bad_query("limit", "must be in 1..=10000"));
@@ -382,10 +375,7 @@ async fn job_events(
     q: Result<Query<EventsQuery>, QueryRejection>,
 ) -> Result<Json<serde_json::Value>, Problem> {
     let q = query(q)?;
-    s.store
-        .get_job(&tenant, &id)
-        .await?
-        .ok_or_else(|| Problem::not_found("such job"))?;
+    tenant_job(&s.store, &tenant, &id).await?;
     let limit = q.limit.unwrap_or(100).clamp(1, 1000);
     let events = s.store.events(&id, q.after.unwrap_or(0), limit).await?;
     Ok(Json(json!({ "events": events })))

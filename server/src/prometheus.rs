@@ -11,6 +11,8 @@ use axum::http::header;
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 
+use worker::store::Status;
+
 use crate::{AppState, Problem};
 
 /// Request counts by (route template, status code).
@@ -28,71 +30,78 @@ pub async fn count_requests(State(s): State<AppState>, req: Request, next: Next)
     resp
 }
 
+/// One metric family: its HELP and TYPE lines, then `name{labels} value` per sample.
+fn family(out: &mut String, name: &str, kind: &str, help: &str, samples: &[(String, f64)]) {
+    let _ = writeln!(out, "# HELP {name} {help}");
+    let _ = writeln!(out, "# TYPE {name} {kind}");
+    for (suffix, value) in samples {
+        let _ = writeln!(out, "{name}{suffix} {value}");
+    }
+}
+
 pub async fn render(State(s): State<AppState>) -> Result<Response, Problem> {
     let q = s.store.queue_stats().await?;
-    let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "# HELP gage_http_requests_total HTTP requests by route and status."
-    );
-    let _ = writeln!(out, "# TYPE gage_http_requests_total counter");
-    for ((route, status), n) in s
+    let requests: Vec<(String, f64)> = s
         .requests
         .0
         .lock()
         .unwrap_or_else(|p| p.into_inner())
         .iter()
-    {
-        let _ = writeln!(
-            out,
-            "gage_http_requests_total{{route=\"{route}\",status=\"{status}\"}} {n}"
-        );
-    }
-    let _ = writeln!(out, "# HELP gage_jobs Jobs by state.");
-    let _ = writeln!(out, "# TYPE gage_jobs gauge");
-    for status in [
-        "queued",
-        "running",
-        "cancelling",
-        "succeeded",
-        "failed",
-        "cancelled",
-    ] {
-        let n = q
-            .by_status
-            .iter()
-            .find(|(s, _)| s == status)
-            .map_or(0, |(_, n)| *n);
-        let _ = writeln!(out, "gage_jobs{{status=\"{status}\"}} {n}");
-    }
-    let _ = writeln!(
-        out,
-        "# HELP gage_queue_oldest_wait_seconds Age of the oldest queued job."
+        .map(|((route, status), n)| {
+            (
+                format!("{{route=\"{route}\",status=\"{status}\"}}"),
+                *n as f64,
+            )
+        })
+        .collect();
+    let jobs: Vec<(String, f64)> = Status::ALL
+        .iter()
+        .map(|st| {
+            let n = q
+                .by_status
+                .iter()
+                .find(|(name, _)| name == st.as_str())
+                .map_or(0, |(_, n)| *n);
+            (format!("{{status=\"{}\"}}", st.as_str()), n as f64)
+        })
+        .collect();
+    let mut out = String::new();
+    family(
+        &mut out,
+        "gage_http_requests_total",
+        "counter",
+        "HTTP requests by route and status.",
+        &requests,
     );
-    let _ = writeln!(out, "# TYPE gage_queue_oldest_wait_seconds gauge");
-    let _ = writeln!(
-        out,
-        "gage_queue_oldest_wait_seconds {}",
-        q.oldest_queued_seconds
+    family(&mut out, "gage_jobs", "gauge", "Jobs by state.", &jobs);
+    family(
+        &mut out,
+        "gage_queue_oldest_wait_seconds",
+        "gauge",
+        "Age of the oldest queued job.",
+        &[(String::new(), q.oldest_queued_seconds)],
     );
-    let _ = writeln!(
-        out,
-        "# HELP gage_queue_wait_seconds Submission to first claim, over started jobs."
+    family(
+        &mut out,
+        "gage_queue_wait_seconds",
+        "summary",
+        "Submission to first claim, over started jobs.",
+        &[
+            ("_sum".into(), q.queue_wait_seconds_sum),
+            ("_count".into(), q.started_jobs as f64),
+        ],
     );
-    let _ = writeln!(out, "# TYPE gage_queue_wait_seconds summary");
-    let _ = writeln!(
-        out,
-        "gage_queue_wait_seconds_sum {}",
-        q.queue_wait_seconds_sum
+    let lease: Vec<(String, f64)> = q
+        .min_lease_remaining_seconds
+        .map(|v| (String::new(), v))
+        .into_iter()
+        .collect();
+    family(
+        &mut out,
+        "gage_worker_lease_min_remaining_seconds",
+        "gauge",
+        "Least lease time left on a running job (negative: a worker stopped heartbeating).",
+        &lease,
     );
-    let _ = writeln!(out, "gage_queue_wait_seconds_count {}", q.started_jobs);
-    let _ = writeln!(
-        out,
-        "# HELP gage_worker_lease_min_remaining_seconds Least lease time left on a running job (negative: a worker stopped heartbeating)."
-    );
-    let _ = writeln!(out, "# TYPE gage_worker_lease_min_remaining_seconds gauge");
-    if let Some(v) = q.min_lease_remaining_seconds {
-        let _ = writeln!(out, "gage_worker_lease_min_remaining_seconds {v}");
-    }
     Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out).into_response())
 }

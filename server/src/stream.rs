@@ -82,10 +82,7 @@ pub async fn job_events_stream(
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, Problem> {
-    s.store
-        .get_job(&tenant, &id)
-        .await?
-        .ok_or_else(|| Problem::not_found("such job"))?;
+    crate::tenant_job(&s.store, &tenant, &id).await?;
     let after = headers
         .get("last-event-id")
         .and_then(|v| v.to_str().ok())

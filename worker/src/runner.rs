@@ -70,6 +70,15 @@ pub async fn run(
     }
 }
 
+/// What became of a checkpoint.
+enum Saved {
+    Stored,
+    /// Another attempt owns the job: stop, writing nothing more.
+    Lost,
+    /// The checkpoint could not be made; resuming would lose the run, so the job fails.
+    Failed(JobError),
+}
+
 fn error(code: &str, message: impl ToString) -> JobError {
     JobError {
         code: code.into(),
@@ -138,13 +147,20 @@ fn train_job(
         // Retrying cannot fix a spec the engine refuses: fail at once with the reason.
         Err(e) => return fail(error("invalid_spec", e)),
     };
-    let save = |t: &Trainer| -> Result<bool, StoreError> {
+    let save = |t: &Trainer| -> Result<Saved, StoreError> {
         let ck = match t.checkpoint() {
             Ok(ck) => ck,
-            Err(_) => return Ok(true),
+            Err(e) => return Ok(Saved::Failed(error("checkpoint_failed", e))),
         };
         let state = serde_json::to_string(&ck.state)?;
-        handle.block_on(store.save_checkpoint(id, attempt, t.iteration(), &ck.weights, &state))
+        let stored = handle.block_on(store.save_checkpoint(
+            id,
+            attempt,
+            t.iteration(),
+            &ck.weights,
+            &state,
+        ))?;
+        Ok(if stored { Saved::Stored } else { Saved::Lost })
     };
     while !trainer.done() {
         let m = match trainer.iterate() {
@@ -169,14 +185,17 @@ fn train_job(
             }
             Beat::Continue => {}
         }
-        if *shutdown.borrow() {
-            if save(&trainer)? {
-                handle.block_on(store.release(id, attempt))?;
+        let stopping = *shutdown.borrow();
+        if stopping || m.iteration % cfg.checkpoint_every.max(1) == 0 {
+            match save(&trainer)? {
+                Saved::Stored if stopping => {
+                    handle.block_on(store.release(id, attempt))?;
+                    return Ok(());
+                }
+                Saved::Stored => {}
+                Saved::Lost => return Ok(()),
+                Saved::Failed(e) => return fail(e),
             }
-            return Ok(());
-        }
-        if m.iteration % cfg.checkpoint_every.max(1) == 0 && !save(&trainer)? {
-            return Ok(());
         }
     }
     handle.block_on(store.finish(id, attempt, Status::Succeeded, None))?;

@@ -61,11 +61,6 @@ impl Adam {
             .collect()
     }
 
-    /// Global L2 norm of the gradients of all variables (missing gradients count as 0).
-    pub fn grad_norm(&self, grads: &GradStore) -> Result<f64> {
-        Ok(global_norm(&self.gradients(grads)?))
-    }
-
     /// One Adam step after scaling the gradients so their global norm is at most
     /// `max_norm` (torch's `clip_grad_norm_`, eps 1e-6). Returns the norm before clipping.
     pub fn step_clipped(&mut self, grads: &GradStore, max_norm: Option<f64>) -> Result<f64> {
@@ -163,14 +158,6 @@ mod tests {
             (after[0] - 0.9).abs() < 1e-5 && (after[1] + 1.9).abs() < 1e-5,
             "{after:?}"
         );
-    }
-
-    #[test]
-    fn grad_norm_is_the_global_l2_norm() {
-        let x = Var::from_slice(&[3.0f32, 4.0], 2, &Device::Cpu).unwrap();
-        let opt = Adam::new("adam", vec![("x".into(), x.clone())], 0.1).unwrap();
-        let grads = x.as_tensor().sum_all().unwrap().backward().unwrap();
-        assert!((opt.grad_norm(&grads).unwrap() - 2f64.sqrt()).abs() < 1e-6);
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Multi-layer perceptrons with deterministic, seeded initialization.
 
-use candle_core::{DType, Device, Result, Tensor, Var};
+use candle_core::{Device, Result, Tensor, Var};
 use candle_nn::{Linear, Module, VarMap};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -95,8 +95,4 @@ pub fn named_vars(varmap: &VarMap) -> Vec<(String, Var)> {
     let mut vars: Vec<(String, Var)> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
     vars.sort_by(|a, b| a.0.cmp(&b.0));
     vars
-}
-
-pub fn zeros_var(shape: &[usize], device: &Device) -> Result<Var> {
-    Var::zeros(shape, DType::F32, device)
 }

@@ -321,7 +321,15 @@ mod tests {
     }
 
     fn simulate(force: f32, theta0: f32, steps: usize) -> State {
-        let mut rig = Rig::new(CartPole::DT, CartPole::SUBSTEPS);
+        simulate_rig(
+            Rig::new(CartPole::DT, CartPole::SUBSTEPS),
+            force,
+            theta0,
+            steps,
+        )
+    }
+
+    fn simulate_rig(mut rig: Rig, force: f32, theta0: f32, steps: usize) -> State {
         rig.set_state(State {
             x: 0.0,
             x_dot: 0.0,
@@ -358,6 +366,28 @@ mod tests {
         );
         // Pushing right tips the pole left.
         assert!(s.theta < 0.0 && ((s.theta as f64) - a[2]).abs() / a[2].abs() < 0.02);
+    }
+
+    /// The swing-up rig steps once per 0.01 s control step: from hanging, a push swings
+    /// the pole as the same equations say.
+    #[test]
+    fn swingup_rig_follows_the_equations_of_motion() {
+        let rig = Rig::new(CartPoleSwingup::DT, 1);
+        let pi = std::f32::consts::PI;
+        let s = simulate_rig(rig, FORCE_MAG, pi, 50);
+        let a = analytic([0.0, 0.0, pi as f64, 0.0], FORCE_MAG as f64, 0.5);
+        let swing = a[2] - std::f64::consts::PI;
+        let got = s.theta as f64 - std::f64::consts::PI;
+        assert!(
+            (got - swing).abs() / swing.abs() < 0.02,
+            "swing {got} vs analytic {swing}"
+        );
+        assert!(
+            ((s.x as f64) - a[0]).abs() / a[0].abs() < 0.02,
+            "x {} vs {}",
+            s.x,
+            a[0]
+        );
     }
 
     #[test]
