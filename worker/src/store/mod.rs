@@ -392,32 +392,33 @@ impl Store {
     }
 
     /// Appends metric rows, fenced by `attempt`; `false` when the attempt is stale.
+    ///
+    /// Each row is one statement that checks the fence and writes: a transaction that read
+    /// first and wrote after would fail with SQLITE_BUSY (not wait) whenever another
+    /// process wrote in between, which several workers on one file do all the time.
     pub async fn write_metrics(
         &self,
         id: &str,
         attempt: i64,
         rows: &[(u64, u64, String)],
     ) -> Result<bool> {
-        let mut tx = self.pool.begin().await?;
-        let owner = sqlx::query("SELECT 1 FROM jobs WHERE id = ? AND attempt = ? AND status IN ('running', 'cancelling')")
+        for (iteration, env_steps, row) in rows {
+            let done = sqlx::query(
+                "INSERT OR REPLACE INTO metrics (job_id, iteration, env_steps, row) \
+                 SELECT id, ?, ?, ? FROM jobs \
+                 WHERE id = ? AND attempt = ? AND status IN ('running', 'cancelling')",
+            )
+            .bind(*iteration as i64)
+            .bind(*env_steps as i64)
+            .bind(row)
             .bind(id)
             .bind(attempt)
-            .fetch_optional(&mut *tx)
-            .await?
-            .is_some();
-        if !owner {
-            return Ok(false);
+            .execute(&self.pool)
+            .await?;
+            if done.rows_affected() == 0 {
+                return Ok(false);
+            }
         }
-        for (iteration, env_steps, row) in rows {
-            sqlx::query("INSERT OR REPLACE INTO metrics (job_id, iteration, env_steps, row) VALUES (?, ?, ?, ?)")
-                .bind(id)
-                .bind(*iteration as i64)
-                .bind(*env_steps as i64)
-                .bind(row)
-                .execute(&mut *tx)
-                .await?;
-        }
-        tx.commit().await?;
         Ok(true)
     }
 
