@@ -1,7 +1,8 @@
 //! `gage train` and `gage tasks`: one job on this machine, its results in a directory.
 //!
 //! Layout of a run directory: `spec.json`, `metrics.csv` (one row per iteration),
-//! `summary.json`, and `checkpoint/{weights.safetensors,state.json}`.
+//! `summary.json`, `checkpoint/{weights.safetensors,state.json}`, and at the end
+//! `policy.wasm`, the policy as a sandboxed WebAssembly module (`gage policy eval`).
 
 use std::fs;
 use std::io::Write;
@@ -93,6 +94,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
         last = Some(m);
     }
     write_checkpoint(&dir, &trainer.checkpoint()?)?;
+    fs::write(dir.join("policy.wasm"), trainer.export(None)?.wasm)?;
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     let Some(m) = last else {
@@ -195,6 +197,11 @@ fn write_checkpoint(dir: &Path, ck: &Checkpoint) -> Result<()> {
     fs::write(&tmp, serde_json::to_string_pretty(&ck.state)?)?;
     fs::rename(&tmp, ckdir.join("state.json"))?;
     Ok(())
+}
+
+/// The spec and checkpoint of a run directory.
+pub fn read_run(dir: &Path) -> Result<(JobSpec, Checkpoint)> {
+    Ok((read_spec(&dir.join("spec.json"))?, read_checkpoint(dir)?))
 }
 
 fn read_checkpoint(dir: &Path) -> Result<Checkpoint> {

@@ -2,6 +2,7 @@
 
 mod bench;
 mod local;
+mod policy;
 mod service;
 
 use std::net::SocketAddr;
@@ -59,6 +60,11 @@ enum Command {
         concurrency: usize,
         #[command(flatten)]
         runner: RunnerArgs,
+    },
+    /// Run or export trained policies as WebAssembly modules.
+    Policy {
+        #[command(subcommand)]
+        command: policy::PolicyCommand,
     },
     /// Manage API keys.
     Keys {
@@ -151,6 +157,7 @@ fn main() -> ExitCode {
         Command::Keys {
             command: KeysCommand::Create { tenant, database },
         } => block_on(service::create_key(&database, &tenant)),
+        Command::Policy { command } => policy::run(command),
         Command::Bench { seconds } => bench::run(seconds),
     };
     match result {

@@ -89,7 +89,7 @@ pub async fn serve(args: ServeArgs) -> Result<()> {
     println!("listening on http://{addr}");
     let stop = shutdown_signal();
     let workers = spawn_workers(&store, &args.runner, args.workers, &stop);
-    let app = server::router(server::AppState::new(store, 3));
+    let app = server::router(server::AppState::new(store, 3)?);
     let mut stop_http = stop.clone();
     axum::serve(listener, app)
         .with_graceful_shutdown(async move {

@@ -1,6 +1,7 @@
 //! The HTTP API under /v1: jobs, their metrics and events, the task catalog, health.
 
 mod auth;
+mod policy;
 mod problem;
 mod prometheus;
 mod stream;
@@ -35,15 +36,17 @@ pub struct AppState {
     pub store: Store,
     pub max_attempts: i64,
     pub requests: prometheus::RequestCounts,
+    pub sandbox: policy::Sandbox,
 }
 
 impl AppState {
-    pub fn new(store: Store, max_attempts: i64) -> Self {
-        Self {
+    pub fn new(store: Store, max_attempts: i64) -> Result<Self, wasm_policy::HostError> {
+        Ok(Self {
             store,
             max_attempts,
             requests: prometheus::RequestCounts::default(),
-        }
+            sandbox: policy::Sandbox::new()?,
+        })
     }
 }
 
@@ -54,6 +57,9 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/jobs/{id}/cancel", post(cancel_job))
         .route("/v1/jobs/{id}/metrics", get(job_metrics))
         .route("/v1/jobs/{id}/events", get(job_events))
+        .route("/v1/jobs/{id}/policy.wasm", get(policy::download))
+        .route("/v1/jobs/{id}/policy", get(policy::describe))
+        .route("/v1/jobs/{id}/act", post(policy::act))
         .route("/v1/tasks", get(list_tasks))
         .route("/v1/tasks/{name}", get(get_task))
         .route("/healthz", get(|| async { Json(json!({"status": "ok"})) }))

@@ -41,6 +41,18 @@ impl Problem {
         )
     }
 
+    /// A failure of the server's own making; the detail is logged and shown.
+    pub fn internal(detail: impl Into<String>) -> Self {
+        let detail = detail.into();
+        tracing::error!(%detail, "internal error");
+        Self::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "internal",
+            "The server failed",
+            detail,
+        )
+    }
+
     pub fn invalid(detail: impl Into<String>, errors: Vec<FieldProblem>) -> Self {
         Self {
             errors,

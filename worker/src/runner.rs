@@ -198,6 +198,15 @@ fn train_job(
             }
         }
     }
+    // The trained policy as a sandboxed module, stored before the job is marked done.
+    let exported = match trainer.export(Some(id)) {
+        Ok(e) => e,
+        Err(e) => return fail(error("export_failed", e)),
+    };
+    let metadata = serde_json::to_string(&exported.metadata)?;
+    if !handle.block_on(store.save_policy(id, attempt, &exported.wasm, &metadata))? {
+        return Ok(());
+    }
     handle.block_on(store.finish(id, attempt, Status::Succeeded, None))?;
     Ok(())
 }

@@ -145,6 +145,14 @@ pub struct StoredCheckpoint {
     pub state: String,
 }
 
+/// A compiled policy module with its sha256 and metadata (JSON).
+pub struct StoredPolicy {
+    pub sha256: String,
+    pub wasm: Vec<u8>,
+    pub metadata: String,
+    pub created_at: i64,
+}
+
 /// Queue figures for monitoring.
 pub struct QueueStats {
     pub by_status: Vec<(String, i64)>,
@@ -443,6 +451,71 @@ impl Store {
         .execute(&self.pool)
         .await?;
         Ok(done.rows_affected() == 1)
+    }
+
+    /// Stores the job's compiled policy, fenced by `attempt`; `false` when the attempt is
+    /// stale. A later attempt's policy replaces an earlier one.
+    pub async fn save_policy(
+        &self,
+        id: &str,
+        attempt: i64,
+        wasm: &[u8],
+        metadata: &str,
+    ) -> Result<bool> {
+        let done = sqlx::query(
+            "INSERT OR REPLACE INTO policies (job_id, sha256, wasm, metadata, created_at) \
+             SELECT id, ?, ?, ?, ? FROM jobs WHERE id = ? AND attempt = ? AND status IN ('running', 'cancelling')",
+        )
+        .bind(sha256_hex(wasm))
+        .bind(wasm)
+        .bind(metadata)
+        .bind(now_ms())
+        .bind(id)
+        .bind(attempt)
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// The tenant's job's compiled policy, if it has one.
+    pub async fn policy(&self, tenant: &str, id: &str) -> Result<Option<StoredPolicy>> {
+        let row = sqlx::query(
+            "SELECT p.sha256, p.wasm, p.metadata, p.created_at FROM policies p \
+             JOIN jobs j ON j.id = p.job_id WHERE p.job_id = ? AND j.tenant = ?",
+        )
+        .bind(id)
+        .bind(tenant)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(match row {
+            Some(r) => Some(StoredPolicy {
+                sha256: r.try_get("sha256")?,
+                wasm: r.try_get("wasm")?,
+                metadata: r.try_get("metadata")?,
+                created_at: r.try_get("created_at")?,
+            }),
+            None => None,
+        })
+    }
+
+    /// The tenant's job's latest checkpoint, read only.
+    pub async fn checkpoint(&self, tenant: &str, id: &str) -> Result<Option<StoredCheckpoint>> {
+        let row = sqlx::query(
+            "SELECT c.iteration, c.weights, c.state FROM checkpoints c \
+             JOIN jobs j ON j.id = c.job_id WHERE c.job_id = ? AND j.tenant = ?",
+        )
+        .bind(id)
+        .bind(tenant)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(match row {
+            Some(r) => Some(StoredCheckpoint {
+                iteration: r.try_get("iteration")?,
+                weights: r.try_get("weights")?,
+                state: r.try_get("state")?,
+            }),
+            None => None,
+        })
     }
 
     /// The job's checkpoint; metric rows past it (written by a dead attempt) are dropped,

@@ -27,6 +27,8 @@ pub enum TrainError {
     NonFinite(u64),
     #[error("checkpoint is unusable: {0}")]
     Checkpoint(String),
+    #[error("policy export failed: {0}")]
+    Export(String),
 }
 
 /// How many finished episodes the reported return and goal achievement average over:
@@ -272,35 +274,58 @@ impl Trainer {
         self.env_steps() >= self.spec().total_steps
     }
 
+    /// The deterministic policy's actions in policy units (rows of observations).
+    pub fn deterministic_actions(&self, obs: &[f32]) -> Result<Vec<f32>, TrainError> {
+        match self {
+            Trainer::Ppo(r) => r.deterministic_actions(obs),
+            Trainer::Sac(r) => r.deterministic_actions(obs),
+        }
+    }
+
+    /// The policy as a WebAssembly module (wasm-policy), at the current weights and g.
+    pub fn export(&self, job_id: Option<&str>) -> Result<crate::export::Exported, TrainError> {
+        crate::export::compile_checkpoint(self.spec(), &self.checkpoint()?, job_id)
+            .map_err(|e| TrainError::Export(e.to_string()))
+    }
+
     /// Mean return and goal achievement of the deterministic policy (mean action, or most
     /// probable bin) over `episodes` fresh episodes.
     pub fn evaluate(&self, episodes: usize, seed: u64) -> Result<(f64, f64), TrainError> {
-        let spec = self.spec();
-        let mut env = VecEnv::new(&spec.task, &spec.task_params, episodes, seed, u64::MAX)
-            .ok_or_else(|| TrainError::UnknownTask(spec.task.clone()))?;
-        let mut done: Vec<Option<Episode>> = vec![None; episodes];
-        while done.iter().any(|d| d.is_none()) {
-            let actions = match self {
-                Trainer::Ppo(r) => r.deterministic_actions(env.obs())?,
-                Trainer::Sac(r) => r.deterministic_actions(env.obs())?,
-            };
-            let step = env.step(&actions);
-            // `finished` lists the ended episodes in environment order.
-            let mut finished = step.finished.iter();
-            for (i, slot) in done.iter_mut().enumerate() {
-                if step.terminated[i] || step.truncated[i] {
-                    let e = finished.next().cloned();
-                    if slot.is_none() {
-                        *slot = e;
-                    }
+        evaluate_with(self.spec(), episodes, seed, |obs| {
+            self.deterministic_actions(obs)
+        })
+    }
+}
+
+/// Mean return and goal achievement over `episodes` fresh episodes of `spec`'s task, one
+/// per environment, with `act` mapping a batch of observations (one row per environment)
+/// to actions in policy units.
+pub fn evaluate_with<E: From<TrainError>>(
+    spec: &JobSpec,
+    episodes: usize,
+    seed: u64,
+    mut act: impl FnMut(&[f32]) -> Result<Vec<f32>, E>,
+) -> Result<(f64, f64), E> {
+    let mut env = VecEnv::new(&spec.task, &spec.task_params, episodes, seed, u64::MAX)
+        .ok_or_else(|| TrainError::UnknownTask(spec.task.clone()))?;
+    let mut done: Vec<Option<Episode>> = vec![None; episodes];
+    while done.iter().any(|d| d.is_none()) {
+        let step = env.step(&act(env.obs())?);
+        // `finished` lists the ended episodes in environment order.
+        let mut finished = step.finished.iter();
+        for (i, slot) in done.iter_mut().enumerate() {
+            if step.terminated[i] || step.truncated[i] {
+                let e = finished.next().cloned();
+                if slot.is_none() {
+                    *slot = e;
                 }
             }
         }
-        let eps: Vec<Episode> = done.into_iter().flatten().collect();
-        let source = spec.goal_source();
-        let n = eps.len() as f64;
-        let ret = eps.iter().map(|e| e.ret as f64).sum::<f64>() / n;
-        let ge = eps.iter().map(|e| episode_goal(e, &source)).sum::<f64>() / n;
-        Ok((ret, ge))
     }
+    let eps: Vec<Episode> = done.into_iter().flatten().collect();
+    let source = spec.goal_source();
+    let n = eps.len() as f64;
+    let ret = eps.iter().map(|e| e.ret as f64).sum::<f64>() / n;
+    let ge = eps.iter().map(|e| episode_goal(e, &source)).sum::<f64>() / n;
+    Ok((ret, ge))
 }

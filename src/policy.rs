@@ -1,0 +1,155 @@
+//! `gage policy`: run a downloaded policy module on a task, or compile one from a run
+//! directory's checkpoint.
+
+use std::fs;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use wasm_policy::{Host, HostConfig, Mode};
+use worker::spec::JobSpec;
+use worker::tasks;
+use worker::train::evaluate_with;
+
+#[derive(clap::Subcommand)]
+pub enum PolicyCommand {
+    /// Run a policy module in the sandbox on its task; print return and goal achievement.
+    Eval {
+        /// The module (`policy.wasm`).
+        policy: PathBuf,
+        /// The task to run (must be the one the module was trained on).
+        #[arg(long)]
+        task: String,
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        /// Sample with GAGE at the module's floor instead of acting deterministically.
+        #[arg(long)]
+        stochastic: bool,
+        /// Seeds the episodes' initial states and the module's sampler.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Moves the sampling floor to this goal achievement (with --stochastic).
+        #[arg(long)]
+        goal_achievement: Option<f32>,
+    },
+    /// Compile the policy of a `gage train` run directory's checkpoint.
+    Export {
+        /// The run directory.
+        run: PathBuf,
+        /// Where to write the module.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Serialize)]
+struct EvalReport {
+    task: String,
+    episodes: usize,
+    mode: &'static str,
+    mean_return: f64,
+    mean_goal_achievement: f64,
+}
+
+pub fn run(cmd: PolicyCommand) -> Result<()> {
+    match cmd {
+        PolicyCommand::Eval {
+            policy,
+            task,
+            episodes,
+            stochastic,
+            seed,
+            goal_achievement,
+        } => eval(policy, task, episodes, stochastic, seed, goal_achievement),
+        PolicyCommand::Export { run, out } => {
+            let (spec, ck) = crate::local::read_run(&run)?;
+            let exported = worker::export::compile_checkpoint(&spec, &ck, None)?;
+            fs::write(&out, &exported.wasm)
+                .with_context(|| format!("writing {}", out.display()))?;
+            println!("{} ({} bytes)", out.display(), exported.wasm.len());
+            Ok(())
+        }
+    }
+}
+
+fn eval(
+    path: PathBuf,
+    task: String,
+    episodes: usize,
+    stochastic: bool,
+    seed: u64,
+    goal_achievement: Option<f32>,
+) -> Result<()> {
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let bytes = fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+    let policy = Host::new(HostConfig::default())?.load(&bytes)?;
+    let info = tasks::info(&task).with_context(|| {
+        format!(
+            "unknown task `{task}`; the tasks are {}",
+            tasks::names().join(", ")
+        )
+    })?;
+    // The module's spec gives the goal source (goal terms or a target return) and the
+    // task parameters; without metadata, the task's defaults.
+    let spec: JobSpec = match &policy.metadata {
+        Some(m) if m.task != task => {
+            bail!("the module was trained on `{}`, not `{task}`", m.task)
+        }
+        Some(m) => serde_json::from_value(m.spec.clone()).context("the module's spec")?,
+        None => JobSpec::from_json(&format!(r#"{{"task": "{task}"}}"#))
+            .map_err(|e| anyhow::anyhow!("{e}"))?,
+    };
+    let mut session = policy.instantiate()?;
+    if session.obs_dim() != info.obs_dim() || session.action_dim() != info.action_dim() {
+        bail!(
+            "the module takes {} observations and gives {} actions; `{task}` has {} and {}",
+            session.obs_dim(),
+            session.action_dim(),
+            info.obs_dim(),
+            info.action_dim()
+        );
+    }
+    session.seed(seed)?;
+    if let Some(g) = goal_achievement {
+        session.set_goal_achievement(g)?;
+    }
+    let mode = if stochastic {
+        Mode::Stochastic
+    } else {
+        Mode::Deterministic
+    };
+    let bounds: Vec<(f32, f32)> = (0..info.action_dim())
+        .map(|j| info.action_bounds(j))
+        .collect();
+    let mut action = vec![0.0; info.action_dim()];
+    let (mean_return, mean_goal_achievement) =
+        evaluate_with(&spec, episodes, seed, |obs| -> Result<Vec<f32>> {
+            let mut out = Vec::with_capacity(obs.len() / info.obs_dim() * bounds.len());
+            for row in obs.chunks(info.obs_dim()) {
+                session.act_into(row, mode, &mut action)?;
+                // The module acts in task units; the environments take policy units.
+                out.extend(
+                    action
+                        .iter()
+                        .zip(&bounds)
+                        .map(|(&a, &(lo, hi))| 2.0 * (a - lo) / (hi - lo) - 1.0),
+                );
+            }
+            Ok(out)
+        })?;
+    let report = EvalReport {
+        task,
+        episodes,
+        mode: if stochastic {
+            "stochastic"
+        } else {
+            "deterministic"
+        },
+        mean_return,
+        mean_goal_achievement,
+    };
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    Ok(())
+}

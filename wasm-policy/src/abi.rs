@@ -1,0 +1,125 @@
+//! The contract between a policy module and its host, ABI version 1 (DESIGN.md).
+//!
+//! The module imports nothing and exports its `memory` and the functions of [`EXPORTS`].
+//! The host writes raw observations (f32, little-endian) at `obs_ptr()`, calls
+//! `act(mode)`, and reads actions in the task's units at `action_ptr()`.
+
+use serde::{Deserialize, Serialize};
+
+pub const ABI_VERSION: i32 = 1;
+
+/// The custom section that carries [`Metadata`] as JSON.
+pub const METADATA_SECTION: &str = "gage.policy";
+
+/// `act(mode)`: the mean, or the most probable bin of each action dimension.
+pub const MODE_DETERMINISTIC: i32 = 0;
+/// `act(mode)`: GAGE sampling at the current flatness floor.
+pub const MODE_STOCHASTIC: i32 = 1;
+
+/// `act` returns 0, or one of these.
+pub const ERR_BAD_MODE: i32 = -1;
+/// An observation was NaN or infinite; the actions were not written.
+pub const ERR_NON_FINITE_OBSERVATION: i32 = -2;
+
+/// A WebAssembly value type, as far as the ABI uses them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ty {
+    I32,
+    I64,
+    F32,
+}
+
+/// One exported function: name, parameters, results.
+pub struct Export {
+    pub name: &'static str,
+    pub params: &'static [Ty],
+    pub results: &'static [Ty],
+}
+
+/// Every function the ABI requires, with its signature.
+pub const EXPORTS: &[Export] = &[
+    Export {
+        name: "abi_version",
+        params: &[],
+        results: &[Ty::I32],
+    },
+    Export {
+        name: "obs_dim",
+        params: &[],
+        results: &[Ty::I32],
+    },
+    Export {
+        name: "action_dim",
+        params: &[],
+        results: &[Ty::I32],
+    },
+    Export {
+        name: "obs_ptr",
+        params: &[],
+        results: &[Ty::I32],
+    },
+    Export {
+        name: "action_ptr",
+        params: &[],
+        results: &[Ty::I32],
+    },
+    Export {
+        name: "seed",
+        params: &[Ty::I64],
+        results: &[],
+    },
+    Export {
+        name: "set_goal_achievement",
+        params: &[Ty::F32],
+        results: &[],
+    },
+    Export {
+        name: "act",
+        params: &[Ty::I32],
+        results: &[Ty::I32],
+    },
+];
+
+/// The exported memory's name.
+pub const MEMORY: &str = "memory";
+
+/// One observation or action component with its bounds in the task's units.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Component {
+    pub name: String,
+    pub low: Option<f32>,
+    pub high: Option<f32>,
+}
+
+/// The flatness floor a module samples at: from `g` at export, until the host calls
+/// `set_goal_achievement`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Floor {
+    /// Goal achievement g in [0, 1].
+    pub g: f32,
+    /// Continuous: sigma_LB = sigma0 (1 - g) (eq. 2), in policy units ([-1, 1] actions).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sigma_lb: Option<f32>,
+    /// Discrete under GAGE: delta_z,LB (eq. 5).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub delta_z_lb: Option<f32>,
+    /// Discrete under GAGE: the guaranteed minimum bin probability (section 3.3).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_probability: Option<f32>,
+}
+
+/// What the `gage.policy` section says about a module.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Metadata {
+    pub abi_version: i32,
+    pub task: String,
+    /// `ppo` or `sac`.
+    pub algorithm: String,
+    /// The job spec the policy was trained from (JSON, as submitted after defaults).
+    pub spec: serde_json::Value,
+    pub observations: Vec<Component>,
+    pub actions: Vec<Component>,
+    pub floor: Floor,
+    /// The training job, when the service trained it.
+    pub job_id: Option<String>,
+}

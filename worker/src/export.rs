@@ -1,0 +1,275 @@
+//! A trained policy, from its checkpoint, as a WebAssembly module (wasm-policy).
+//!
+//! Works from the checkpoint's tensors rather than live networks, so the same code
+//! exports a finished job, any stored checkpoint, or a local run directory.
+
+use std::collections::HashMap;
+
+use candle_core::{Device, Tensor};
+use thiserror::Error;
+use wasm_policy::abi::{self, Component, Floor, Metadata};
+use wasm_policy::{Dense, Head, Normalization, PolicyModel, Smoothing};
+
+use crate::rl::gage;
+use crate::rl::mlp::Activation;
+use crate::rl::normalizer;
+use crate::rl::sac::{LOG_STD_MAX, LOG_STD_MIN};
+use crate::spec::{ActionSpace, Algorithm, Exploration, JobSpec};
+use crate::tasks::{self, TaskInfo};
+use crate::train::Checkpoint;
+
+#[derive(Debug, Error)]
+pub enum ExportError {
+    #[error("unknown task `{0}`")]
+    UnknownTask(String),
+    #[error("the checkpoint lacks `{0}`")]
+    Missing(String),
+    #[error("checkpoint: {0}")]
+    Tensor(#[from] candle_core::Error),
+    #[error(transparent)]
+    Compile(#[from] wasm_policy::CompileError),
+    #[error("spec: {0}")]
+    Spec(#[from] serde_json::Error),
+}
+
+/// A compiled policy module and what its `gage.policy` section says.
+pub struct Exported {
+    pub wasm: Vec<u8>,
+    pub metadata: Metadata,
+}
+
+/// Compiles the policy of `ck`, trained from `spec`.
+pub fn compile_checkpoint(
+    spec: &JobSpec,
+    ck: &Checkpoint,
+    job_id: Option<&str>,
+) -> Result<Exported, ExportError> {
+    let info =
+        tasks::info(&spec.task).ok_or_else(|| ExportError::UnknownTask(spec.task.clone()))?;
+    let tensors = candle_core::safetensors::load_buffer(&ck.weights, &Device::Cpu)?;
+    let g = ck.state.progress.tracker.g;
+    let model = policy_model(spec, &info, &tensors, g)?;
+    let metadata = metadata(spec, &info, g, job_id)?;
+    let wasm = wasm_policy::compile(&model, &metadata)?;
+    Ok(Exported { wasm, metadata })
+}
+
+fn values(tensors: &HashMap<String, Tensor>, name: &str) -> Result<Tensor, ExportError> {
+    tensors
+        .get(name)
+        .cloned()
+        .ok_or_else(|| ExportError::Missing(name.into()))
+}
+
+/// The actor network `actor.0 .. actor.n` as dense layers.
+fn actor_layers(tensors: &HashMap<String, Tensor>) -> Result<Vec<Dense>, ExportError> {
+    let mut layers = Vec::new();
+    while tensors.contains_key(&format!("actor.{}.weight", layers.len())) {
+        let i = layers.len();
+        let w = values(tensors, &format!("actor.{i}.weight"))?;
+        let (outputs, inputs) = w.dims2()?;
+        layers.push(Dense {
+            inputs,
+            outputs,
+            weight: w.flatten_all()?.to_vec1::<f32>()?,
+            bias: values(tensors, &format!("actor.{i}.bias"))?.to_vec1::<f32>()?,
+        });
+    }
+    if layers.is_empty() {
+        return Err(ExportError::Missing("actor.0.weight".into()));
+    }
+    Ok(layers)
+}
+
+fn sigma0(spec: &JobSpec) -> f32 {
+    match &spec.exploration {
+        Exploration::Gage(p) => p.sigma0(spec.algorithm) as f32,
+        _ => 0.0,
+    }
+}
+
+/// The compiler's view of a checkpoint's actor.
+pub fn policy_model(
+    spec: &JobSpec,
+    info: &TaskInfo,
+    tensors: &HashMap<String, Tensor>,
+    g: f64,
+) -> Result<PolicyModel, ExportError> {
+    let (activation, head, normalization) = match spec.algorithm {
+        Algorithm::Ppo => {
+            let head = match spec.action_space {
+                ActionSpace::Continuous => Head::Gaussian {
+                    sigma: values(tensors, "std")?.to_vec1::<f32>()?,
+                    sigma0: sigma0(spec),
+                },
+                ActionSpace::Discrete { bins } => Head::Categorical {
+                    bins,
+                    smoothing: match &spec.exploration {
+                        Exploration::Gage(p) => Some(Smoothing {
+                            delta_z0: p.delta_z0 as f32,
+                            delta_z1: p.delta_z1 as f32,
+                        }),
+                        _ => None,
+                    },
+                },
+            };
+            let normalization = if spec.ppo.empirical_normalization {
+                let mean = values(tensors, "obs_norm.mean")?.to_vec1::<f64>()?;
+                let var = values(tensors, "obs_norm.var")?.to_vec1::<f64>()?;
+                Some(Normalization {
+                    mean,
+                    // as in Normalizer::apply
+                    denom: var.iter().map(|v| v.sqrt() + normalizer::EPS).collect(),
+                })
+            } else {
+                None
+            };
+            (spec.ppo.activation, head, normalization)
+        }
+        Algorithm::Sac => (
+            spec.sac.activation,
+            Head::Squashed {
+                sigma0: sigma0(spec),
+                log_std_min: LOG_STD_MIN as f32,
+                log_std_max: LOG_STD_MAX as f32,
+            },
+            None,
+        ),
+    };
+    Ok(PolicyModel {
+        obs_dim: info.obs_dim(),
+        action_dim: info.action_dim(),
+        normalization,
+        layers: actor_layers(tensors)?,
+        activation: match activation {
+            Activation::Elu => wasm_policy::Activation::Elu,
+            Activation::Relu => wasm_policy::Activation::Relu,
+            Activation::Tanh => wasm_policy::Activation::Tanh,
+        },
+        head,
+        action_bounds: (0..info.action_dim())
+            .map(|j| info.action_bounds(j))
+            .collect(),
+        g: g as f32,
+    })
+}
+
+/// The `gage.policy` section: task, spec, components with bounds, the floor at export.
+pub fn metadata(
+    spec: &JobSpec,
+    info: &TaskInfo,
+    g: f64,
+    job_id: Option<&str>,
+) -> Result<Metadata, ExportError> {
+    let components = |c: &[tasks::Component]| {
+        c.iter()
+            .map(|c| Component {
+                name: c.name.clone(),
+                low: c.low,
+                high: c.high,
+            })
+            .collect()
+    };
+    let mut floor = Floor {
+        g: g as f32,
+        sigma_lb: None,
+        delta_z_lb: None,
+        min_probability: None,
+    };
+    match (&spec.exploration, &spec.action_space) {
+        (Exploration::Gage(p), ActionSpace::Continuous) => {
+            floor.sigma_lb = Some(gage::sigma_lb(p.sigma0(spec.algorithm), g) as f32);
+        }
+        (Exploration::Gage(p), ActionSpace::Discrete { bins }) => {
+            let dz = gage::delta_z_lb(p.delta_z0, p.delta_z1, g);
+            floor.delta_z_lb = Some(dz as f32);
+            floor.min_probability = Some(gage::min_probability_floor(dz, *bins) as f32);
+        }
+        _ => {}
+    }
+    Ok(Metadata {
+        abi_version: abi::ABI_VERSION,
+        task: spec.task.clone(),
+        algorithm: serde_json::to_value(spec.algorithm)?
+            .as_str()
+            .unwrap_or_default()
+            .to_string(),
+        spec: serde_json::to_value(spec)?,
+        observations: components(&info.observations),
+        actions: components(&info.actions),
+        floor,
+        job_id: job_id.map(str::to_string),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::Trainer;
+    use rand::{Rng, SeedableRng};
+    use wasm_policy::{Host, HostConfig, Mode};
+
+    fn trainer(spec: &str) -> Trainer {
+        Trainer::new(&JobSpec::from_json(spec).expect("valid spec")).expect("trainer")
+    }
+
+    /// Module actions against the candle policy's, on random observations.
+    fn assert_module_matches_candle(mut t: Trainer, iterations: usize) {
+        for _ in 0..iterations {
+            t.iterate().expect("iteration");
+        }
+        let spec = t.spec().clone();
+        let info = tasks::info(&spec.task).unwrap();
+        let exported = compile_checkpoint(&spec, &t.checkpoint().unwrap(), None).unwrap();
+        let host = Host::new(HostConfig::default()).unwrap();
+        let mut s = host.load(&exported.wasm).unwrap().instantiate().unwrap();
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+        let n = 256;
+        let obs: Vec<f32> = (0..n * info.obs_dim())
+            .map(|_| rng.random_range(-3.0..3.0))
+            .collect();
+        let native = t.deterministic_actions(&obs).unwrap();
+        let ad = info.action_dim();
+        for (row, o) in obs.chunks(info.obs_dim()).enumerate() {
+            let got = s.act(o, Mode::Deterministic).unwrap();
+            for j in 0..ad {
+                let (lo, hi) = info.action_bounds(j);
+                let a = native[row * ad + j].clamp(-1.0, 1.0);
+                let want = lo + (a + 1.0) * 0.5 * (hi - lo);
+                // in policy units, where 1e-5 means the same thing on every task
+                let diff = 2.0 * (got[j] - want).abs() / (hi - lo);
+                assert!(diff <= 1e-5, "{}: {got:?} vs {want} ({diff})", spec.task);
+            }
+        }
+    }
+
+    #[test]
+    fn continuous_ppo_module_matches_the_candle_policy() {
+        assert_module_matches_candle(
+            trainer(r#"{"task": "pendulum", "num_envs": 8, "total_steps": 1000, "seed": 1}"#),
+            2,
+        );
+    }
+
+    #[test]
+    fn discrete_ppo_module_matches_the_candle_policy() {
+        assert_module_matches_candle(
+            trainer(
+                r#"{"task": "cartpole", "num_envs": 8, "total_steps": 1000, "seed": 2,
+                    "action_space": {"type": "discrete", "bins": 11}}"#,
+            ),
+            2,
+        );
+    }
+
+    #[test]
+    fn sac_module_matches_the_candle_policy() {
+        assert_module_matches_candle(
+            trainer(
+                r#"{"task": "pendulum", "algorithm": "sac", "num_envs": 2, "total_steps": 1000,
+                    "seed": 3, "sac": {"actor_hidden": [64, 64], "critic_hidden": [64, 64]}}"#,
+            ),
+            0,
+        );
+    }
+}
