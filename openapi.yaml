@@ -4,7 +4,8 @@ info:
   version: "1"
   description: |
     Submit reinforcement-learning jobs (PPO or SAC, with GAGE or the maximum-entropy
-    baselines) on rapier3d tasks, watch them train, read their metrics.
+    baselines) on rapier3d tasks, watch them train, read their metrics, and download the
+    trained policy as a sandboxed WebAssembly module.
     Errors are application/problem+json (RFC 9457) with a stable `type`.
     With API keys configured, send `Authorization: Bearer <key>`; another tenant's job is a 404.
 servers:
@@ -128,6 +129,69 @@ paths:
             text/event-stream:
               schema: { type: string }
         "404": { $ref: "#/components/responses/Problem" }
+  /v1/jobs/{id}/policy.wasm:
+    get:
+      operationId: getJobPolicyWasm
+      description: |
+        The trained policy as a self-contained WebAssembly module (ABI version 1: no
+        imports; observation normalization, the network and GAGE sampling inside). The
+        final policy is stored when the job succeeds; `source=checkpoint` compiles the
+        latest checkpoint now, for a running job. The ETag is the module's sha256.
+      parameters:
+        - { $ref: "#/components/parameters/JobId" }
+        - { $ref: "#/components/parameters/PolicySource" }
+        - { name: If-None-Match, in: header, required: false, schema: { type: string } }
+      responses:
+        "200":
+          description: The module
+          headers:
+            ETag: { schema: { type: string }, description: The quoted sha256 of the module }
+            Content-Disposition: { schema: { type: string } }
+          content:
+            application/wasm:
+              schema: { type: string, format: binary }
+        "304": { description: The module is the one the client has }
+        "404": { $ref: "#/components/responses/Problem" }
+        "409": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+  /v1/jobs/{id}/policy:
+    get:
+      operationId: getJobPolicy
+      description: What the policy module's `gage.policy` section says, with its sha256 and size.
+      parameters:
+        - { $ref: "#/components/parameters/JobId" }
+        - { $ref: "#/components/parameters/PolicySource" }
+      responses:
+        "200":
+          description: The policy's metadata
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/PolicyInfo" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "409": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+  /v1/jobs/{id}/act:
+    post:
+      operationId: actWithJobPolicy
+      description: |
+        Actions for a batch of raw observations, computed by the job's final policy module
+        in the server's wasmtime sandbox (fuel and memory limits), in the task's units.
+      parameters:
+        - { $ref: "#/components/parameters/JobId" }
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/ActRequest" }
+      responses:
+        "200":
+          description: One action row per observation row
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/ActResponse" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "409": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
   /v1/tasks:
     get:
       operationId: listTasks
@@ -193,6 +257,12 @@ components:
     bearer: { type: http, scheme: bearer }
   parameters:
     JobId: { name: id, in: path, required: true, schema: { type: string } }
+    PolicySource:
+      name: source
+      in: query
+      required: false
+      description: "`final` (the policy stored at success) or `checkpoint` (compiled now from the latest checkpoint)"
+      schema: { type: string, enum: [final, checkpoint], default: final }
   responses:
     Problem:
       description: A problem (RFC 9457)
@@ -307,6 +377,57 @@ components:
         control_dt: { type: number }
         physics_substeps: { type: integer }
         reward_scale: { type: number }
+    PolicyInfo:
+      type: object
+      required: [job_id, sha256, size_bytes, created_at, metadata]
+      properties:
+        job_id: { type: string }
+        sha256: { type: string }
+        size_bytes: { type: integer }
+        created_at: { type: integer, description: Unix milliseconds }
+        metadata:
+          type: object
+          description: The module's `gage.policy` section
+          required: [abi_version, task, algorithm, spec, observations, actions, floor]
+          properties:
+            abi_version: { type: integer }
+            task: { type: string }
+            algorithm: { type: string, enum: [ppo, sac] }
+            spec: { $ref: "#/components/schemas/JobSpec" }
+            observations: { type: array, items: { type: object } }
+            actions: { type: array, items: { type: object } }
+            floor:
+              type: object
+              required: [g]
+              properties:
+                g: { type: number }
+                sigma_lb: { type: number }
+                delta_z_lb: { type: number }
+                min_probability: { type: number }
+            job_id: { type: string, nullable: true }
+    ActRequest:
+      type: object
+      required: [observations]
+      additionalProperties: false
+      properties:
+        observations:
+          type: array
+          minItems: 1
+          maxItems: 4096
+          items: { type: array, items: { type: number, format: float } }
+        mode: { type: string, enum: [deterministic, stochastic], default: deterministic }
+        seed: { type: integer, format: int64, minimum: 0, default: 0, description: Seeds the module's sampler }
+        goal_achievement:
+          type: number
+          minimum: 0
+          maximum: 1
+          description: Moves the sampling floor to this goal achievement (default the one at export)
+    ActResponse:
+      type: object
+      required: [actions, sha256]
+      properties:
+        actions: { type: array, items: { type: array, items: { type: number, format: float } } }
+        sha256: { type: string, description: The module that computed them }
     Problem:
       type: object
       required: [type, title, status, detail]

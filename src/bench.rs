@@ -33,13 +33,31 @@ fn median_rate(seconds: f64, rounds: usize, mut f: impl FnMut() -> u64) -> f64 {
     rates[rounds / 2]
 }
 
-pub fn run(seconds: f64) -> Result<()> {
+/// The benchmark groups, in the order they run.
+pub const GROUPS: &[&str] = &["simulation", "ppo", "sac", "step", "policy"];
+
+pub fn run(seconds: f64, only: Option<&str>) -> Result<()> {
     let threads = rayon::current_num_threads();
     println!("gage bench: {threads} threads, {seconds} s per figure, medians of 5 rounds\n");
-    simulation(seconds, threads)?;
-    ppo_end_to_end(seconds.max(4.0))?;
-    sac_end_to_end(seconds.max(4.0))?;
-    training_step(seconds)?;
+    let wanted = |g: &str| only.is_none_or(|o| o == g);
+    if let Some(o) = only.filter(|o| !GROUPS.contains(o)) {
+        anyhow::bail!("unknown group `{o}`; the groups are {}", GROUPS.join(", "));
+    }
+    if wanted("simulation") {
+        simulation(seconds, threads)?;
+    }
+    if wanted("ppo") {
+        ppo_end_to_end(seconds.max(4.0))?;
+    }
+    if wanted("sac") {
+        sac_end_to_end(seconds.max(4.0))?;
+    }
+    if wanted("step") {
+        training_step(seconds)?;
+    }
+    if wanted("policy") {
+        policy_module(seconds)?;
+    }
     Ok(())
 }
 
@@ -206,5 +224,126 @@ fn training_step(seconds: f64) -> Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+/// The policy module of a 60-64-64-8 ELU actor with normalization (a PPO policy's shape):
+/// its size, the time to generate, compile and instantiate it, and the latency of `act`
+/// under wasmtime with fuel against the same network natively, in this process.
+fn policy_module(seconds: f64) -> Result<()> {
+    use std::hint::black_box;
+    use wasm_policy::abi::Metadata;
+    use wasm_policy::native::NativeNetwork;
+    use wasm_policy::{Dense, Head, Host, HostConfig, Mode, Normalization, PolicyModel};
+
+    let sizes = [60, 64, 64, 8];
+    let varmap = VarMap::new();
+    let mut rng = Pcg64::seed_from_u64(1);
+    let mlp = Mlp::new(
+        &varmap,
+        "actor",
+        &sizes,
+        Activation::Elu,
+        &mut rng,
+        &Device::Cpu,
+    )?;
+    let vars: std::collections::HashMap<String, Tensor> = named_vars(&varmap)
+        .into_iter()
+        .map(|(k, v)| (k, v.as_tensor().clone()))
+        .collect();
+    let layers = (0..sizes.len() - 1)
+        .map(|i| -> Result<Dense> {
+            Ok(Dense {
+                inputs: sizes[i],
+                outputs: sizes[i + 1],
+                weight: vars[&format!("actor.{i}.weight")]
+                    .flatten_all()?
+                    .to_vec1()?,
+                bias: vars[&format!("actor.{i}.bias")].to_vec1()?,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let model = PolicyModel {
+        obs_dim: 60,
+        action_dim: 8,
+        normalization: Some(Normalization {
+            mean: vec![0.1; 60],
+            denom: vec![1.5; 60],
+        }),
+        layers,
+        activation: wasm_policy::Activation::Elu,
+        head: Head::Gaussian {
+            sigma: vec![0.3; 8],
+            sigma0: 0.5,
+        },
+        action_bounds: vec![(-1.0, 1.0); 8],
+        g: 0.0,
+    };
+    let metadata = Metadata::bare("bench", "ppo", 0.0);
+    let t = Instant::now();
+    let wasm = wasm_policy::compile(&model, &metadata)?;
+    let generate = t.elapsed().as_secs_f64();
+    let host = Host::new(HostConfig::default())?;
+    let t = Instant::now();
+    let policy = host.load(&wasm)?;
+    let load = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let mut session = policy.instantiate()?;
+    let instantiate = t.elapsed().as_secs_f64();
+
+    let obs: Vec<f32> = (0..60).map(|_| rng.random_range(-2.0..2.0)).collect();
+    let mut out = vec![0.0; 8];
+    let mut per_call = |mode| {
+        1.0 / median_rate(seconds, 5, || {
+            for _ in 0..1000 {
+                session
+                    .act_into(black_box(&obs), mode, &mut out)
+                    .expect("the benchmark module acts");
+            }
+            1000
+        })
+    };
+    let wasm_det = per_call(Mode::Deterministic);
+    let wasm_sto = per_call(Mode::Stochastic);
+    let mut native = NativeNetwork::new(&model);
+    let native_call = 1.0
+        / median_rate(seconds, 5, || {
+            for _ in 0..1000 {
+                black_box(native.forward(black_box(&obs)));
+            }
+            1000
+        });
+    let x = Tensor::from_slice(&obs, (1, 60), &Device::Cpu)?;
+    let candle_call = 1.0
+        / median_rate(seconds, 5, || {
+            for _ in 0..100 {
+                black_box(mlp.forward(&x).expect("forward"));
+            }
+            100
+        });
+    let us = 1e6;
+    println!("policy module, 60-64-64-8 ELU with normalization, Gaussian head");
+    println!(
+        "  module {:.1} KB; generate {:.2} ms, compile + check {:.2} ms, instantiate {:.3} ms (target: compile + instantiate < 20 ms)",
+        wasm.len() as f64 / 1024.0,
+        generate * 1e3,
+        load * 1e3,
+        instantiate * 1e3
+    );
+    println!(
+        "  act under wasmtime with fuel: deterministic {:.2} us, stochastic {:.2} us per call",
+        wasm_det * us,
+        wasm_sto * us
+    );
+    println!(
+        "  native forward, same kernel order in Rust: {:.2} us -> wasm/native {:.2}x (target <= 2x)",
+        native_call * us,
+        wasm_det / native_call
+    );
+    println!(
+        "  candle forward of one row: {:.2} us -> wasm/candle {:.2}x\n",
+        candle_call * us,
+        wasm_det / candle_call
+    );
     Ok(())
 }

@@ -76,6 +76,9 @@ enum Command {
         /// Seconds to spend on each measurement.
         #[arg(long, default_value_t = 2.0)]
         seconds: f64,
+        /// Run one group: simulation, ppo, sac, step or policy.
+        #[arg(long)]
+        only: Option<String>,
     },
 }
 
@@ -158,7 +161,7 @@ fn main() -> ExitCode {
             command: KeysCommand::Create { tenant, database },
         } => block_on(service::create_key(&database, &tenant)),
         Command::Policy { command } => policy::run(command),
-        Command::Bench { seconds } => bench::run(seconds),
+        Command::Bench { seconds, only } => bench::run(seconds, only.as_deref()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

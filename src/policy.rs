@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
-use wasm_policy::{Host, HostConfig, Mode};
+use wasm_policy::{Host, HostConfig, Mode, Policy, Session};
 use worker::spec::JobSpec;
 use worker::tasks;
 use worker::train::evaluate_with;
@@ -22,15 +22,18 @@ pub enum PolicyCommand {
         task: String,
         #[arg(long, default_value_t = 10)]
         episodes: usize,
-        /// Sample with GAGE at the module's floor instead of acting deterministically.
+        #[command(flatten)]
+        sampling: Sampling,
+    },
+    /// Actions of a policy module for a batch of observations, computed in the sandbox.
+    Act {
+        /// The module (`policy.wasm`).
+        policy: PathBuf,
+        /// Observations as JSON, one row per state: `[[0.1, 0.0, ...], ...]`.
         #[arg(long)]
-        stochastic: bool,
-        /// Seeds the episodes' initial states and the module's sampler.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Moves the sampling floor to this goal achievement (with --stochastic).
-        #[arg(long)]
-        goal_achievement: Option<f32>,
+        obs: String,
+        #[command(flatten)]
+        sampling: Sampling,
     },
     /// Compile the policy of a `gage train` run directory's checkpoint.
     Export {
@@ -40,6 +43,42 @@ pub enum PolicyCommand {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// How a module picks actions.
+#[derive(clap::Args)]
+pub struct Sampling {
+    /// Sample with GAGE at the module's floor instead of acting deterministically.
+    #[arg(long)]
+    stochastic: bool,
+    /// Seeds the module's sampler (and, for `eval`, the episodes' initial states).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Moves the sampling floor to this goal achievement (with --stochastic).
+    #[arg(long)]
+    goal_achievement: Option<f32>,
+}
+
+impl Sampling {
+    fn mode(&self) -> Mode {
+        if self.stochastic {
+            Mode::Stochastic
+        } else {
+            Mode::Deterministic
+        }
+    }
+
+    /// A session of the module at `path`, seeded and at the requested floor.
+    fn session(&self, path: &PathBuf) -> Result<(Policy, Session)> {
+        let bytes = fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let policy = Host::new(HostConfig::default())?.load(&bytes)?;
+        let mut session = policy.instantiate()?;
+        session.seed(self.seed)?;
+        if let Some(g) = self.goal_achievement {
+            session.set_goal_achievement(g)?;
+        }
+        Ok((policy, session))
+    }
 }
 
 #[derive(Serialize)]
@@ -57,10 +96,23 @@ pub fn run(cmd: PolicyCommand) -> Result<()> {
             policy,
             task,
             episodes,
-            stochastic,
-            seed,
-            goal_achievement,
-        } => eval(policy, task, episodes, stochastic, seed, goal_achievement),
+            sampling,
+        } => eval(policy, task, episodes, sampling),
+        PolicyCommand::Act {
+            policy,
+            obs,
+            sampling,
+        } => {
+            let rows: Vec<Vec<f32>> =
+                serde_json::from_str(&obs).context("--obs must be a JSON array of arrays")?;
+            let (_, mut session) = sampling.session(&policy)?;
+            let actions = rows
+                .iter()
+                .map(|o| session.act(o, sampling.mode()))
+                .collect::<Result<Vec<_>, _>>()?;
+            println!("{}", serde_json::json!({ "actions": actions }));
+            Ok(())
+        }
         PolicyCommand::Export { run, out } => {
             let (spec, ck) = crate::local::read_run(&run)?;
             let exported = worker::export::compile_checkpoint(&spec, &ck, None)?;
@@ -72,19 +124,11 @@ pub fn run(cmd: PolicyCommand) -> Result<()> {
     }
 }
 
-fn eval(
-    path: PathBuf,
-    task: String,
-    episodes: usize,
-    stochastic: bool,
-    seed: u64,
-    goal_achievement: Option<f32>,
-) -> Result<()> {
+fn eval(path: PathBuf, task: String, episodes: usize, sampling: Sampling) -> Result<()> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let bytes = fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
-    let policy = Host::new(HostConfig::default())?.load(&bytes)?;
+    let (policy, mut session) = sampling.session(&path)?;
     let info = tasks::info(&task).with_context(|| {
         format!(
             "unknown task `{task}`; the tasks are {}",
@@ -101,7 +145,6 @@ fn eval(
         None => JobSpec::from_json(&format!(r#"{{"task": "{task}"}}"#))
             .map_err(|e| anyhow::anyhow!("{e}"))?,
     };
-    let mut session = policy.instantiate()?;
     if session.obs_dim() != info.obs_dim() || session.action_dim() != info.action_dim() {
         bail!(
             "the module takes {} observations and gives {} actions; `{task}` has {} and {}",
@@ -111,21 +154,13 @@ fn eval(
             info.action_dim()
         );
     }
-    session.seed(seed)?;
-    if let Some(g) = goal_achievement {
-        session.set_goal_achievement(g)?;
-    }
-    let mode = if stochastic {
-        Mode::Stochastic
-    } else {
-        Mode::Deterministic
-    };
+    let mode = sampling.mode();
     let bounds: Vec<(f32, f32)> = (0..info.action_dim())
         .map(|j| info.action_bounds(j))
         .collect();
     let mut action = vec![0.0; info.action_dim()];
     let (mean_return, mean_goal_achievement) =
-        evaluate_with(&spec, episodes, seed, |obs| -> Result<Vec<f32>> {
+        evaluate_with(&spec, episodes, sampling.seed, |obs| -> Result<Vec<f32>> {
             let mut out = Vec::with_capacity(obs.len() / info.obs_dim() * bounds.len());
             for row in obs.chunks(info.obs_dim()) {
                 session.act_into(row, mode, &mut action)?;
@@ -142,7 +177,7 @@ fn eval(
     let report = EvalReport {
         task,
         episodes,
-        mode: if stochastic {
+        mode: if sampling.stochastic {
             "stochastic"
         } else {
             "deterministic"

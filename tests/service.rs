@@ -9,6 +9,9 @@ use std::time::{Duration, Instant};
 use serde_json::{json, Value};
 use worker::train::Metrics;
 
+mod common;
+use common::action_bits;
+
 struct Proc(Child);
 
 impl Drop for Proc {
@@ -557,6 +560,19 @@ fn tenants_see_only_their_own_jobs() {
             "tenant a could not reach {path}"
         );
     }
+    // The policy resources too: not found for b, not ready (the job has not run) for a.
+    for path in [
+        format!("/v1/jobs/{id}/policy"),
+        format!("/v1/jobs/{id}/policy.wasm"),
+    ] {
+        assert_eq!(
+            as_tenant("GET", &path, &b).0,
+            404,
+            "tenant b reached {path}"
+        );
+        assert_eq!(as_tenant("GET", &path, &a).0, 409, "{path}");
+    }
+    assert_eq!(as_tenant("POST", &format!("/v1/jobs/{id}/act"), &b).0, 404);
     let cancel = format!("/v1/jobs/{id}/cancel");
     assert_eq!(as_tenant("POST", &cancel, &b).0, 404);
     let (_, _, list_b) = as_tenant("GET", "/v1/jobs", &b);
@@ -769,10 +785,14 @@ fn the_served_openapi_document_matches_the_code() {
     let id = submit(&url, &small_job(1000));
     call("POST", &format!("{url}/v1/jobs/{id}/cancel"), None);
     let ops = documented_operations(&committed);
-    assert!(ops.len() >= 13, "{ops:?}");
+    assert!(ops.len() >= 16, "{ops:?}");
     for (method, path) in &ops {
         let concrete = path.replace("{id}", &id).replace("{name}", "pendulum");
-        let body = (method == "POST" && path == "/v1/jobs").then(|| small_job(10).to_string());
+        let body = match (method.as_str(), path.as_str()) {
+            ("POST", "/v1/jobs") => Some(small_job(10).to_string()),
+            ("POST", "/v1/jobs/{id}/act") => Some(r#"{"observations": [[0, 0, 0]]}"#.into()),
+            _ => None,
+        };
         let (status, _, resp) = call(method, &format!("{url}{concrete}"), body.as_deref());
         let fallback = status == 404 && resp["detail"] == "no such route";
         assert!(
@@ -867,4 +887,127 @@ fn a_client_generated_from_openapi_yaml_submits_and_reads_a_job() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.starts_with("ok "), "{stdout}");
+}
+
+/// (status, headers, body bytes) of a GET.
+fn get_bytes(url: &str, headers: &[(&str, &str)]) -> (u16, ureq::http::HeaderMap, Vec<u8>) {
+    let mut r = agent().get(url);
+    for (k, v) in headers {
+        r = r.header(*k, *v);
+    }
+    let mut resp = r.call().expect("the server answers");
+    let body = resp
+        .body_mut()
+        .with_config()
+        .limit(50 << 20)
+        .read_to_vec()
+        .unwrap_or_default();
+    (resp.status().as_u16(), resp.headers().clone(), body)
+}
+
+fn header(h: &ureq::http::HeaderMap, name: &str) -> String {
+    h.get(name)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_string()
+}
+
+#[test]
+fn a_succeeded_job_serves_its_policy_module_and_acts_in_the_sandbox() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 1);
+    let id = submit(&url, &small_job(2048));
+    wait_for(&url, &id, |j| j["status"] == "succeeded", 120);
+
+    let wasm_url = format!("{url}/v1/jobs/{id}/policy.wasm");
+    let (status, h, wasm) = get_bytes(&wasm_url, &[]);
+    assert_eq!(status, 200);
+    assert_eq!(header(&h, "content-type"), "application/wasm");
+    assert!(header(&h, "content-disposition").starts_with("attachment; filename="));
+    assert!(wasm.starts_with(b"\0asm"));
+    let etag = header(&h, "etag");
+    let (status, _, body) = get_bytes(&wasm_url, &[("if-none-match", &etag)]);
+    assert_eq!((status, body.len()), (304, 0));
+
+    let (status, _, meta) = call("GET", &format!("{url}/v1/jobs/{id}/policy"), None);
+    assert_eq!(status, 200, "{meta}");
+    assert_eq!(format!("\"{}\"", meta["sha256"].as_str().unwrap()), etag);
+    assert_eq!(meta["size_bytes"], wasm.len());
+    assert_eq!(meta["metadata"]["task"], "pendulum");
+    assert_eq!(meta["metadata"]["job_id"], id.as_str());
+    assert_eq!(meta["metadata"]["abi_version"], 1);
+    let openapi =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/openapi.yaml")).unwrap();
+    let mut keys: Vec<String> = meta.as_object().unwrap().keys().cloned().collect();
+    let mut documented = schema_properties(&openapi, "PolicyInfo");
+    keys.sort();
+    documented.sort();
+    assert_eq!(keys, documented, "PolicyInfo in openapi.yaml");
+
+    // The service's actions are the downloaded module's, run locally.
+    let file = dir.path().join("policy.wasm");
+    std::fs::write(&file, &wasm).unwrap();
+    let obs = json!([[1.0, 0.0, 0.5], [0.0, -1.0, -2.0], [0.6, 0.8, 7.5]]);
+    let act = |body: Value| {
+        call(
+            "POST",
+            &format!("{url}/v1/jobs/{id}/act"),
+            Some(&body.to_string()),
+        )
+    };
+    let (status, _, served) = act(json!({"observations": obs}));
+    assert_eq!(status, 200, "{served}");
+    let local = Command::new(env!("CARGO_BIN_EXE_gage"))
+        .args(["policy", "act"])
+        .arg(&file)
+        .args(["--obs", &obs.to_string()])
+        .output()
+        .unwrap();
+    assert!(
+        local.status.success(),
+        "{}",
+        String::from_utf8_lossy(&local.stderr)
+    );
+    let local: Value = serde_json::from_slice(&local.stdout).unwrap();
+    assert_eq!(
+        action_bits(&served["actions"]),
+        action_bits(&local["actions"])
+    );
+
+    let stochastic = |seed: u64| {
+        let (status, _, v) = act(json!({"observations": obs, "mode": "stochastic", "seed": seed}));
+        assert_eq!(status, 200, "{v}");
+        v["actions"].clone()
+    };
+    assert_eq!(stochastic(3), stochastic(3));
+    assert_ne!(stochastic(3), stochastic(4));
+
+    // Bad requests name the field.
+    let (status, ct, p) = act(json!({"observations": [[1.0, 0.0, 0.5], [1.0]]}));
+    assert_eq!(
+        (status, ct.as_str()),
+        (422, "application/problem+json"),
+        "{p}"
+    );
+    assert_eq!(p["errors"][0]["field"], "observations[1]");
+    let (status, _, p) = act(json!({"observations": obs, "goal_achievement": 2.0}));
+    assert_eq!(status, 422);
+    assert_eq!(p["errors"][0]["field"], "goal_achievement");
+    let (status, _, _) = act(json!({"observations": []}));
+    assert_eq!(status, 422);
+    let (status, _, _) = act(json!({"observations": obs, "mode": "greedy"}));
+    assert_eq!(status, 422);
+
+    // Any checkpoint compiles on request.
+    let (status, h, ck) = get_bytes(&format!("{wasm_url}?source=checkpoint"), &[]);
+    assert_eq!(status, 200);
+    assert_eq!(header(&h, "content-type"), "application/wasm");
+    assert!(ck.starts_with(b"\0asm"));
+    let (status, _, p) = call("GET", &format!("{wasm_url}?source=latest"), None);
+    assert_eq!(
+        (status, p["errors"][0]["field"].as_str()),
+        (422, Some("source"))
+    );
+    let missing = format!("{url}/v1/jobs/00000000-0000-0000-0000-000000000000/policy.wasm");
+    assert_eq!(get_bytes(&missing, &[]).0, 404);
 }

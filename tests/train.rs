@@ -4,18 +4,12 @@
 //! specs choose small networks and env counts so each run takes well under a minute.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
 use serde_json::{json, Value};
 use worker::train::Metrics;
 
-fn gage(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gage"))
-        .args(["--threads", "2"])
-        .args(args)
-        .output()
-        .expect("the gage binary runs")
-}
+mod common;
+use common::gage;
 
 fn train(spec: &Value, dir: &Path) -> Value {
     let spec_path = dir.join("spec-in.json");
@@ -99,6 +93,26 @@ fn ppo_gage_balances_cartpole_continuous() {
         sigma.last().unwrap() < &sigma[0],
         "sigma falls as the goal is reached"
     );
+    // Closing the loop: the exported module, run by `gage policy eval` in the sandbox,
+    // balances as well as the candle policy did.
+    let module = dir.path().join("policy.wasm");
+    let out = gage(&[
+        "policy",
+        "eval",
+        module.to_str().unwrap(),
+        "--task",
+        "cartpole",
+        "--episodes",
+        "20",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let eval: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ret = eval["mean_return"].as_f64().unwrap();
+    assert!(ret >= 475.0, "the module's mean return {ret} < 475: {eval}");
 }
 
 #[test]

@@ -209,8 +209,9 @@ pub async fn act(
     Path(id): Path<String>,
     body: Result<Json<ActRequest>, JsonRejection>,
 ) -> Result<Json<serde_json::Value>, Problem> {
-    let Json(req) = body.map_err(|e| Problem::invalid(e.body_text(), vec![]))?;
+    // Another tenant's job is a 404 whatever the body says.
     let p = stored_policy(&s, &tenant, &id, None).await?;
+    let Json(req) = body.map_err(|e| Problem::invalid(e.body_text(), vec![]))?;
     if req.observations.is_empty() || req.observations.len() > MAX_ACT_BATCH {
         return Err(bad_query(
             "observations",

@@ -123,3 +123,25 @@ pub struct Metadata {
     /// The training job, when the service trained it.
     pub job_id: Option<String>,
 }
+
+impl Metadata {
+    /// Metadata naming only a task (no spec, no components), for modules made outside a
+    /// training run: tests and benchmarks.
+    pub fn bare(task: &str, algorithm: &str, g: f32) -> Self {
+        Self {
+            abi_version: ABI_VERSION,
+            task: task.into(),
+            algorithm: algorithm.into(),
+            spec: serde_json::json!({}),
+            observations: vec![],
+            actions: vec![],
+            floor: Floor {
+                g,
+                sigma_lb: None,
+                delta_z_lb: None,
+                min_probability: None,
+            },
+            job_id: None,
+        }
+    }
+}

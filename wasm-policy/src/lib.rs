@@ -8,6 +8,7 @@ pub mod abi;
 pub mod codegen;
 pub mod host;
 pub mod model;
+pub mod native;
 
 pub use abi::Metadata;
 pub use codegen::{compile, CompileError};

@@ -4,7 +4,7 @@ use wasm_encoder::{
     BlockType, CodeSection, EntityType, ExportKind, ExportSection, Function, FunctionSection,
     ImportSection, MemorySection, MemoryType, Module, TypeSection, ValType,
 };
-use wasm_policy::abi::{self, Component, Floor, Metadata, Ty};
+use wasm_policy::abi::{self, Metadata, Ty};
 use wasm_policy::{
     compile, Activation, Dense, Head, Host, HostConfig, HostError, Mode, PolicyModel,
 };
@@ -108,25 +108,7 @@ fn good_policy() -> (PolicyModel, Vec<u8>) {
         action_bounds: vec![(-2.0, 2.0)],
         g: 0.0,
     };
-    let meta = Metadata {
-        abi_version: 1,
-        task: "test".into(),
-        algorithm: "ppo".into(),
-        spec: serde_json::json!({}),
-        observations: vec![],
-        actions: vec![Component {
-            name: "a".into(),
-            low: Some(-2.0),
-            high: Some(2.0),
-        }],
-        floor: Floor {
-            g: 0.0,
-            sigma_lb: Some(0.5),
-            delta_z_lb: None,
-            min_probability: None,
-        },
-        job_id: None,
-    };
+    let meta = Metadata::bare("test", "ppo", 0.0);
     let bytes = compile(&m, &meta).unwrap();
     (m, bytes)
 }
@@ -148,118 +130,105 @@ fn small_host() -> Host {
     .unwrap()
 }
 
-fn run_act(host: &Host, bytes: &[u8]) -> Result<Vec<f32>, HostError> {
-    host.load(bytes)?
-        .instantiate()?
-        .act(&[], Mode::Deterministic)
+/// Loads, instantiates and runs the module made from `h` in a small sandbox; asserts the
+/// error is the one `expected` accepts, then that the same host still serves.
+fn assert_stopped(h: Hostile, expected: fn(&HostError) -> bool) {
+    let host = small_host();
+    let run = || -> Result<Vec<f32>, HostError> {
+        host.load(&module(&h))?
+            .instantiate()?
+            .act(&[], Mode::Deterministic)
+    };
+    let err = run().expect_err("the sandbox stops the module");
+    assert!(expected(&err), "unexpected error: {err}");
+    still_serves(&host);
 }
 
 #[test]
 fn an_infinite_loop_runs_out_of_fuel() {
-    let host = small_host();
-    let bytes = module(&Hostile {
-        act: Some(|f| {
-            f.instructions()
-                .loop_(BlockType::Empty)
-                .br(0)
-                .end()
-                .i32_const(0)
-                .end();
-        }),
-        ..Default::default()
-    });
-    let err = run_act(&host, &bytes).unwrap_err();
-    assert!(matches!(err, HostError::OutOfFuel(_)), "{err}");
-    still_serves(&host);
+    assert_stopped(
+        Hostile {
+            act: Some(|f| {
+                f.instructions()
+                    .loop_(BlockType::Empty)
+                    .br(0)
+                    .end()
+                    .i32_const(0)
+                    .end();
+            }),
+            ..Default::default()
+        },
+        |e| matches!(e, HostError::OutOfFuel(_)),
+    );
 }
 
 #[test]
 fn growing_memory_past_the_cap_traps() {
-    let host = small_host();
-    let bytes = module(&Hostile {
-        memory: Some((1, None)),
-        act: Some(|f| {
-            f.instructions()
-                .loop_(BlockType::Empty)
-                .i32_const(1)
-                .memory_grow(0)
-                .drop()
-                .br(0)
-                .end()
-                .i32_const(0)
-                .end();
-        }),
-        ..Default::default()
-    });
-    let err = run_act(&host, &bytes).unwrap_err();
-    assert!(matches!(err, HostError::Trap(_)), "{err}");
-    still_serves(&host);
+    assert_stopped(
+        Hostile {
+            memory: Some((1, None)),
+            act: Some(|f| {
+                f.instructions()
+                    .loop_(BlockType::Empty)
+                    .i32_const(1)
+                    .memory_grow(0)
+                    .drop()
+                    .br(0)
+                    .end()
+                    .i32_const(0)
+                    .end();
+            }),
+            ..Default::default()
+        },
+        |e| matches!(e, HostError::Trap(_)),
+    );
 }
 
 #[test]
 fn a_memory_larger_than_the_cap_is_refused() {
-    let host = small_host();
-    let bytes = module(&Hostile {
-        memory: Some((1000, Some(1000))),
-        ..Default::default()
-    });
-    let err = run_act(&host, &bytes).unwrap_err();
-    assert!(matches!(err, HostError::MemoryCap { .. }), "{err}");
-    still_serves(&host);
+    assert_stopped(
+        Hostile {
+            memory: Some((1000, Some(1000))),
+            ..Default::default()
+        },
+        |e| matches!(e, HostError::MemoryCap { .. }),
+    );
 }
 
 #[test]
 fn unbounded_recursion_traps() {
-    let host = small_host();
-    let bytes = module(&Hostile {
-        // act is function 7 (the ABI's order): it calls itself
-        act: Some(|f| {
-            f.instructions().i32_const(0).call(7).end();
-        }),
-        ..Default::default()
-    });
-    let err = run_act(&host, &bytes).unwrap_err();
-    assert!(
-        matches!(err, HostError::Trap(_) | HostError::OutOfFuel(_)),
-        "{err}"
+    assert_stopped(
+        Hostile {
+            // act is function 7 (the ABI's order): it calls itself
+            act: Some(|f| {
+                f.instructions().i32_const(0).call(7).end();
+            }),
+            ..Default::default()
+        },
+        |e| matches!(e, HostError::Trap(_) | HostError::OutOfFuel(_)),
     );
-    still_serves(&host);
 }
 
 #[test]
 fn an_import_is_refused() {
-    let host = small_host();
-    let err = run_act(
-        &host,
-        &module(&Hostile {
+    assert_stopped(
+        Hostile {
             import: true,
             ..Default::default()
-        }),
-    )
-    .unwrap_err();
-    assert!(
-        matches!(err, HostError::Imports(ref what) if what == "env::spy"),
-        "{err}"
+        },
+        |e| matches!(e, HostError::Imports(what) if what == "env::spy"),
     );
-    still_serves(&host);
 }
 
 #[test]
 fn a_wrong_export_signature_is_refused() {
-    let host = small_host();
-    let err = run_act(
-        &host,
-        &module(&Hostile {
+    assert_stopped(
+        Hostile {
             wrong_act_signature: true,
             ..Default::default()
-        }),
-    )
-    .unwrap_err();
-    assert!(
-        matches!(err, HostError::WrongSignature { ref name, .. } if name == "act"),
-        "{err}"
+        },
+        |e| matches!(e, HostError::WrongSignature { name, .. } if name == "act"),
     );
-    still_serves(&host);
 }
 
 #[test]

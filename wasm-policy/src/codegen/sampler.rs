@@ -208,13 +208,18 @@ fn gaussian(s: &mut InstructionSink, cx: &Ctx, j: u32, sigma: f32, sigma0: f32) 
     s.local_get(MODE).if_(BlockType::Empty);
     s.local_get(A);
     f32c(s, sigma);
+    add_floored_noise(s, cx, sigma0);
+    s.end();
+}
+
+/// With [mu, sigma] on the stack: A = mu + max(sigma, sigma_LB) N(0, 1).
+fn add_floored_noise(s: &mut InstructionSink, cx: &Ctx, sigma0: f32) {
     sigma_lb(s, sigma0, cx.g);
     s.f32_max()
         .call(cx.prng.normal)
         .f32_mul()
         .f32_add()
         .local_set(A);
-    s.end();
 }
 
 /// SAC: a = tanh(mu), or tanh(mu + max(e^{clamp(log sigma)}, sigma_LB) N(0, 1)).
@@ -234,12 +239,7 @@ fn squashed(
     s.f32_min();
     f32c(s, log_std_min);
     s.f32_max().call(cx.math.exp);
-    sigma_lb(s, sigma0, cx.g);
-    s.f32_max()
-        .call(cx.prng.normal)
-        .f32_mul()
-        .f32_add()
-        .local_set(A);
+    add_floored_noise(s, cx, sigma0);
     s.end();
     s.local_get(A).call(cx.math.tanh).local_set(A);
 }

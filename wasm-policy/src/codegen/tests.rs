@@ -1,9 +1,9 @@
 //! The generated code against plain-Rust references, run in the real sandbox.
 
 use super::*;
-use crate::abi::{Component, Floor};
 use crate::host::{Host, HostConfig, Mode, Session};
 use crate::model::{Activation, Dense, Normalization, Smoothing};
+use crate::native::NativeNetwork;
 
 /// SplitMix64 for test data (the crate has no rand dependency).
 struct Rng(u64);
@@ -82,30 +82,7 @@ fn model(
 }
 
 fn metadata(m: &PolicyModel) -> Metadata {
-    let named = |n: usize, p: &str| {
-        (0..n)
-            .map(|i| Component {
-                name: format!("{p}{i}"),
-                low: None,
-                high: None,
-            })
-            .collect()
-    };
-    Metadata {
-        abi_version: abi::ABI_VERSION,
-        task: "test".into(),
-        algorithm: "ppo".into(),
-        spec: serde_json::json!({}),
-        observations: named(m.obs_dim, "o"),
-        actions: named(m.action_dim, "a"),
-        floor: Floor {
-            g: m.g,
-            sigma_lb: None,
-            delta_z_lb: None,
-            min_probability: None,
-        },
-        job_id: None,
-    }
+    Metadata::bare("test", "ppo", m.g)
 }
 
 fn session(m: &PolicyModel) -> Session {
@@ -117,39 +94,8 @@ fn session(m: &PolicyModel) -> Session {
         .expect("instantiates")
 }
 
-/// The network in plain Rust: f32, the same summation order, std's exp and tanh.
 fn reference_output(m: &PolicyModel, obs: &[f32]) -> Vec<f32> {
-    let mut x: Vec<f32> = match &m.normalization {
-        Some(n) => obs
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| ((v as f64 - n.mean[i]) / n.denom[i]) as f32)
-            .collect(),
-        None => obs.to_vec(),
-    };
-    for (k, l) in m.layers.iter().enumerate() {
-        let mut y: Vec<f32> = (0..l.outputs)
-            .map(|o| {
-                let mut acc = l.bias[o];
-                for (i, xi) in x.iter().enumerate() {
-                    acc += xi * l.weight[o * l.inputs + i];
-                }
-                acc
-            })
-            .collect();
-        if k + 1 < m.layers.len() {
-            for v in y.iter_mut() {
-                *v = match m.activation {
-                    Activation::Relu => v.max(0.0),
-                    Activation::Elu if *v < 0.0 => v.exp() - 1.0,
-                    Activation::Elu => *v,
-                    Activation::Tanh => v.tanh(),
-                };
-            }
-        }
-        x = y;
-    }
-    x
+    NativeNetwork::new(m).forward(obs).to_vec()
 }
 
 /// The deterministic action in policy units.

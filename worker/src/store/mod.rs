@@ -145,6 +145,14 @@ pub struct StoredCheckpoint {
     pub state: String,
 }
 
+fn checkpoint_row(r: &sqlx::sqlite::SqliteRow) -> Result<StoredCheckpoint> {
+    Ok(StoredCheckpoint {
+        iteration: r.try_get("iteration")?,
+        weights: r.try_get("weights")?,
+        state: r.try_get("state")?,
+    })
+}
+
 /// A compiled policy module with its sha256 and metadata (JSON).
 pub struct StoredPolicy {
     pub sha256: String,
@@ -508,14 +516,7 @@ impl Store {
         .bind(tenant)
         .fetch_optional(&self.pool)
         .await?;
-        Ok(match row {
-            Some(r) => Some(StoredCheckpoint {
-                iteration: r.try_get("iteration")?,
-                weights: r.try_get("weights")?,
-                state: r.try_get("state")?,
-            }),
-            None => None,
-        })
+        row.as_ref().map(checkpoint_row).transpose()
     }
 
     /// The job's checkpoint; metric rows past it (written by a dead attempt) are dropped,
@@ -525,14 +526,7 @@ impl Store {
             .bind(id)
             .fetch_optional(&self.pool)
             .await?;
-        let ck = match row {
-            Some(r) => Some(StoredCheckpoint {
-                iteration: r.try_get("iteration")?,
-                weights: r.try_get("weights")?,
-                state: r.try_get("state")?,
-            }),
-            None => None,
-        };
+        let ck = row.as_ref().map(checkpoint_row).transpose()?;
         let keep = ck.as_ref().map_or(0, |c| c.iteration);
         sqlx::query(
             "DELETE FROM metrics WHERE job_id = ? AND iteration > ? \

@@ -1,0 +1,150 @@
+//! Policy modules end to end: `gage train` writes `policy.wasm`, `gage policy` runs it in
+//! wasmtime, and Node.js runs the same file unchanged with bit-identical actions.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use serde_json::{json, Value};
+
+mod common;
+use common::{action_bits, gage};
+
+fn succeeded(out: Output) -> Output {
+    assert!(
+        out.status.success(),
+        "gage failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn ok_json(out: Output) -> Value {
+    serde_json::from_slice(&succeeded(out).stdout).expect("JSON on stdout")
+}
+
+/// A short training run; returns the path of its policy module.
+fn trained_module(dir: &Path, spec: Value) -> String {
+    let spec_path = dir.join("spec.json");
+    std::fs::write(&spec_path, spec.to_string()).unwrap();
+    let run = dir.join("run");
+    succeeded(gage(&[
+        "train",
+        spec_path.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--quiet",
+    ]));
+    run.join("policy.wasm").to_str().unwrap().to_string()
+}
+
+fn pendulum(discrete: bool) -> Value {
+    let mut spec = json!({
+        "task": "pendulum",
+        "total_steps": 2048,
+        "seed": 5,
+        "num_envs": 8,
+        "ppo": {"num_steps_per_env": 128, "actor_hidden": [64, 64], "critic_hidden": [64, 64]}
+    });
+    if discrete {
+        spec["action_space"] = json!({"type": "discrete", "bins": 11});
+    }
+    spec
+}
+
+/// Observations with exact f32 values (every printed value parses back to itself).
+fn observations(rows: usize, dim: usize) -> String {
+    let mut x: u32 = 12345;
+    let obs: Vec<Vec<f32>> = (0..rows)
+        .map(|_| {
+            (0..dim)
+                .map(|_| {
+                    x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                    (x >> 8) as f32 / (1u32 << 24) as f32 * 8.0 - 4.0
+                })
+                .collect()
+        })
+        .collect();
+    serde_json::to_string(&obs).unwrap()
+}
+
+#[test]
+fn node_runs_the_module_unchanged_with_bit_identical_actions() {
+    let node = Command::new("node").arg("--version").output();
+    if node.is_err() {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must have Node.js for this test"
+        );
+        eprintln!("SKIPPED: Node.js is not installed here");
+        return;
+    }
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/node/run-policy.mjs");
+    for discrete in [false, true] {
+        let dir = tempfile::tempdir().unwrap();
+        let module = trained_module(dir.path(), pendulum(discrete));
+        let obs = observations(64, 3);
+        for (mode, flag) in [
+            ("deterministic", None),
+            ("stochastic", Some("--stochastic")),
+        ] {
+            let mut args = vec!["policy", "act", &module, "--obs", &obs, "--seed", "9"];
+            args.extend(flag);
+            let wasmtime = ok_json(gage(&args));
+            let out = Command::new("node")
+                .args([script, &module, &obs, mode, "9"])
+                .output()
+                .expect("node runs");
+            assert!(
+                out.status.success(),
+                "node failed: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let node: Value = serde_json::from_slice(&out.stdout).unwrap();
+            assert_eq!(node["task"], "pendulum");
+            assert_eq!(
+                action_bits(&node["actions"]),
+                action_bits(&wasmtime["actions"]),
+                "discrete {discrete}, {mode}"
+            );
+        }
+    }
+}
+
+#[test]
+fn policy_eval_runs_a_module_and_refuses_the_wrong_task() {
+    let dir = tempfile::tempdir().unwrap();
+    let module = trained_module(dir.path(), pendulum(false));
+    let eval = |extra: &[&str]| {
+        let mut args = vec![
+            "policy",
+            "eval",
+            &module,
+            "--task",
+            "pendulum",
+            "--episodes",
+            "4",
+        ];
+        args.extend_from_slice(extra);
+        ok_json(gage(&args))
+    };
+    let det = eval(&[]);
+    let g = det["mean_goal_achievement"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&g), "{det}");
+    let run = |seed: &str| eval(&["--stochastic", "--seed", seed]);
+    assert_eq!(run("3"), run("3"), "the same seed, the same episodes");
+    assert_ne!(run("3")["mean_return"], det["mean_return"]);
+    let wrong = gage(&["policy", "eval", &module, "--task", "cartpole"]);
+    assert!(!wrong.status.success());
+    assert!(String::from_utf8_lossy(&wrong.stderr).contains("trained on `pendulum`"));
+    let garbage = dir.path().join("garbage.wasm");
+    std::fs::write(&garbage, b"\0asm\x01\0\0\0junk").unwrap();
+    let bad = gage(&[
+        "policy",
+        "eval",
+        garbage.to_str().unwrap(),
+        "--task",
+        "pendulum",
+    ]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("not a valid WebAssembly module"));
+}
