@@ -57,11 +57,7 @@ fn spawn_workers(
                 name: format!("{}-{i}", cfg.name),
                 ..cfg.clone()
             };
-            tokio::spawn(async move {
-                if let Err(e) = runner::run(store, cfg, stop).await {
-                    tracing::error!(error = %e, "worker stopped");
-                }
-            })
+            tokio::spawn(runner::run(store, cfg, stop))
         })
         .collect()
 }

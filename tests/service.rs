@@ -1011,3 +1011,55 @@ fn a_succeeded_job_serves_its_policy_module_and_acts_in_the_sandbox() {
     let missing = format!("{url}/v1/jobs/00000000-0000-0000-0000-000000000000/policy.wasm");
     assert_eq!(get_bytes(&missing, &[]).0, 404);
 }
+
+#[test]
+fn an_iteration_longer_than_the_lease_keeps_it() {
+    // SAC logs once per 2000 env steps here: each iteration takes several 2 s leases. A
+    // second worker reaps expired leases, so a lease renewed only between iterations
+    // would be taken over.
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 2);
+    let spec = json!({
+        "task": "pendulum",
+        "algorithm": "sac",
+        "total_steps": 4000,
+        "seed": 3,
+        "num_envs": 1,
+        "sac": {"actor_hidden": [64, 64], "critic_hidden": [64, 64],
+                "learning_starts": 1000, "log_every": 2000}
+    });
+    let id = submit(&url, &spec);
+    let job = wait_for(&url, &id, |j| j["status"] == "succeeded", 180);
+    let kinds: Vec<String> = event_kinds(&url, &id).into_iter().map(|(k, _)| k).collect();
+    assert_eq!(kinds, ["queued", "running", "succeeded"], "{job}");
+    assert_eq!(job["attempt"], 1);
+}
+
+#[test]
+fn a_database_locked_past_the_busy_timeout_does_not_stop_a_worker() {
+    if Command::new("python3").arg("--version").output().is_err() {
+        assert!(std::env::var_os("CI").is_none(), "CI must have python3");
+        eprintln!("SKIPPED: python3 is not installed here");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (_server, url) = serve(dir.path(), 0);
+    let mut worker = worker_process(dir.path());
+    std::thread::sleep(Duration::from_millis(500));
+    // Another process holds the write lock for longer than the 10 s busy timeout: the
+    // worker's next writes fail with "database is locked".
+    let lock = "import sqlite3, sys, time\n\
+                c = sqlite3.connect(sys.argv[1], isolation_level=None)\n\
+                c.execute('BEGIN EXCLUSIVE')\n\
+                time.sleep(12)\n\
+                c.execute('COMMIT')\n";
+    let status = Command::new("python3")
+        .args(["-c", lock])
+        .arg(dir.path().join("gage.db"))
+        .status()
+        .unwrap();
+    assert!(status.success());
+    assert!(worker.0.try_wait().unwrap().is_none(), "the worker exited");
+    let id = submit(&url, &small_job(1024));
+    wait_for(&url, &id, |j| j["status"] == "succeeded", 60);
+}

@@ -38,35 +38,93 @@ impl Default for RunnerConfig {
 
 /// Claims and runs jobs until `shutdown` turns true. A job running at shutdown is
 /// checkpointed and put back in the queue.
-pub async fn run(
-    store: Store,
-    cfg: RunnerConfig,
-    mut shutdown: watch::Receiver<bool>,
-) -> Result<(), StoreError> {
+///
+/// A store error (a database locked past the busy timeout, a full disk) does not stop the
+/// worker: it hands back the job it held, if it can, waits with a backoff that grows to
+/// 32 poll intervals, and goes on. A job it could not hand back returns to the queue when
+/// its lease expires and resumes from its checkpoint.
+pub async fn run(store: Store, cfg: RunnerConfig, mut shutdown: watch::Receiver<bool>) {
+    let mut failures = 0u32;
     loop {
         if *shutdown.borrow() {
-            return Ok(());
+            return;
         }
-        store.reap(cfg.backoff.as_millis() as i64).await?;
-        match store.claim(&cfg.name, cfg.lease.as_millis() as i64).await? {
-            Some(claim) => {
-                let (store, cfg, stop) = (store.clone(), cfg.clone(), shutdown.clone());
-                let handle = Handle::current();
-                tokio::task::spawn_blocking(move || {
-                    train_job(&handle, &store, &cfg, &claim, &stop)
-                })
-                .await
-                .map_err(|e| {
-                    StoreError::Db(sqlx::Error::Protocol(format!("training thread: {e}")))
-                })??;
+        let wait = match next_job(&store, &cfg, &shutdown).await {
+            Ok(true) => {
+                failures = 0;
+                continue;
             }
-            None => {
-                tokio::select! {
-                    _ = tokio::time::sleep(cfg.poll) => {}
-                    _ = shutdown.changed() => {}
+            Ok(false) => {
+                failures = 0;
+                cfg.poll
+            }
+            Err(e) => {
+                failures += 1;
+                let wait = cfg.poll * 2u32.pow(failures.min(5));
+                tracing::warn!(worker = %cfg.name, error = %e, retry_in = ?wait, "store error");
+                wait
+            }
+        };
+        tokio::select! {
+            _ = tokio::time::sleep(wait) => {}
+            _ = shutdown.changed() => {}
+        }
+    }
+}
+
+/// Reaps expired leases and trains the next job, if there is one; `Ok(false)` when the
+/// queue is empty.
+async fn next_job(
+    store: &Store,
+    cfg: &RunnerConfig,
+    shutdown: &watch::Receiver<bool>,
+) -> Result<bool, StoreError> {
+    store.reap(cfg.backoff.as_millis() as i64).await?;
+    let Some(claim) = store.claim(&cfg.name, cfg.lease.as_millis() as i64).await? else {
+        return Ok(false);
+    };
+    let (s, c, stop, job) = (store.clone(), cfg.clone(), shutdown.clone(), claim.clone());
+    let handle = Handle::current();
+    let trained = tokio::task::spawn_blocking(move || train_job(&handle, &s, &c, &job, &stop))
+        .await
+        .map_err(|e| StoreError::Db(sqlx::Error::Protocol(format!("training thread: {e}"))))
+        .and_then(|r| r);
+    if trained.is_err() {
+        // Best effort: the store just failed, and may fail again.
+        let _ = store.release(&claim.id, claim.attempt).await;
+    }
+    trained.map(|()| true)
+}
+
+/// Renews a job's lease on a timer while it trains. Heartbeats also come after every
+/// iteration, but one iteration can outlast the lease: SAC logs every `log_every` env
+/// steps, about a minute for the paper's [512, 512] networks on this machine. Stale or
+/// cancelled attempts are caught by the next per-iteration heartbeat, which checks the
+/// same fence; this task only keeps a healthy attempt's lease.
+struct Keepalive(tokio::task::JoinHandle<()>);
+
+impl Keepalive {
+    fn start(handle: &Handle, store: &Store, id: &str, attempt: i64, lease: Duration) -> Self {
+        let (store, id) = (store.clone(), id.to_string());
+        Self(handle.spawn(async move {
+            loop {
+                tokio::time::sleep(lease / 3).await;
+                match store
+                    .heartbeat(&id, attempt, lease.as_millis() as i64, None)
+                    .await
+                {
+                    Ok(Beat::Continue) => {}
+                    Ok(Beat::Cancel | Beat::Lost) => return,
+                    Err(e) => tracing::warn!(job = %id, error = %e, "lease renewal failed"),
                 }
             }
-        }
+        }))
+    }
+}
+
+impl Drop for Keepalive {
+    fn drop(&mut self) {
+        self.0.abort();
     }
 }
 
@@ -124,6 +182,7 @@ fn train_job(
 ) -> Result<(), StoreError> {
     let (id, attempt) = (claim.id.as_str(), claim.attempt);
     let lease = cfg.lease.as_millis() as i64;
+    let _keepalive = Keepalive::start(handle, store, id, attempt, cfg.lease);
     let fail = |e: JobError| {
         handle
             .block_on(store.finish(id, attempt, Status::Failed, Some(&e)))
@@ -176,7 +235,7 @@ fn train_job(
             id,
             attempt,
             lease,
-            &progress(&m, claim.spec.total_steps),
+            Some(&progress(&m, claim.spec.total_steps)),
         ))? {
             Beat::Lost => return Ok(()),
             Beat::Cancel => {

@@ -382,20 +382,21 @@ impl Store {
         Ok(Some(claim))
     }
 
-    /// Renews the lease and stores progress, fenced by `attempt`.
+    /// Renews the lease, fenced by `attempt`, and records `progress` when given.
     pub async fn heartbeat(
         &self,
         id: &str,
         attempt: i64,
         lease_ms: i64,
-        progress: &JobProgress,
+        progress: Option<&JobProgress>,
     ) -> Result<Beat> {
+        let progress = progress.map(serde_json::to_string).transpose()?;
         let row = sqlx::query(
-            "UPDATE jobs SET lease_until = ?, progress = ? \
+            "UPDATE jobs SET lease_until = ?, progress = COALESCE(?, progress) \
              WHERE id = ? AND attempt = ? AND status IN ('running', 'cancelling') RETURNING status",
         )
         .bind(now_ms() + lease_ms)
-        .bind(serde_json::to_string(progress)?)
+        .bind(progress)
         .bind(id)
         .bind(attempt)
         .fetch_optional(&self.pool)
@@ -856,7 +857,10 @@ mod tests {
         let second = store.claim("w2", 60_000).await.unwrap().unwrap();
         assert_eq!((first.attempt, second.attempt), (1, 2));
         let p = JobProgress::default();
-        assert_eq!(store.heartbeat("j", 1, 1000, &p).await.unwrap(), Beat::Lost);
+        assert_eq!(
+            store.heartbeat("j", 1, 1000, Some(&p)).await.unwrap(),
+            Beat::Lost
+        );
         assert!(!store
             .write_metrics("j", 1, &[(1, 10, "{}".into())])
             .await
@@ -864,7 +868,7 @@ mod tests {
         assert!(!store.save_checkpoint("j", 1, 1, b"w", "{}").await.unwrap());
         assert!(!store.finish("j", 1, Status::Succeeded, None).await.unwrap());
         assert_eq!(
-            store.heartbeat("j", 2, 1000, &p).await.unwrap(),
+            store.heartbeat("j", 2, 1000, Some(&p)).await.unwrap(),
             Beat::Continue
         );
         assert!(store.finish("j", 2, Status::Succeeded, None).await.unwrap());
