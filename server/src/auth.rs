@@ -2,15 +2,46 @@
 //! keys in the database the server has one open tenant (it only starts like that on a
 //! loopback address).
 
+use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
+use std::sync::Arc;
+
 use axum::extract::FromRequestParts;
 use axum::http::header::AUTHORIZATION;
 use axum::http::request::Parts;
 use axum::http::StatusCode;
 
+use worker::store::{now_ms, Store, StoreError};
+
 use crate::{AppState, Problem};
 
 /// The tenant of a key-less server.
 pub const OPEN_TENANT: &str = "default";
+
+/// Whether any API key exists, without a query on most requests. Keys are never deleted,
+/// so once one is seen the answer is kept for good; "none yet" is asked again at most
+/// once a second, so a key made with `gage keys create` while the server runs takes
+/// effect within a second.
+#[derive(Clone, Default)]
+pub struct KeyCheck(Arc<(AtomicBool, AtomicI64)>);
+
+impl KeyCheck {
+    const RECHECK_MS: i64 = 1000;
+
+    async fn any(&self, store: &Store) -> Result<bool, StoreError> {
+        let (seen, checked_at) = &*self.0;
+        if seen.load(Ordering::Relaxed) {
+            return Ok(true);
+        }
+        let now = now_ms();
+        if now - checked_at.load(Ordering::Relaxed) < Self::RECHECK_MS {
+            return Ok(false);
+        }
+        let any = store.has_keys().await?;
+        seen.store(any, Ordering::Relaxed);
+        checked_at.store(now, Ordering::Relaxed);
+        Ok(any)
+    }
+}
 
 /// The authenticated tenant of a request.
 pub struct Tenant(pub String);
@@ -28,7 +59,7 @@ impl FromRequestParts<AppState> for Tenant {
     type Rejection = Problem;
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, Problem> {
-        if !state.store.has_keys().await? {
+        if !state.keys.any(&state.store).await? {
             return Ok(Tenant(OPEN_TENANT.to_string()));
         }
         let key = parts

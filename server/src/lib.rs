@@ -37,6 +37,7 @@ pub struct AppState {
     pub max_attempts: i64,
     pub requests: prometheus::RequestCounts,
     pub sandbox: policy::Sandbox,
+    pub keys: auth::KeyCheck,
 }
 
 impl AppState {
@@ -46,6 +47,7 @@ impl AppState {
             max_attempts,
             requests: prometheus::RequestCounts::default(),
             sandbox: policy::Sandbox::new()?,
+            keys: auth::KeyCheck::default(),
         })
     }
 }
@@ -106,10 +108,6 @@ async fn tenant_job(store: &Store, tenant: &str, id: &str) -> Result<Job, Proble
         .get_job(tenant, id)
         .await?
         .ok_or_else(|| Problem::not_found("such job"))
-}
-
-fn job_json(j: &Job) -> serde_json::Value {
-    json!(j)
 }
 
 async fn create_job(
@@ -192,7 +190,7 @@ fn created(job: &Job) -> Response {
     (
         StatusCode::CREATED,
         [(header::LOCATION, format!("/v1/jobs/{}", job.id))],
-        Json(job_json(job)),
+        Json(job),
     )
         .into_response()
 }
@@ -214,9 +212,8 @@ async fn get_job(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
     Path(id): Path<String>,
-) -> Result<Json<serde_json::Value>, Problem> {
-    let job = tenant_job(&s.store, &tenant, &id).await?;
-    Ok(Json(job_json(&job)))
+) -> Result<Json<Job>, Problem> {
+    Ok(Json(tenant_job(&s.store, &tenant, &id).await?))
 }
 
 #[derive(Deserialize)]
@@ -250,11 +247,19 @@ fn decode_cursor(c: &str) -> Option<i64> {
         .filter(|&v| v > 0)
 }
 
+/// One page of `GET /v1/jobs`.
+#[derive(serde::Serialize)]
+struct JobPage {
+    jobs: Vec<Job>,
+    has_more: bool,
+    next_cursor: Option<String>,
+}
+
 async fn list_jobs(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
     q: Result<Query<ListQuery>, QueryRejection>,
-) -> Result<Json<serde_json::Value>, Problem> {
+) -> Result<Json<JobPage>, Problem> {
     let q = query(q)?;
     let limit = q.limit.unwrap_or(20);
     if !(1..=100).contains(&limit) {
@@ -282,11 +287,11 @@ async fn list_jobs(
     } else {
         None
     };
-    Ok(Json(json!({
-        "jobs": jobs.iter().map(job_json).collect::<Vec<_>>(),
-        "has_more": has_more,
-        "next_cursor": next,
-    })))
+    Ok(Json(JobPage {
+        jobs,
+        has_more,
+        next_cursor: next,
+    }))
 }
 
 async fn cancel_job(
@@ -308,7 +313,7 @@ async fn cancel_job(
         .request_cancel(&tenant, &id)
         .await?
         .ok_or_else(|| Problem::not_found("such job"))?;
-    Ok((StatusCode::ACCEPTED, Json(job_json(&job))).into_response())
+    Ok((StatusCode::ACCEPTED, Json(job)).into_response())
 }
 
 #[derive(Deserialize)]

@@ -105,7 +105,9 @@ async fn stored_policy(
             })?;
             let state: TrainState = serde_json::from_str(&ck.state)
                 .map_err(|e| Problem::internal(format!("stored checkpoint state: {e}")))?;
-            let (spec, id) = (job.spec.clone(), id.to_string());
+            let spec: worker::spec::JobSpec = serde_json::from_str(job.spec.get())
+                .map_err(|e| Problem::internal(format!("stored spec: {e}")))?;
+            let id = id.to_string();
             let exported = tokio::task::spawn_blocking(move || {
                 let ck = Checkpoint {
                     weights: ck.weights,

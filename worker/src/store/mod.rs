@@ -93,7 +93,7 @@ pub struct JobError {
     pub message: String,
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Job {
     pub id: String,
     #[serde(skip)]
@@ -107,7 +107,9 @@ pub struct Job {
     pub created_at: i64,
     pub started_at: Option<i64>,
     pub finished_at: Option<i64>,
-    pub spec: JobSpec,
+    /// The stored spec, validated when it was submitted, passed through as it is stored:
+    /// reading a job does not parse it (`JobSpec` for the engine comes with a [`Claim`]).
+    pub spec: Box<serde_json::value::RawValue>,
     pub progress: Option<JobProgress>,
     pub error: Option<JobError>,
 }
@@ -211,7 +213,7 @@ fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<Job> {
         tenant: r.try_get("tenant")?,
         status: Status::parse(&status).unwrap_or(Status::Failed),
         task: r.try_get("task")?,
-        spec: serde_json::from_str(&r.try_get::<String, _>("spec")?)?,
+        spec: serde_json::value::RawValue::from_string(r.try_get("spec")?)?,
         attempt: r.try_get("attempt")?,
         max_attempts: r.try_get("max_attempts")?,
         created_at: r.try_get("created_at")?,
