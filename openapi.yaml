@@ -388,11 +388,12 @@ components:
         metadata:
           type: object
           description: The module's `gage.policy` section
-          required: [abi_version, task, algorithm, spec, observations, actions, floor]
+          required: [abi_version, task, algorithm, action_space, spec, observations, actions, floor]
           properties:
             abi_version: { type: integer }
             task: { type: string }
             algorithm: { type: string, enum: [ppo, sac] }
+            action_space: { type: object, description: "As in the spec: type continuous, or discrete with bins" }
             spec: { $ref: "#/components/schemas/JobSpec" }
             observations: { type: array, items: { type: object } }
             actions: { type: array, items: { type: object } }

@@ -934,6 +934,7 @@ fn a_succeeded_job_serves_its_policy_module_and_acts_in_the_sandbox() {
     assert_eq!(format!("\"{}\"", meta["sha256"].as_str().unwrap()), etag);
     assert_eq!(meta["size_bytes"], wasm.len());
     assert_eq!(meta["metadata"]["task"], "pendulum");
+    assert_eq!(meta["metadata"]["action_space"]["type"], "continuous");
     assert_eq!(meta["metadata"]["job_id"], id.as_str());
     assert_eq!(meta["metadata"]["abi_version"], 1);
     let openapi =

@@ -15,18 +15,23 @@ use worker::store::Status;
 
 use crate::{AppState, Problem};
 
-/// Request counts by (route template, status code).
+/// Request counts by route template, then status code. Nested so that counting a request
+/// on a route seen before allocates nothing.
 #[derive(Clone, Default)]
-pub struct RequestCounts(Arc<Mutex<BTreeMap<(String, u16), u64>>>);
+pub struct RequestCounts(Arc<Mutex<BTreeMap<String, BTreeMap<u16, u64>>>>);
 
 pub async fn count_requests(State(s): State<AppState>, req: Request, next: Next) -> Response {
-    let route = req
-        .extensions()
-        .get::<MatchedPath>()
-        .map_or("unmatched".to_string(), |p| p.as_str().to_string());
+    let route = req.extensions().get::<MatchedPath>().cloned();
     let resp = next.run(req).await;
+    let route = route.as_ref().map_or("unmatched", |p| p.as_str());
     let mut counts = s.requests.0.lock().unwrap_or_else(|p| p.into_inner());
-    *counts.entry((route, resp.status().as_u16())).or_default() += 1;
+    let status = resp.status().as_u16();
+    match counts.get_mut(route) {
+        Some(by_status) => *by_status.entry(status).or_default() += 1,
+        None => {
+            counts.insert(route.to_string(), BTreeMap::from([(status, 1)]));
+        }
+    }
     resp
 }
 
@@ -47,11 +52,13 @@ pub async fn render(State(s): State<AppState>) -> Result<Response, Problem> {
         .lock()
         .unwrap_or_else(|p| p.into_inner())
         .iter()
-        .map(|((route, status), n)| {
-            (
-                format!("{{route=\"{route}\",status=\"{status}\"}}"),
-                *n as f64,
-            )
+        .flat_map(|(route, by_status)| {
+            by_status.iter().map(move |(status, n)| {
+                (
+                    format!("{{route=\"{route}\",status=\"{status}\"}}"),
+                    *n as f64,
+                )
+            })
         })
         .collect();
     let jobs: Vec<(String, f64)> = Status::ALL

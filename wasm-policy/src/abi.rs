@@ -115,6 +115,8 @@ pub struct Metadata {
     pub task: String,
     /// `ppo` or `sac`.
     pub algorithm: String,
+    /// `{"type": "continuous"}` or `{"type": "discrete", "bins": K}`, as in the spec.
+    pub action_space: serde_json::Value,
     /// The job spec the policy was trained from (JSON, as submitted after defaults).
     pub spec: serde_json::Value,
     pub observations: Vec<Component>,
@@ -132,6 +134,7 @@ impl Metadata {
             abi_version: ABI_VERSION,
             task: task.into(),
             algorithm: algorithm.into(),
+            action_space: serde_json::json!({"type": "continuous"}),
             spec: serde_json::json!({}),
             observations: vec![],
             actions: vec![],

@@ -194,6 +194,7 @@ pub fn metadata(
             .as_str()
             .unwrap_or_default()
             .to_string(),
+        action_space: serde_json::to_value(&spec.action_space)?,
         spec: serde_json::to_value(spec)?,
         observations: components(&info.observations),
         actions: components(&info.actions),
