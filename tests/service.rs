@@ -994,6 +994,17 @@ fn a_succeeded_job_serves_its_policy_module_and_acts_in_the_sandbox() {
     let (status, _, p) = act(json!({"observations": obs, "goal_achievement": 2.0}));
     assert_eq!(status, 422);
     assert_eq!(p["errors"][0]["field"], "goal_achievement");
+    let (status, ct, p) = act(json!({"observations": [[1.0, 0.0, 0.5], [1e39, 0.0, 0.0]]}));
+    assert_eq!(
+        (status, ct.as_str()),
+        (422, "application/problem+json"),
+        "{p}"
+    );
+    // JSON cannot carry NaN or infinity, and a number beyond f32 is refused while parsing.
+    assert!(
+        p["detail"].as_str().unwrap().contains("observations[1][0]"),
+        "{p}"
+    );
     let (status, _, _) = act(json!({"observations": []}));
     assert_eq!(status, 422);
     let (status, _, _) = act(json!({"observations": obs, "mode": "greedy"}));

@@ -225,15 +225,16 @@ pub async fn act(
             return Err(bad_query("goal_achievement", "must be in [0, 1]"));
         }
     }
-    let policy = s.sandbox.load(&p)?;
     let mode = match req.mode {
         ActMode::Deterministic => Mode::Deterministic,
         ActMode::Stochastic => Mode::Stochastic,
     };
     let sha = p.sha256.clone();
+    let sandbox = s.sandbox.clone();
+    // Compiling (first use of a module) and running are CPU work: off the async threads.
     let actions = tokio::task::spawn_blocking(move || -> Result<Vec<Vec<f32>>, Problem> {
-        let sandbox = |e: wasm_policy::HostError| Problem::internal(format!("sandbox: {e}"));
-        let mut session = policy.instantiate().map_err(sandbox)?;
+        let host_error = |e: wasm_policy::HostError| Problem::internal(format!("sandbox: {e}"));
+        let mut session = sandbox.load(&p)?.instantiate().map_err(host_error)?;
         let dim = session.obs_dim();
         if let Some(i) = req.observations.iter().position(|o| o.len() != dim) {
             return Err(bad_query(
@@ -241,13 +242,13 @@ pub async fn act(
                 &format!("must hold {dim} values"),
             ));
         }
-        session.seed(req.seed).map_err(sandbox)?;
+        session.seed(req.seed).map_err(host_error)?;
         if let Some(g) = req.goal_achievement {
-            session.set_goal_achievement(g).map_err(sandbox)?;
+            session.set_goal_achievement(g).map_err(host_error)?;
         }
         req.observations
             .iter()
-            .map(|o| session.act(o, mode).map_err(sandbox))
+            .map(|o| session.act(o, mode).map_err(host_error))
             .collect()
     })
     .await

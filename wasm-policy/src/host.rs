@@ -37,6 +37,8 @@ pub enum HostError {
     Layout { what: &'static str, value: i64 },
     #[error("expected {expected} observation values, got {got}")]
     ObservationSize { expected: usize, got: usize },
+    #[error("the action buffer holds {got} values; the module gives {expected}")]
+    ActionSize { expected: usize, got: usize },
     #[error("the call ran out of fuel ({0} units): the module loops or is too large")]
     OutOfFuel(u64),
     #[error("the module trapped: {0}")]
@@ -243,7 +245,9 @@ impl Policy {
             .memory_size(cfg.max_memory_bytes as usize)
             .instances(1)
             .memories(1)
+            // The ABI needs no table; a huge one would be memory outside the cap.
             .tables(1)
+            .table_elements(0)
             .trap_on_grow_failure(true)
             .build();
         let mut store = Store::new(&self.host.engine, Limits { limits });
@@ -366,6 +370,12 @@ impl Session {
             return Err(HostError::ObservationSize {
                 expected: self.obs_dim,
                 got: obs.len(),
+            });
+        }
+        if out.len() != self.action_dim {
+            return Err(HostError::ActionSize {
+                expected: self.action_dim,
+                got: out.len(),
             });
         }
         for (dst, v) in self.obs_bytes.chunks_exact_mut(4).zip(obs) {

@@ -145,6 +145,31 @@ impl PolicyModel {
         if self.action_bounds.len() != self.action_dim {
             return shape("action_bounds does not match action_dim".into());
         }
+        // A NaN here would pass through the module's min/max and make every action NaN.
+        let mut scalars: Vec<f64> = vec![self.g as f64];
+        scalars.extend(
+            self.action_bounds
+                .iter()
+                .flat_map(|&(lo, hi)| [lo as f64, hi as f64]),
+        );
+        match &self.head {
+            Head::Gaussian { sigma, sigma0 } => {
+                scalars.push(*sigma0 as f64);
+                scalars.extend(sigma.iter().map(|&v| v as f64));
+            }
+            Head::Squashed { sigma0, .. } => scalars.push(*sigma0 as f64),
+            Head::Categorical { smoothing, .. } => scalars.extend(
+                smoothing
+                    .iter()
+                    .flat_map(|s| [s.delta_z0 as f64, s.delta_z1 as f64]),
+            ),
+        }
+        if let Some(n) = &self.normalization {
+            scalars.extend(n.mean.iter().chain(&n.denom));
+        }
+        if scalars.iter().any(|v| !v.is_finite()) {
+            return shape("g, sigma, bounds, smoothing and normalization must be finite".into());
+        }
         Ok(())
     }
 }

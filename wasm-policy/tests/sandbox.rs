@@ -2,7 +2,8 @@
 
 use wasm_encoder::{
     BlockType, CodeSection, EntityType, ExportKind, ExportSection, Function, FunctionSection,
-    ImportSection, MemorySection, MemoryType, Module, TypeSection, ValType,
+    ImportSection, MemorySection, MemoryType, Module, RefType, TableSection, TableType,
+    TypeSection, ValType,
 };
 use wasm_policy::abi::{self, Metadata, Ty};
 use wasm_policy::{
@@ -19,6 +20,8 @@ struct Hostile {
     act: Option<fn(&mut Function)>,
     /// `act` takes an f32 instead of an i32
     wrong_act_signature: bool,
+    /// a funcref table of this many elements
+    table: Option<u64>,
 }
 
 fn val(t: Ty) -> ValType {
@@ -77,12 +80,23 @@ fn module(h: &Hostile) -> Vec<u8> {
         page_size_log2: None,
     });
     exports.export("memory", ExportKind::Memory, 0);
+    let mut tables = TableSection::new();
+    if let Some(n) = h.table {
+        tables.table(TableType {
+            element_type: RefType::FUNCREF,
+            table64: false,
+            minimum: n,
+            maximum: None,
+            shared: false,
+        });
+    }
     let mut m = Module::new();
     m.section(&types);
     if h.import {
         m.section(&imports);
     }
     m.section(&functions)
+        .section(&tables)
         .section(&memories)
         .section(&exports)
         .section(&code);
@@ -192,6 +206,18 @@ fn a_memory_larger_than_the_cap_is_refused() {
             ..Default::default()
         },
         |e| matches!(e, HostError::MemoryCap { .. }),
+    );
+}
+
+#[test]
+fn a_huge_table_is_refused() {
+    // The ABI needs no table; a large one would be memory outside the cap.
+    assert_stopped(
+        Hostile {
+            table: Some(1 << 30),
+            ..Default::default()
+        },
+        |e| matches!(e, HostError::Trap(_)),
     );
 }
 

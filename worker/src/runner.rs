@@ -40,9 +40,9 @@ impl Default for RunnerConfig {
 /// checkpointed and put back in the queue.
 ///
 /// A store error (a database locked past the busy timeout, a full disk) does not stop the
-/// worker: it hands back the job it held, if it can, waits with a backoff that grows to
-/// 32 poll intervals, and goes on. A job it could not hand back returns to the queue when
-/// its lease expires and resumes from its checkpoint.
+/// worker: it waits with a backoff that grows to 32 poll intervals and goes on. The job it
+/// held, if any, goes back to the queue when its lease expires (the reaper applies the
+/// backoff and `max_attempts`) and resumes from its checkpoint.
 pub async fn run(store: Store, cfg: RunnerConfig, mut shutdown: watch::Receiver<bool>) {
     let mut failures = 0u32;
     loop {
@@ -85,15 +85,17 @@ async fn next_job(
     };
     let (s, c, stop, job) = (store.clone(), cfg.clone(), shutdown.clone(), claim.clone());
     let handle = Handle::current();
-    let trained = tokio::task::spawn_blocking(move || train_job(&handle, &s, &c, &job, &stop))
-        .await
-        .map_err(|e| StoreError::Db(sqlx::Error::Protocol(format!("training thread: {e}"))))
-        .and_then(|r| r);
-    if trained.is_err() {
-        // Best effort: the store just failed, and may fail again.
-        let _ = store.release(&claim.id, claim.attempt).await;
+    match tokio::task::spawn_blocking(move || train_job(&handle, &s, &c, &job, &stop)).await {
+        Ok(trained) => trained.map(|()| true),
+        // A panic would come back on every attempt: fail the job with it.
+        Err(e) => {
+            let e = error("panicked", e);
+            store
+                .finish(&claim.id, claim.attempt, Status::Failed, Some(&e))
+                .await?;
+            Ok(true)
+        }
     }
-    trained.map(|()| true)
 }
 
 /// Renews a job's lease on a timer while it trains. Heartbeats also come after every
@@ -108,7 +110,7 @@ impl Keepalive {
         let (store, id) = (store.clone(), id.to_string());
         Self(handle.spawn(async move {
             loop {
-                tokio::time::sleep(lease / 3).await;
+                tokio::time::sleep((lease / 3).max(Duration::from_millis(100))).await;
                 match store
                     .heartbeat(&id, attempt, lease.as_millis() as i64, None)
                     .await
@@ -196,15 +198,16 @@ fn train_job(
                     weights: ck.weights,
                     state,
                 },
-            ),
-            Err(e) => return fail(error("bad_checkpoint", e)),
+            )
+            .map_err(|e| error("bad_checkpoint", e)),
+            Err(e) => Err(error("bad_checkpoint", e)),
         },
-        None => Trainer::new(&claim.spec),
+        // Retrying cannot fix a spec the engine refuses: fail at once with the reason.
+        None => Trainer::new(&claim.spec).map_err(|e| error("invalid_spec", e)),
     };
     let mut trainer = match trainer {
         Ok(t) => t,
-        // Retrying cannot fix a spec the engine refuses: fail at once with the reason.
-        Err(e) => return fail(error("invalid_spec", e)),
+        Err(e) => return fail(e),
     };
     let save = |t: &Trainer| -> Result<Saved, StoreError> {
         let ck = match t.checkpoint() {

@@ -42,9 +42,9 @@ pub(crate) struct Layout {
     pub action: u32,
     /// Two activation buffers, used in turn by the layers.
     pub buf: [u32; 2],
-    /// Scratch for one categorical's probabilities.
+    /// Scratch for one categorical's weights (f64).
     pub probs: u32,
-    /// f64 mean then f64 denominator per observation.
+    /// The f64 means of all observations, then their f64 denominators.
     pub norm: u32,
     /// Each layer's packed weights (see [`mlp::pack`]).
     pub layers: Vec<u32>,
@@ -73,7 +73,7 @@ impl Layout {
         let obs = take(4 * m.obs_dim as u64);
         let action = take(4 * m.action_dim as u64);
         let buf = [take(4 * widest), take(4 * widest)];
-        let probs = take(4 * bins);
+        let probs = take(8 * bins);
         let norm = take(16 * m.obs_dim as u64);
         let layers: Vec<u64> = packed.iter().map(|p| take(4 * p.len() as u64)).collect();
         let end = take(0);

@@ -16,8 +16,8 @@ pub const DEFAULT_SEED: i64 = 0x2545_f491_4f6c_dd1d;
 
 /// Function indices of the random number routines.
 pub struct Prng {
-    /// () -> f32, uniform in [0, 1)
-    pub uniform: u32,
+    /// () -> f64, uniform in [0, 1) (53 bits)
+    pub uniform64: u32,
     /// () -> f32, standard normal
     pub normal: u32,
 }
@@ -25,14 +25,17 @@ pub struct Prng {
 impl Prng {
     pub fn declare(b: &mut Builder, state: u32, math: &Math) -> Self {
         let f = [ValType::F32];
-        let uniform = b.function(None, &[], &f, &uniform_body(state));
+        // 24 bits are plenty for the normal draws; the categorical needs 53.
+        let uniform = b.function(None, &[], &f, &uniform_body(state, false));
+        let uniform64 = b.function(None, &[], &[ValType::F64], &uniform_body(state, true));
         let normal = b.function(None, &[], &f, &normal_body(uniform, math.ln));
-        Self { uniform, normal }
+        Self { uniform64, normal }
     }
 }
 
-/// SplitMix64 (Steele et al. 2014); the top 24 bits become a float in [0, 1).
-fn uniform_body(state: u32) -> Function {
+/// SplitMix64 (Steele et al. 2014); the top 24 bits become an f32 in [0, 1), or the top
+/// 53 an f64 (`wide`).
+fn uniform_body(state: u32, wide: bool) -> Function {
     let mut f = Function::new([(1, ValType::I64)]);
     let s = &mut f.instructions();
     s.global_get(state)
@@ -53,9 +56,15 @@ fn uniform_body(state: u32) -> Function {
         .i64_const(31)
         .i64_shr_u()
         .i64_xor();
-    s.i64_const(40).i64_shr_u().f32_convert_i64_u();
-    f32c(s, 1.0 / 16_777_216.0);
-    s.f32_mul().end();
+    if wide {
+        s.i64_const(11).i64_shr_u().f64_convert_i64_u();
+        s.f64_const((1.0 / (1u64 << 53) as f64).into()).f64_mul();
+    } else {
+        s.i64_const(40).i64_shr_u().f32_convert_i64_u();
+        f32c(s, 1.0 / 16_777_216.0);
+        s.f32_mul();
+    }
+    s.end();
     f
 }
 
@@ -119,6 +128,7 @@ const A: u32 = 4;
 const HI: u32 = 5; // best or largest logit
 const LO: u32 = 6; // smallest logit
 const TAU: u32 = 7;
+// f64: the categorical's weight sum, the uniform draw (first a weight), the running sum
 const SUM: u32 = 8;
 const U: u32 = 9;
 const ACC: u32 = 10;
@@ -142,7 +152,7 @@ pub fn declare_act(
     forward: u32,
     g: u32,
 ) {
-    let mut f = Function::new([(3, ValType::I32), (7, ValType::F32)]);
+    let mut f = Function::new([(3, ValType::I32), (4, ValType::F32), (3, ValType::F64)]);
     let s = &mut f.instructions();
     s.local_get(MODE)
         .i32_const(1)
@@ -288,32 +298,34 @@ fn categorical(s: &mut InstructionSink, cx: &Ctx, j: u32, bins: u32, smoothing: 
                 s.local_set(TAU);
             }
         }
-        f32c(s, 0.0);
-        s.local_set(SUM);
+        // The weights are summed and searched in f64 with a 53-bit uniform, as the engine
+        // samples: in f32 a bin at the floor at high g (e^-15 of a sum near 10) would
+        // vanish below the sum's rounding and never be drawn.
+        s.f64_const(0.0.into()).local_set(SUM);
         each_k(s, 0, &|s| {
-            s.local_get(K).i32_const(2).i32_shl();
+            s.local_get(K).i32_const(3).i32_shl();
             load_k(s);
             s.local_get(HI)
                 .f32_sub()
                 .local_get(TAU)
                 .f32_div()
-                .call(cx.math.exp);
-            s.local_tee(A).f32_store(mem(cx.layout.probs, 2));
-            s.local_get(SUM).local_get(A).f32_add().local_set(SUM);
+                .call(cx.math.exp)
+                .f64_promote_f32();
+            s.local_tee(U).f64_store(mem(cx.layout.probs, 3));
+            s.local_get(SUM).local_get(U).f64_add().local_set(SUM);
         });
-        s.call(cx.prng.uniform)
+        s.call(cx.prng.uniform64)
             .local_get(SUM)
-            .f32_mul()
+            .f64_mul()
             .local_set(U);
-        f32c(s, 0.0);
-        s.local_set(ACC);
+        s.f64_const(0.0.into()).local_set(ACC);
         s.i32_const(bins as i32 - 1).local_set(BEST);
         s.block(BlockType::Empty);
         each_k(s, 0, &|s| {
             s.local_get(ACC);
-            s.local_get(K).i32_const(2).i32_shl();
-            s.f32_load(mem(cx.layout.probs, 2)).f32_add().local_set(ACC);
-            s.local_get(U).local_get(ACC).f32_lt().if_(BlockType::Empty);
+            s.local_get(K).i32_const(3).i32_shl();
+            s.f64_load(mem(cx.layout.probs, 3)).f64_add().local_set(ACC);
+            s.local_get(U).local_get(ACC).f64_lt().if_(BlockType::Empty);
             s.local_get(K).local_set(BEST).br(2); // out of if, loop, block
             s.end();
         });
