@@ -155,9 +155,7 @@ fn eval(path: PathBuf, task: String, episodes: usize, sampling: Sampling) -> Res
         );
     }
     let mode = sampling.mode();
-    let bounds: Vec<(f32, f32)> = (0..info.action_dim())
-        .map(|j| info.action_bounds(j))
-        .collect();
+    let bounds = info.all_action_bounds();
     let mut action = vec![0.0; info.action_dim()];
     let (mean_return, mean_goal_achievement) =
         evaluate_with(&spec, episodes, sampling.seed, |obs| -> Result<Vec<f32>> {
@@ -169,7 +167,7 @@ fn eval(path: PathBuf, task: String, episodes: usize, sampling: Sampling) -> Res
                     action
                         .iter()
                         .zip(&bounds)
-                        .map(|(&a, &(lo, hi))| 2.0 * (a - lo) / (hi - lo) - 1.0),
+                        .map(|(&a, &b)| tasks::to_policy_units(a, b)),
                 );
             }
             Ok(out)

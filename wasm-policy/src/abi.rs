@@ -36,48 +36,24 @@ pub struct Export {
     pub results: &'static [Ty],
 }
 
+const fn export(name: &'static str, params: &'static [Ty], results: &'static [Ty]) -> Export {
+    Export {
+        name,
+        params,
+        results,
+    }
+}
+
 /// Every function the ABI requires, with its signature.
 pub const EXPORTS: &[Export] = &[
-    Export {
-        name: "abi_version",
-        params: &[],
-        results: &[Ty::I32],
-    },
-    Export {
-        name: "obs_dim",
-        params: &[],
-        results: &[Ty::I32],
-    },
-    Export {
-        name: "action_dim",
-        params: &[],
-        results: &[Ty::I32],
-    },
-    Export {
-        name: "obs_ptr",
-        params: &[],
-        results: &[Ty::I32],
-    },
-    Export {
-        name: "action_ptr",
-        params: &[],
-        results: &[Ty::I32],
-    },
-    Export {
-        name: "seed",
-        params: &[Ty::I64],
-        results: &[],
-    },
-    Export {
-        name: "set_goal_achievement",
-        params: &[Ty::F32],
-        results: &[],
-    },
-    Export {
-        name: "act",
-        params: &[Ty::I32],
-        results: &[Ty::I32],
-    },
+    export("abi_version", &[], &[Ty::I32]),
+    export("obs_dim", &[], &[Ty::I32]),
+    export("action_dim", &[], &[Ty::I32]),
+    export("obs_ptr", &[], &[Ty::I32]),
+    export("action_ptr", &[], &[Ty::I32]),
+    export("seed", &[Ty::I64], &[]),
+    export("set_goal_achievement", &[Ty::F32], &[]),
+    export("act", &[Ty::I32], &[Ty::I32]),
 ];
 
 /// The exported memory's name.

@@ -173,3 +173,37 @@ impl PolicyModel {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn one_layer(g: f32, sigma: f32) -> PolicyModel {
+        PolicyModel {
+            obs_dim: 1,
+            action_dim: 1,
+            normalization: None,
+            layers: vec![Dense {
+                inputs: 1,
+                outputs: 1,
+                weight: vec![1.0],
+                bias: vec![0.0],
+            }],
+            activation: Activation::Relu,
+            head: Head::Gaussian {
+                sigma: vec![sigma],
+                sigma0: 0.5,
+            },
+            action_bounds: vec![(-1.0, 1.0)],
+            g,
+        }
+    }
+
+    #[test]
+    fn non_finite_parameters_are_refused() {
+        assert_eq!(one_layer(0.5, 0.3).check(), Ok(()));
+        for m in [one_layer(f32::NAN, 0.3), one_layer(0.5, f32::INFINITY)] {
+            assert!(matches!(m.check(), Err(ModelError::Shape(_))), "{m:?}");
+        }
+    }
+}

@@ -47,6 +47,8 @@ pub struct StepOut {
 pub struct VecEnv {
     slots: Vec<Slot>,
     info: TaskInfo,
+    /// `info`'s action bounds, once.
+    bounds: Vec<(f32, f32)>,
     model: RewardModel,
     obs: Vec<f32>,
     out: StepOut,
@@ -97,6 +99,7 @@ impl VecEnv {
                 finished: Vec::new(),
             },
             slots,
+            bounds: info.all_action_bounds(),
             info,
             model,
             obs,
@@ -123,8 +126,7 @@ impl VecEnv {
     /// Steps every copy with its row of `actions` (`[num_envs, action_dim]`, policy units).
     pub fn step(&mut self, actions: &[f32]) -> &StepOut {
         let (od, ad) = (self.info.obs_dim(), self.info.action_dim());
-        let bounds: Vec<(f32, f32)> = (0..ad).map(|j| self.info.action_bounds(j)).collect();
-        let model = &self.model;
+        let (bounds, model) = (&self.bounds, &self.model);
         let out = &mut self.out;
         let finished: Vec<Option<Episode>> = self
             .slots
@@ -140,8 +142,8 @@ impl VecEnv {
             )
             .map(
                 |(((((slot, obs), final_obs), action), reward), (term, trunc))| {
-                    for ((s, &a), &(lo, hi)) in slot.scaled.iter_mut().zip(action).zip(&bounds) {
-                        *s = lo + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (hi - lo);
+                    for ((s, &a), &b) in slot.scaled.iter_mut().zip(action).zip(bounds) {
+                        *s = tasks::to_task_units(a, b);
                     }
                     let r =
                         slot.task

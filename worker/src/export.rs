@@ -147,9 +147,7 @@ pub fn policy_model(
             Activation::Tanh => wasm_policy::Activation::Tanh,
         },
         head,
-        action_bounds: (0..info.action_dim())
-            .map(|j| info.action_bounds(j))
-            .collect(),
+        action_bounds: info.all_action_bounds(),
         g: g as f32,
     })
 }
@@ -235,8 +233,7 @@ mod tests {
             let got = s.act(o, Mode::Deterministic).unwrap();
             for j in 0..ad {
                 let (lo, hi) = info.action_bounds(j);
-                let a = native[row * ad + j].clamp(-1.0, 1.0);
-                let want = lo + (a + 1.0) * 0.5 * (hi - lo);
+                let want = tasks::to_task_units(native[row * ad + j], (lo, hi));
                 // in policy units, where 1e-5 means the same thing on every task
                 let diff = 2.0 * (got[j] - want).abs() / (hi - lo);
                 assert!(diff <= 1e-5, "{}: {got:?} vs {want} ({diff})", spec.task);

@@ -79,9 +79,26 @@ impl TaskInfo {
         let a = &self.actions[i];
         (a.low.unwrap_or(-1.0), a.high.unwrap_or(1.0))
     }
+    /// Every action dimension's `(low, high)`.
+    pub fn all_action_bounds(&self) -> Vec<(f32, f32)> {
+        (0..self.action_dim())
+            .map(|j| self.action_bounds(j))
+            .collect()
+    }
     pub fn has_goal_terms(&self) -> bool {
         self.reward_terms.iter().any(|t| t.kind == TermKind::Goal)
     }
+}
+
+/// A policy-unit action, clipped to [-1, 1], mapped linearly onto the task's `(lo, hi)`.
+/// The policy module (wasm-policy) evaluates the same expression, in the same order.
+pub fn to_task_units(a: f32, (lo, hi): (f32, f32)) -> f32 {
+    lo + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (hi - lo)
+}
+
+/// The inverse of [`to_task_units`] on `[lo, hi]`.
+pub fn to_policy_units(a: f32, (lo, hi): (f32, f32)) -> f32 {
+    2.0 * (a - lo) / (hi - lo) - 1.0
 }
 
 /// Per-job task parameters (`task_params` in a job spec).
