@@ -3,6 +3,7 @@
 mod bench;
 mod local;
 mod policy;
+mod report;
 mod service;
 
 use std::net::SocketAddr;
@@ -71,6 +72,8 @@ enum Command {
         #[command(subcommand)]
         command: KeysCommand,
     },
+    /// Summarize a set of runs: a table and learning-curve plots (experiments/).
+    Report(report::ReportArgs),
     /// Measure simulation, network and training throughput.
     Bench {
         /// Seconds to spend on each measurement.
@@ -137,6 +140,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Train(args) => local::train(args),
         Command::Tasks { json } => local::list_tasks(json),
+        Command::Report(args) => report::report(args),
         Command::Serve {
             listen,
             database,

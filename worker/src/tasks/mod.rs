@@ -4,8 +4,15 @@
 //! dimension and [`crate::env`] maps between the two, so exploration parameters such as
 //! `sigma0` mean the same thing on every task.
 
+mod ant_ball_pole;
+mod ant_beam;
+mod ant_dribble;
+mod biped_tightrope;
 mod cartpole;
+mod cheetah_flip;
+pub mod legged;
 mod pendulum;
+mod robots;
 mod world;
 
 use std::collections::BTreeMap;
@@ -15,6 +22,13 @@ use serde::{Deserialize, Serialize};
 
 pub use cartpole::{CartPole, CartPoleSwingup};
 pub use pendulum::Pendulum;
+
+use ant_ball_pole::AntBallPole;
+use ant_beam::AntBeam;
+use ant_dribble::AntDribble;
+use biped_tightrope::BipedTightrope;
+use cheetah_flip::CheetahFlip;
+use legged::Legged;
 
 /// Whether a reward term measures the task's goal (it counts towards goal achievement)
 /// or only shapes learning.
@@ -132,7 +146,16 @@ pub trait Task: Send {
 
 /// The task catalog.
 pub fn names() -> &'static [&'static str] {
-    &["cartpole", "cartpole_swingup", "pendulum"]
+    &[
+        "cartpole",
+        "cartpole_swingup",
+        "pendulum",
+        "ant_beam",
+        "ant_ball_pole",
+        "biped_tightrope",
+        "ant_dribble",
+        "cheetah_flip",
+    ]
 }
 
 /// The catalog entry of a task, or `None` for an unknown name.
@@ -146,6 +169,11 @@ pub fn make(name: &str) -> Option<Box<dyn Task>> {
         "cartpole" => Box::new(CartPole::new()),
         "cartpole_swingup" => Box::new(CartPoleSwingup::new()),
         "pendulum" => Box::new(Pendulum::new()),
+        "ant_beam" => Box::new(Legged::new(AntBeam)),
+        "ant_ball_pole" => Box::new(Legged::new(AntBallPole::default())),
+        "biped_tightrope" => Box::new(Legged::new(BipedTightrope)),
+        "ant_dribble" => Box::new(Legged::new(AntDribble::default())),
+        "cheetah_flip" => Box::new(Legged::new(CheetahFlip)),
         _ => return None,
     })
 }

@@ -1,0 +1,313 @@
+//! `gage report`: the summary table and the learning curves of a set of runs.
+//!
+//! Reads `RUNS/<task>/<config>/<seed>/{spec.json,metrics.csv}` (the layout that
+//! `experiments/local_optima.sh` writes) and writes `summary.md`, `summary.csv` and one
+//! `<task>.svg` per task: episode return, goal achievement and mean sigma against env steps,
+//! the mean over seeds with one standard deviation shaded, as the paper's figure 2 shows.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use plotters::prelude::*;
+use worker::spec::JobSpec;
+use worker::tasks::{self, RewardModel};
+
+#[derive(clap::Args)]
+pub struct ReportArgs {
+    /// The runs: RUNS/<task>/<config>/<seed>/ with spec.json and metrics.csv.
+    pub runs: PathBuf,
+    /// Where to write summary.md, summary.csv and the plots.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The config that stands for vanilla PPO, against which the trap is judged.
+    #[arg(long, default_value = "ppo_entropy")]
+    pub vanilla: String,
+}
+
+/// One run's curves, one value per logged iteration.
+struct Run {
+    steps: Vec<f64>,
+    ret: Vec<f64>,
+    goal: Vec<f64>,
+    auxiliary: Vec<f64>,
+    sigma: Vec<f64>,
+}
+
+/// What a full episode of standing still, upright, earns in the alive and orientation
+/// terms: the yardstick for "high auxiliary reward".
+fn standing_auxiliary(model: &RewardModel, info: &tasks::TaskInfo) -> f64 {
+    info.reward_terms
+        .iter()
+        .zip(&model.weights)
+        .filter(|(t, _)| t.name == "alive" || t.name == "orientation")
+        .map(|(_, w)| *w as f64)
+        .sum::<f64>()
+        * model.episode_length as f64
+}
+
+fn read_run(dir: &Path) -> Result<(JobSpec, Run)> {
+    let spec = JobSpec::from_json(&fs::read_to_string(dir.join("spec.json"))?)?;
+    let info = tasks::info(&spec.task).with_context(|| format!("unknown task {}", spec.task))?;
+    let model = RewardModel::new(&info, &spec.task_params);
+    let goal_max = model.goal_max_per_step as f64 * model.episode_length as f64;
+    let text = fs::read_to_string(dir.join("metrics.csv"))
+        .with_context(|| format!("reading {}/metrics.csv", dir.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .with_context(|| format!("{}: no column {name}", dir.display()))
+    };
+    let (steps, ret, goal, sigma) = (
+        col("env_steps")?,
+        col("episode_return")?,
+        col("goal_achievement")?,
+        col("sigma_mean")?,
+    );
+    let mut run = Run {
+        steps: vec![],
+        ret: vec![],
+        goal: vec![],
+        auxiliary: vec![],
+        sigma: vec![],
+    };
+    for line in lines {
+        let v: Vec<f64> = line
+            .split(',')
+            .map(|x| x.parse().unwrap_or(f64::NAN))
+            .collect();
+        // Iterations before the first finished episode have no return yet.
+        if v.len() != header.len() || !v[ret].is_finite() {
+            continue;
+        }
+        run.steps.push(v[steps]);
+        run.ret.push(v[ret]);
+        run.goal.push(v[goal]);
+        run.auxiliary.push(v[ret] - v[goal] * goal_max);
+        run.sigma.push(v[sigma]);
+    }
+    Ok((spec, run))
+}
+
+fn mean_sd(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len().max(1) as f64;
+    let m = xs.iter().sum::<f64>() / n;
+    let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n;
+    (m, var.sqrt())
+}
+
+/// The mean of a curve's last tenth (at least one point): its final value, less noisy.
+fn last_tenth(xs: &[f64]) -> f64 {
+    let k = (xs.len() / 10).max(1).min(xs.len().max(1));
+    mean_sd(&xs[xs.len().saturating_sub(k)..]).0
+}
+
+struct Group {
+    runs: Vec<Run>,
+    standing: f64,
+}
+
+pub fn report(args: ReportArgs) -> Result<()> {
+    let mut groups: BTreeMap<(String, String), Group> = BTreeMap::new();
+    for task_dir in sorted_dirs(&args.runs)? {
+        for config_dir in sorted_dirs(&task_dir)? {
+            for seed_dir in sorted_dirs(&config_dir)? {
+                if !seed_dir.join("metrics.csv").exists() {
+                    continue;
+                }
+                let (spec, run) = read_run(&seed_dir)?;
+                let info = tasks::info(&spec.task).context("unknown task")?;
+                let model = RewardModel::new(&info, &spec.task_params);
+                let key = (spec.task.clone(), file_name(&config_dir));
+                groups
+                    .entry(key)
+                    .or_insert_with(|| Group {
+                        runs: vec![],
+                        standing: standing_auxiliary(&model, &info),
+                    })
+                    .runs
+                    .push(run);
+            }
+        }
+    }
+    if groups.is_empty() {
+        bail!("no runs under {}", args.runs.display());
+    }
+    fs::create_dir_all(&args.out)?;
+    write_summary(&args, &groups)?;
+    let task_names: Vec<String> = groups.keys().map(|(t, _)| t.clone()).collect();
+    let mut seen = std::collections::BTreeSet::new();
+    for task in task_names.into_iter().filter(|t| seen.insert(t.clone())) {
+        let configs: Vec<(&str, &Group)> = groups
+            .iter()
+            .filter(|((t, _), _)| *t == task)
+            .map(|((_, c), g)| (c.as_str(), g))
+            .collect();
+        plot_task(&args.out.join(format!("{task}.svg")), &task, &configs)?;
+    }
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
+
+fn write_summary(args: &ReportArgs, groups: &BTreeMap<(String, String), Group>) -> Result<()> {
+    let mut md = String::from(
+        "| task | config | seeds | env steps | final return | final goal achievement | \
+         final auxiliary return (full episode standing still) | mean sigma | trap |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut csv = String::from(
+        "task,config,seeds,env_steps,return_mean,return_sd,goal_mean,goal_sd,\
+         auxiliary_mean,auxiliary_sd,standing_auxiliary,sigma_mean,sigma_sd,trap\n",
+    );
+    for ((task, config), g) in groups {
+        let finals = |f: fn(&Run) -> &Vec<f64>| {
+            mean_sd(&g.runs.iter().map(|r| last_tenth(f(r))).collect::<Vec<_>>())
+        };
+        let (ret, ret_sd) = finals(|r| &r.ret);
+        let (goal, goal_sd) = finals(|r| &r.goal);
+        let (aux, aux_sd) = finals(|r| &r.auxiliary);
+        let (sigma, sigma_sd) = mean_sd(
+            &g.runs
+                .iter()
+                .map(|r| mean_sd(&r.sigma).0)
+                .collect::<Vec<_>>(),
+        );
+        let steps = g
+            .runs
+            .iter()
+            .filter_map(|r| r.steps.last().copied())
+            .fold(0.0, f64::max);
+        // The trap (the issue's test): vanilla PPO's goal achievement stays low while its
+        // auxiliary reward is high, i.e. at least half what standing still earns.
+        let trap = if *config == args.vanilla {
+            if goal < 0.2 && aux >= 0.5 * g.standing {
+                "shown"
+            } else {
+                "not shown"
+            }
+        } else {
+            ""
+        };
+        writeln!(
+            md,
+            "| {task} | {config} | {} | {steps:.0} | {ret:.2} ± {ret_sd:.2} | {goal:.3} ± \
+             {goal_sd:.3} | {aux:.2} ± {aux_sd:.2} ({:.2}) | {sigma:.3} ± {sigma_sd:.3} | {trap} |",
+            g.runs.len(),
+            g.standing
+        )?;
+        writeln!(
+            csv,
+            "{task},{config},{},{steps},{ret},{ret_sd},{goal},{goal_sd},{aux},{aux_sd},{},\
+             {sigma},{sigma_sd},{trap}",
+            g.runs.len(),
+            g.standing
+        )?;
+    }
+    fs::write(args.out.join("summary.md"), md)?;
+    fs::write(args.out.join("summary.csv"), csv)?;
+    Ok(())
+}
+
+const COLORS: [RGBColor; 4] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+];
+
+/// Mean and standard deviation over seeds at each logged iteration, over the iterations
+/// every seed reached.
+fn band(runs: &[Run], f: fn(&Run) -> &Vec<f64>) -> Vec<(f64, f64, f64)> {
+    let n = runs.iter().map(|r| f(r).len()).min().unwrap_or(0);
+    (0..n)
+        .map(|i| {
+            let xs: Vec<f64> = runs.iter().map(|r| f(r)[i]).collect();
+            let (m, sd) = mean_sd(&xs);
+            (runs[0].steps[i], m, sd)
+        })
+        .collect()
+}
+
+fn plot_task(path: &Path, task: &str, configs: &[(&str, &Group)]) -> Result<()> {
+    let root = SVGBackend::new(path, (900, 1000)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (title, body) = root.split_vertically(40);
+    title.titled(task, ("sans-serif", 24))?;
+    let panels = body.split_evenly((3, 1));
+    let metrics: [(&str, fn(&Run) -> &Vec<f64>); 3] = [
+        ("episode return", |r| &r.ret),
+        ("goal achievement", |r| &r.goal),
+        ("mean sigma", |r| &r.sigma),
+    ];
+    for (panel, (label, f)) in panels.iter().zip(metrics) {
+        let bands: Vec<Vec<(f64, f64, f64)>> =
+            configs.iter().map(|(_, g)| band(&g.runs, f)).collect();
+        let x_max = bands.iter().flatten().map(|p| p.0).fold(1.0, f64::max);
+        let (lo, hi) = bands
+            .iter()
+            .flatten()
+            .fold((f64::MAX, f64::MIN), |(lo, hi), p| {
+                (lo.min(p.1 - p.2), hi.max(p.1 + p.2))
+            });
+        let (lo, hi) = if lo < hi { (lo, hi) } else { (0.0, 1.0) };
+        let pad = 0.05 * (hi - lo).max(1e-6);
+        let mut chart = ChartBuilder::on(panel)
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))?;
+        chart
+            .configure_mesh()
+            .x_desc("env steps")
+            .y_desc(label)
+            .x_label_formatter(&|x| format!("{:.0}k", x / 1000.0))
+            .draw()?;
+        for (k, ((name, _), b)) in configs.iter().zip(&bands).enumerate() {
+            let color = COLORS[k % COLORS.len()];
+            let mut outline: Vec<(f64, f64)> = b.iter().map(|p| (p.0, p.1 + p.2)).collect();
+            outline.extend(b.iter().rev().map(|p| (p.0, p.1 - p.2)));
+            chart.draw_series(std::iter::once(Polygon::new(
+                outline,
+                color.mix(0.2).filled(),
+            )))?;
+            chart
+                .draw_series(LineSeries::new(
+                    b.iter().map(|p| (p.0, p.1)),
+                    color.stroke_width(2),
+                ))?
+                .label(*name)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+fn sorted_dirs(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut v: Vec<PathBuf> = fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+fn file_name(p: &Path) -> String {
+    p.file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}

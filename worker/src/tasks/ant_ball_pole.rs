@@ -1,0 +1,147 @@
+//! `ant_ball_pole`, for the paper's Ant Acrobatics: the quadruped stands on a ball, keeps
+//! a pole hinged on its back upright, and rolls the ball forward at 1 m/s.
+//!
+//! Kept: ball diameter = pole length, the 1 m/s target, table 1's AA row. Changed: the
+//! robot is the 12-joint quadruped (the paper's ant has 8 joints), scaled to a 1 m ball
+//! and pole (the paper's are 2 m); the pole's hinge turns about the robot's side axis, so it
+//! falls forward or back, the way rolling the ball tips it.
+
+use rapier3d::prelude::*;
+
+use super::legged::{
+    ground, robot_world, scene_groups, tracking, Limb, Outcome, Rig, Scenario, Shape, TorsoState,
+    Weights, CONTROL_DT, SUBSTEPS,
+};
+use super::robots::quadruped;
+
+pub const BALL_RADIUS: f32 = 0.5;
+pub const BALL_MASS: f32 = 4.0;
+pub const POLE_LENGTH: f32 = 2.0 * BALL_RADIUS;
+pub const SPEED: f32 = 1.0;
+/// Largest pole tilt from the vertical before the episode ends (rad).
+pub const POLE_LIMIT: f32 = 0.8;
+
+pub struct AntBallPole {
+    ball: RigidBodyHandle,
+    pole: usize,
+}
+
+impl Default for AntBallPole {
+    fn default() -> Self {
+        Self {
+            ball: RigidBodyHandle::invalid(),
+            pole: 0,
+        }
+    }
+}
+
+impl AntBallPole {
+    fn ball(&self, rig: &Rig) -> (Vector, Vector) {
+        rig.body(self.ball)
+            .map_or((Vector::ZERO, Vector::ZERO), |b| {
+                (b.translation(), b.linvel())
+            })
+    }
+
+    /// The pole's tilt from the world's vertical (rad).
+    fn pole_tilt(&self, rig: &Rig, torso: &TorsoState) -> f32 {
+        let (q, _) = rig.joint(self.pole);
+        let up = torso.rotation * Rotation::from_rotation_z(q) * Vector::Y;
+        up.y.clamp(-1.0, 1.0).acos()
+    }
+}
+
+impl Scenario for AntBallPole {
+    fn name(&self) -> &'static str {
+        "ant_ball_pole"
+    }
+    fn description(&self) -> &'static str {
+        "Ant Acrobatics: a 12-joint quadruped on a 1 m ball balances a 1 m pole hinged on \
+         its back and rolls the ball forward at 1 m/s; falling off or dropping the pole ends \
+         the episode"
+    }
+    fn goal_description(&self) -> &'static str {
+        "tracking of 1 m/s ball speed along x: exp(-((v_ball,x - 1) / 0.5)^2)"
+    }
+    fn weights(&self) -> Weights {
+        // Table 1, AA: v_x, alive, orient, d_obj, |a|^2, E, limits, v_y, v_y,obj, T, qdd, adot
+        [
+            1.0, 1.0, 1.0, 0.0, 0.005, 0.05, 0.1, 0.0, 1.0, 0.0, 0.0, 0.0,
+        ]
+    }
+    fn extra_observations(&self) -> Vec<&'static str> {
+        vec![
+            "pole_angle",
+            "pole_velocity",
+            "ball_x",
+            "ball_y",
+            "ball_z",
+            "ball_vx",
+            "ball_vy",
+            "ball_vz",
+        ]
+    }
+
+    fn build(&mut self) -> Rig {
+        let mut w = robot_world(CONTROL_DT, SUBSTEPS);
+        ground(&mut w);
+        self.ball = w.insert_body(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(0.0, BALL_RADIUS, 0.0))
+                .angular_damping(0.0),
+        );
+        w.insert_collider(
+            ColliderBuilder::ball(BALL_RADIUS)
+                .mass(BALL_MASS)
+                .friction(1.0)
+                .collision_groups(scene_groups()),
+            Some(self.ball),
+        );
+        let mut robot = quadruped(0.1);
+        let height = robot.standing_height(0.0, 0.0, |x, z| {
+            BALL_RADIUS + (BALL_RADIUS.powi(2) - x * x - z * z).max(0.0).sqrt()
+        });
+        self.pole = robot.limbs.len();
+        robot.limbs.push(Limb {
+            name: "pole".into(),
+            parent: None,
+            anchor: Vector::new(0.0, robot.torso_half.y, 0.0),
+            axis: Vector::Z,
+            range: 1.5,
+            shape: Shape::Capsule {
+                end: Vector::new(0.0, POLE_LENGTH, 0.0),
+                radius: 0.02,
+            },
+            mass: 0.5,
+            max_torque: 0.0,
+            contacts: false,
+        });
+        Rig::new(
+            robot,
+            w,
+            Vector::new(0.0, height, 0.0),
+            Rotation::IDENTITY,
+            SUBSTEPS,
+        )
+    }
+
+    fn observe_extra(&self, rig: &Rig, torso: &TorsoState, out: &mut [f32]) {
+        let (q, qd) = rig.joint(self.pole);
+        let (p, v) = self.ball(rig);
+        let p = torso.to_local(p - torso.position);
+        let v = torso.to_local(v);
+        out[..8].copy_from_slice(&[q, qd, p.x, p.y, p.z, v.x, v.y, v.z]);
+    }
+
+    fn outcome(&mut self, rig: &Rig, torso: &TorsoState) -> Outcome {
+        let (p, v) = self.ball(rig);
+        let fell = torso.position.y < p.y + BALL_RADIUS + 0.15;
+        Outcome {
+            goal: tracking(v.x, SPEED),
+            direction: Vector::X,
+            object_distance: 0.0,
+            object_lateral_velocity: v.z,
+            terminated: fell || torso.up().y < 0.5 || self.pole_tilt(rig, torso) > POLE_LIMIT,
+        }
+    }
+}
