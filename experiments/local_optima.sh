@@ -16,6 +16,7 @@ BUDGET=${BUDGET:-150000}
 SEEDS=${SEEDS:-"1 2 3"}
 JOBS=${JOBS:-2}
 TASKS=${TASKS:-"ant_beam ant_ball_pole biped_tightrope ant_dribble cheetah_flip"}
+CONFIGS=${CONFIGS:-"ppo_entropy ppo_gage ppo_tuned"}
 RUNS=${RUNS:-experiments/runs}
 OUT=${OUT:-experiments/results}
 
@@ -37,7 +38,7 @@ GAGE=target/release/gage
 jobs_file=$(mktemp)
 trap 'rm -f "$jobs_file"' EXIT
 for task in $TASKS; do
-  for config in ppo_entropy ppo_gage ppo_tuned; do
+  for config in $CONFIGS; do
     case $config in
       ppo_entropy) exploration='{"type": "entropy", "coef": 0.01}' ;;
       ppo_gage) exploration='{"type": "gage", "sigma0": 0.5}' ;;
@@ -47,8 +48,9 @@ for task in $TASKS; do
       dir=$RUNS/$task/$config/seed$seed
       [ -f "$dir/summary.json" ] && continue
       mkdir -p "$dir"
-      # 32 environments and [128, 128] networks for every agent: what two CPU cores
-      # train in minutes; everything else is table 4's PPO.
+      # 32 environments, [128, 128] networks and running observation normalization for
+      # every agent (joint velocities reach tens of rad/s; unscaled, they kept the KL
+      # above target at the smallest learning rate); everything else is table 4's PPO.
       cat > "$dir/job.json" <<JSON
 {
   "task": "$task",
@@ -56,7 +58,7 @@ for task in $TASKS; do
   "seed": $seed,
   "num_envs": 32,
   "exploration": $exploration,
-  "ppo": {"actor_hidden": [128, 128], "critic_hidden": [128, 128]}
+  "ppo": {"actor_hidden": [128, 128], "critic_hidden": [128, 128], "empirical_normalization": true}
 }
 JSON
       echo "$dir" >> "$jobs_file"

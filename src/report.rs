@@ -107,6 +107,9 @@ fn last_tenth(xs: &[f64]) -> f64 {
     mean_sd(&xs[xs.len().saturating_sub(k)..]).0
 }
 
+/// Picks one curve of a run.
+type Curve = fn(&Run) -> &Vec<f64>;
+
 struct Group {
     runs: Vec<Run>,
     standing: f64,
@@ -165,9 +168,8 @@ fn write_summary(args: &ReportArgs, groups: &BTreeMap<(String, String), Group>) 
          auxiliary_mean,auxiliary_sd,standing_auxiliary,sigma_mean,sigma_sd,trap\n",
     );
     for ((task, config), g) in groups {
-        let finals = |f: fn(&Run) -> &Vec<f64>| {
-            mean_sd(&g.runs.iter().map(|r| last_tenth(f(r))).collect::<Vec<_>>())
-        };
+        let finals =
+            |f: Curve| mean_sd(&g.runs.iter().map(|r| last_tenth(f(r))).collect::<Vec<_>>());
         let (ret, ret_sd) = finals(|r| &r.ret);
         let (goal, goal_sd) = finals(|r| &r.goal);
         let (aux, aux_sd) = finals(|r| &r.auxiliary);
@@ -222,7 +224,7 @@ const COLORS: [RGBColor; 4] = [
 
 /// Mean and standard deviation over seeds at each logged iteration, over the iterations
 /// every seed reached.
-fn band(runs: &[Run], f: fn(&Run) -> &Vec<f64>) -> Vec<(f64, f64, f64)> {
+fn band(runs: &[Run], f: Curve) -> Vec<(f64, f64, f64)> {
     let n = runs.iter().map(|r| f(r).len()).min().unwrap_or(0);
     (0..n)
         .map(|i| {
@@ -239,7 +241,7 @@ fn plot_task(path: &Path, task: &str, configs: &[(&str, &Group)]) -> Result<()> 
     let (title, body) = root.split_vertically(40);
     title.titled(task, ("sans-serif", 24))?;
     let panels = body.split_evenly((3, 1));
-    let metrics: [(&str, fn(&Run) -> &Vec<f64>); 3] = [
+    let metrics: [(&str, Curve); 3] = [
         ("episode return", |r| &r.ret),
         ("goal achievement", |r| &r.goal),
         ("mean sigma", |r| &r.sigma),

@@ -40,6 +40,13 @@ pub enum Root {
 pub enum Shape {
     /// A capsule from the joint to `end`; a child limb usually attaches at `end`.
     Capsule { end: Vector, radius: f32 },
+    /// A capsule to `end` standing on a flat box foot with half extents `foot` centred at
+    /// `end`; only the foot touches the scene.
+    Leg {
+        end: Vector,
+        radius: f32,
+        foot: Vector,
+    },
     /// A box (a foot) with half extents `half` centred at `centre`.
     Box { half: Vector, centre: Vector },
 }
@@ -103,6 +110,7 @@ impl RobotSpec {
             .filter(|(l, _)| l.contacts)
             .map(|(l, j)| match l.shape {
                 Shape::Capsule { end, radius } => j + end - Vector::new(0.0, radius, 0.0),
+                Shape::Leg { end, foot, .. } => j + end - Vector::new(0.0, foot.y, 0.0),
                 Shape::Box { half, centre } => j + centre - Vector::new(0.0, half.y, 0.0),
             })
             .collect()
@@ -204,23 +212,36 @@ impl Rig {
                     .pose(Pose::from_parts(position + rotation * *offset, rotation))
                     .angular_damping(0.0),
             );
-            let collider = match l.shape {
-                Shape::Capsule { end, radius } => {
-                    ColliderBuilder::capsule_from_endpoints(Vector::ZERO, end, radius)
-                }
-                Shape::Box { half, centre } => {
-                    ColliderBuilder::cuboid(half.x, half.y, half.z).translation(centre)
-                }
-            };
             let groups = if l.contacts {
                 robot_groups()
             } else {
                 InteractionGroups::none()
             };
-            physics.insert_collider(
-                collider.mass(l.mass).friction(1.0).collision_groups(groups),
-                Some(body),
-            );
+            let collider = match l.shape {
+                Shape::Capsule { end, radius } => {
+                    ColliderBuilder::capsule_from_endpoints(Vector::ZERO, end, radius)
+                        .mass(l.mass)
+                        .collision_groups(groups)
+                }
+                Shape::Box { half, centre } => ColliderBuilder::cuboid(half.x, half.y, half.z)
+                    .translation(centre)
+                    .mass(l.mass)
+                    .collision_groups(groups),
+                Shape::Leg { end, radius, foot } => {
+                    physics.insert_collider(
+                        ColliderBuilder::cuboid(foot.x, foot.y, foot.z)
+                            .translation(end)
+                            .mass(0.2 * l.mass)
+                            .friction(1.0)
+                            .collision_groups(groups),
+                        Some(body),
+                    );
+                    ColliderBuilder::capsule_from_endpoints(Vector::ZERO, end, radius)
+                        .mass(0.8 * l.mass)
+                        .collision_groups(InteractionGroups::none())
+                }
+            };
+            physics.insert_collider(collider.friction(1.0), Some(body));
             let mut joint = RevoluteJointBuilder::new(l.axis)
                 .local_anchor1(l.anchor)
                 .local_anchor2(Vector::ZERO)
@@ -275,8 +296,7 @@ impl Rig {
     }
 
     fn multibody(&self) -> &Multibody {
-        &self
-            .world
+        self.world
             .physics
             .multibody_joints
             .get(self.handle)
@@ -697,7 +717,7 @@ impl<S: Scenario> Task for Legged<S> {
 mod tests {
     use rand::Rng;
 
-    use super::super::{make, TaskInfo};
+    use super::super::{make, RewardModel, TaskInfo, TaskParams};
     use super::*;
 
     const LEGGED: [&str; 5] = [
@@ -828,6 +848,43 @@ mod tests {
             }
             let ended = (0..250).any(|_| task.step(&action, &mut terms, &mut []).terminated);
             assert!(ended, "{name}");
+        }
+    }
+
+    #[test]
+    fn standing_still_earns_the_auxiliary_terms_but_not_the_goal() {
+        // The trap every task is built around, in its bookkeeping: a full episode of the
+        // neutral command keeps nearly all of alive and orientation, and almost no goal.
+        for name in ["ant_beam", "biped_tightrope", "ant_dribble", "cheetah_flip"] {
+            let mut task = make(name).unwrap();
+            let info = task.info().clone();
+            let model = RewardModel::new(&info, &TaskParams::default());
+            let (_, mut terms, action) = buffers(&info);
+            task.reset(&mut rand_pcg::Pcg64::new(5, 6));
+            let (mut total, mut goal) = (0.0, 0.0);
+            for step in 0..model.episode_length {
+                assert!(
+                    !task.step(&action, &mut terms, &mut []).terminated,
+                    "{name}: {step}"
+                );
+                let (r, g) = model.reward(&terms);
+                total += r;
+                goal += g;
+            }
+            let g = model.goal_achievement(goal);
+            let standing: f32 = info
+                .reward_terms
+                .iter()
+                .zip(&model.weights)
+                .filter(|(t, _)| t.name == "alive" || t.name == "orientation")
+                .map(|(_, w)| w * model.episode_length as f32)
+                .sum();
+            assert!((0.0..0.05).contains(&g), "{name}: goal achievement {g}");
+            assert!(
+                total - goal > 0.9 * standing,
+                "{name}: {} of {standing}",
+                total - goal
+            );
         }
     }
 

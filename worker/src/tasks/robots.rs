@@ -56,8 +56,14 @@ pub fn quadruped(half_stance: f32) -> RobotSpec {
             anchor: Vector::new(0.05, -0.12, 0.0),
             axis: Vector::Z,
             range: 0.8,
-            shape: capsule(-0.05, -0.12, 0.0, 0.02),
-            mass: 0.2,
+            // Flat feet 4 cm across: on the 0.1 m beam, ball feet made the robot a
+            // rigid body on two lines, and it tipped off within two seconds of standing.
+            shape: Shape::Leg {
+                end: Vector::new(-0.05, -0.12, 0.0),
+                radius: 0.02,
+                foot: Vector::new(0.03, 0.01, 0.02),
+            },
+            mass: 0.25,
             max_torque: 25.0,
             contacts: true,
         });
