@@ -412,7 +412,25 @@ fn list_pages_newest_first_with_a_cursor() {
     let (status, _, _) = call("GET", &format!("{url}/readyz"), None);
     assert_eq!(status, 200);
     let (_, _, tasks) = call("GET", &format!("{url}/v1/tasks"), None);
-    assert_eq!(tasks["tasks"].as_array().unwrap().len(), 3);
+    let names: Vec<&str> = tasks["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "cartpole",
+            "cartpole_swingup",
+            "pendulum",
+            "ant_beam",
+            "ant_ball_pole",
+            "biped_tightrope",
+            "ant_dribble",
+            "cheetah_flip"
+        ]
+    );
     let (status, _, text) = call("GET", &format!("{url}/metrics"), None);
     assert_eq!(status, 200);
     let text = text.as_str().unwrap();

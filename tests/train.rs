@@ -328,8 +328,95 @@ fn tasks_lists_the_catalog() {
         .iter()
         .map(|t| t["name"].as_str().unwrap())
         .collect();
-    assert_eq!(names, ["cartpole", "cartpole_swingup", "pendulum"]);
+    assert_eq!(
+        names,
+        [
+            "cartpole",
+            "cartpole_swingup",
+            "pendulum",
+            "ant_beam",
+            "ant_ball_pole",
+            "biped_tightrope",
+            "ant_dribble",
+            "cheetah_flip"
+        ]
+    );
     let pendulum = &catalog[2];
     assert_eq!(pendulum["observations"].as_array().unwrap().len(), 3);
     assert_eq!(pendulum["reward_terms"][0]["kind"], "goal");
+    // The locomotion tasks: table 1's terms, one goal term paying at most 1 per step.
+    for task in &catalog.as_array().unwrap()[3..] {
+        let terms = task["reward_terms"].as_array().unwrap();
+        let goals: Vec<&Value> = terms.iter().filter(|t| t["kind"] == "goal").collect();
+        assert_eq!(goals.len(), 1, "{}", task["name"]);
+        assert_eq!(goals[0]["max_per_step"], 1.0);
+        assert!(
+            terms.iter().any(|t| t["name"] == "alive"),
+            "{}",
+            task["name"]
+        );
+    }
+    let beam = &catalog[3];
+    assert_eq!(beam["actions"].as_array().unwrap().len(), 12);
+    assert_eq!(beam["reward_terms"][0]["weight"], 1.0);
+}
+
+#[test]
+fn report_summarizes_runs_into_a_table_and_plots() {
+    let runs = tempfile::tempdir().unwrap();
+    for (config, exploration) in [
+        ("ppo_entropy", json!({"type": "entropy", "coef": 0.01})),
+        ("ppo_gage", json!({"type": "gage", "sigma0": 0.5})),
+    ] {
+        for seed in [1, 2] {
+            let dir = runs
+                .path()
+                .join("cheetah_flip")
+                .join(config)
+                .join(format!("seed{seed}"));
+            std::fs::create_dir_all(&dir).unwrap();
+            let mut spec = small("cheetah_flip", 4 * 16 * 3, 4, 16);
+            spec["seed"] = json!(seed);
+            spec["exploration"] = exploration.clone();
+            spec["task_params"] = json!({"episode_length": 8});
+            train(&spec, &dir);
+        }
+    }
+    let out_dir = runs.path().join("results");
+    let out = gage(&[
+        "report",
+        runs.path().to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = std::fs::read_to_string(out_dir.join("summary.md")).unwrap();
+    let rows: Vec<&str> = table
+        .lines()
+        .filter(|l| l.starts_with("| cheetah_flip"))
+        .collect();
+    assert_eq!(rows.len(), 2, "{table}");
+    assert!(rows[0].contains("| ppo_entropy | 2 | 192 |"), "{}", rows[0]);
+    // Standing still for 8 steps, as the trap's yardstick: (alive 1 + orientation 0.5) x dt.
+    assert!(rows[0].contains("(0.24)"), "{}", rows[0]);
+    // The trap is judged on the vanilla row only.
+    assert!(
+        rows[0].ends_with("| shown |") || rows[0].ends_with("| not shown |"),
+        "{}",
+        rows[0]
+    );
+    assert!(rows[1].ends_with("|  |"), "{}", rows[1]);
+    let svg = std::fs::read_to_string(out_dir.join("cheetah_flip.svg")).unwrap();
+    for label in [
+        "episode return",
+        "goal achievement",
+        "mean sigma",
+        "ppo_gage",
+    ] {
+        assert!(svg.contains(label), "{label} missing from the plot");
+    }
 }
