@@ -87,6 +87,9 @@ pub struct RobotSpec {
     /// PD gains of the joint motors (N m / rad, N m s / rad).
     pub stiffness: f32,
     pub damping: f32,
+    /// The part of each joint's range that the action spans: a target is at most
+    /// `action_fraction * range` from the built pose (IsaacLab's action scale, in effect).
+    pub action_fraction: f32,
 }
 
 impl RobotSpec {
@@ -537,7 +540,9 @@ pub struct Legged<S: Scenario> {
     qd: Vec<f32>,
     prev_qd: Vec<f32>,
     prev_action: Vec<f32>,
+    /// Each actuated joint's range, and the action's bound on it.
     ranges: Vec<f32>,
+    bounds: Vec<f32>,
 }
 
 impl<S: Scenario> Legged<S> {
@@ -593,8 +598,8 @@ impl<S: Scenario> Legged<S> {
                 .iter()
                 .map(|l| Component {
                     name: format!("{}_target", l.name),
-                    low: Some(-l.range),
-                    high: Some(l.range),
+                    low: Some(-spec.action_fraction * l.range),
+                    high: Some(spec.action_fraction * l.range),
                 })
                 .collect(),
             reward_terms,
@@ -607,6 +612,7 @@ impl<S: Scenario> Legged<S> {
         let n = spec.limbs.len();
         let n_act = act.len();
         let ranges = act.iter().map(|l| l.range).collect();
+        let bounds = act.iter().map(|l| spec.action_fraction * l.range).collect();
         Self {
             info,
             scenario,
@@ -618,6 +624,7 @@ impl<S: Scenario> Legged<S> {
             prev_qd: vec![0.0; n],
             prev_action: vec![0.0; n_act],
             ranges,
+            bounds,
         }
     }
 
@@ -676,7 +683,7 @@ impl<S: Scenario> Task for Legged<S> {
         let (mut action_l2, mut action_rate, mut energy, mut limits) = (0.0, 0.0, 0.0, 0.0);
         let (mut torque, mut accel) = (0.0, 0.0);
         for (j, &limb) in self.rig.actuated().iter().enumerate() {
-            let a = action[j] / self.ranges[j];
+            let a = action[j] / self.bounds[j];
             action_l2 += a * a;
             action_rate += (a - self.prev_action[j]).powi(2);
             self.prev_action[j] = a;
@@ -727,6 +734,14 @@ mod tests {
         "ant_dribble",
         "cheetah_flip",
     ];
+
+    fn task_spec(name: &str) -> RobotSpec {
+        match name {
+            "cheetah_flip" => super::super::robots::cheetah(),
+            "biped_tightrope" => super::super::robots::biped(),
+            _ => super::super::robots::quadruped(0.1),
+        }
+    }
 
     fn height(obs: &[f32]) -> f32 {
         obs[0]
@@ -797,8 +812,14 @@ mod tests {
                 assert!(terms.iter().all(|v| v.is_finite()), "{name}: step {step}");
                 let speed = obs[4..7].iter().map(|v| v * v).sum::<f32>().sqrt();
                 assert!(speed < 20.0, "{name}: torso at {speed} m/s, step {step}");
+                let spec = task_spec(name);
+                let ranges: Vec<f32> = spec
+                    .actuated()
+                    .iter()
+                    .map(|&i| spec.limbs[i].range)
+                    .collect();
                 for (j, q) in obs[10..10 + n].iter().enumerate() {
-                    let (_, range) = info.action_bounds(j);
+                    let range = ranges[j];
                     assert!(
                         q.abs() < range + 0.1,
                         "{name}: joint {j} at {q} past its limit {range}, step {step}"

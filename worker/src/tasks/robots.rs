@@ -75,6 +75,11 @@ pub fn quadruped(half_stance: f32) -> RobotSpec {
         root: Root::Free,
         stiffness: 80.0,
         damping: 2.0,
+        // Targets within half of each range (+-0.25 rad hip roll, +-0.4 rad pitch and
+        // knee), as IsaacLab's 0.25 rad action scale for Go2: with full-range targets,
+        // sigma = 1 at the start of training threw the robot off the beam or the ball
+        // within a third of a second, and no agent learned to survive in 400k steps.
+        action_fraction: 0.5,
     }
 }
 
@@ -139,6 +144,8 @@ pub fn biped() -> RobotSpec {
         root: Root::Free,
         stiffness: 40.0,
         damping: 1.0,
+        // As the quadruped's: the bar is as easy to be thrown off as the beam.
+        action_fraction: 0.5,
     }
 }
 
@@ -226,5 +233,7 @@ pub fn cheetah() -> RobotSpec {
         root: Root::Planar,
         stiffness: 60.0,
         damping: 2.0,
+        // A flip needs the whole range, and the planar cheetah cannot fall off anything.
+        action_fraction: 1.0,
     }
 }
