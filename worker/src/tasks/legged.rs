@@ -55,7 +55,7 @@ pub enum Shape {
 #[derive(Clone, Debug)]
 pub struct Limb {
     pub name: String,
-    /// Index of the parent limb, or `None` for the torso.
+    /// Index of the parent limb (which comes earlier in the list), or `None` for the torso.
     pub parent: Option<usize>,
     /// The joint's position in the parent's frame (a limb's origin is its joint, the
     /// torso's is its centre).
