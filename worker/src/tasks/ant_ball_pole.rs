@@ -9,8 +9,8 @@
 use rapier3d::prelude::*;
 
 use super::legged::{
-    ground, robot_world, scene_groups, tracking, Limb, Outcome, Rig, Scenario, Shape, TorsoState,
-    Weights, CONTROL_DT, SUBSTEPS,
+    insert_ball, robot_world, tracking, Limb, Outcome, Rig, Scenario, Shape, TorsoState, Weights,
+    BALL_OBSERVATIONS,
 };
 use super::robots::quadruped;
 
@@ -36,13 +36,6 @@ impl Default for AntBallPole {
 }
 
 impl AntBallPole {
-    fn ball(&self, rig: &Rig) -> (Vector, Vector) {
-        rig.body(self.ball)
-            .map_or((Vector::ZERO, Vector::ZERO), |b| {
-                (b.translation(), b.linvel())
-            })
-    }
-
     /// The pole's tilt from the world's vertical (rad).
     fn pole_tilt(&self, rig: &Rig, torso: &TorsoState) -> f32 {
         let (q, _) = rig.joint(self.pole);
@@ -70,37 +63,16 @@ impl Scenario for AntBallPole {
         ]
     }
     fn extra_observations(&self) -> Vec<&'static str> {
-        vec![
-            "pole_angle",
-            "pole_velocity",
-            "ball_x",
-            "ball_y",
-            "ball_z",
-            "ball_vx",
-            "ball_vy",
-            "ball_vz",
-        ]
+        ["pole_angle", "pole_velocity"]
+            .into_iter()
+            .chain(BALL_OBSERVATIONS)
+            .collect()
     }
 
     fn build(&mut self) -> Rig {
-        let mut w = robot_world(CONTROL_DT, SUBSTEPS);
-        ground(&mut w);
-        self.ball = w.insert_body(
-            RigidBodyBuilder::dynamic()
-                .translation(Vector::new(0.0, BALL_RADIUS, 0.0))
-                .angular_damping(0.0),
-        );
-        w.insert_collider(
-            ColliderBuilder::ball(BALL_RADIUS)
-                .mass(BALL_MASS)
-                .friction(1.0)
-                .collision_groups(scene_groups()),
-            Some(self.ball),
-        );
+        let mut w = robot_world();
+        self.ball = insert_ball(&mut w, 0.0, BALL_RADIUS, BALL_MASS, 1.0, 0.0);
         let mut robot = quadruped(0.1);
-        let height = robot.standing_height(0.0, 0.0, |x, z| {
-            BALL_RADIUS + (BALL_RADIUS.powi(2) - x * x - z * z).max(0.0).sqrt()
-        });
         self.pole = robot.limbs.len();
         robot.limbs.push(Limb {
             name: "pole".into(),
@@ -116,25 +88,18 @@ impl Scenario for AntBallPole {
             max_torque: 0.0,
             contacts: false,
         });
-        Rig::new(
-            robot,
-            w,
-            Vector::new(0.0, height, 0.0),
-            Rotation::IDENTITY,
-            SUBSTEPS,
-        )
+        Rig::standing_on(robot, w, |x, z| {
+            BALL_RADIUS + (BALL_RADIUS.powi(2) - x * x - z * z).max(0.0).sqrt()
+        })
     }
 
     fn observe_extra(&self, rig: &Rig, torso: &TorsoState, out: &mut [f32]) {
-        let (q, qd) = rig.joint(self.pole);
-        let (p, v) = self.ball(rig);
-        let p = torso.to_local(p - torso.position);
-        let v = torso.to_local(v);
-        out[..8].copy_from_slice(&[q, qd, p.x, p.y, p.z, v.x, v.y, v.z]);
+        (out[0], out[1]) = rig.joint(self.pole);
+        rig.observe_ball(self.ball, torso, &mut out[2..]);
     }
 
     fn outcome(&mut self, rig: &Rig, torso: &TorsoState) -> Outcome {
-        let (p, v) = self.ball(rig);
+        let (p, v) = rig.ball(self.ball);
         let fell = torso.position.y < p.y + BALL_RADIUS + 0.15;
         Outcome {
             goal: tracking(v.x, SPEED),

@@ -9,8 +9,7 @@ use std::f32::consts::PI;
 use rapier3d::prelude::*;
 
 use super::legged::{
-    ground, robot_world, scene_groups, tracking, Outcome, Rig, Scenario, TorsoState, Weights,
-    CONTROL_DT, SUBSTEPS,
+    robot_world, scene_groups, tracking, Outcome, Rig, Scenario, TorsoState, Weights,
 };
 use super::robots::quadruped;
 
@@ -58,8 +57,7 @@ impl Scenario for AntBeam {
     }
 
     fn build(&mut self) -> Rig {
-        let mut w = robot_world(CONTROL_DT, SUBSTEPS);
-        ground(&mut w);
+        let mut w = robot_world();
         let (along, normal) = frame();
         let rotation = Rotation::from_rotation_z(SLOPE);
         let centre = origin() + along * (0.5 * LENGTH - 1.0) - normal * HALF_WIDTH;
@@ -74,7 +72,7 @@ impl Scenario for AntBeam {
         let robot = quadruped(0.03);
         // In the beam's frame its top is flat: stand on it there, then tilt.
         let height = robot.standing_height(0.0, 0.0, |_, _| 0.0);
-        Rig::new(robot, w, origin() + normal * height, rotation, SUBSTEPS)
+        Rig::new(robot, w, origin() + normal * height, rotation)
     }
 
     fn observe_extra(&self, _rig: &Rig, torso: &TorsoState, out: &mut [f32]) {

@@ -10,8 +10,8 @@ use rand::Rng;
 use rapier3d::prelude::*;
 
 use super::legged::{
-    ground, robot_world, scene_groups, tracking, Outcome, Rig, Scenario, TorsoState, Weights,
-    CONTROL_DT, SUBSTEPS,
+    insert_ball, robot_world, tracking, Outcome, Rig, Scenario, TorsoState, Weights,
+    BALL_OBSERVATIONS,
 };
 use super::robots::quadruped;
 
@@ -46,13 +46,6 @@ impl AntDribble {
     fn direction(&self) -> Vector {
         Vector::new(self.heading.cos(), 0.0, -self.heading.sin())
     }
-
-    fn ball(&self, rig: &Rig) -> (Vector, Vector) {
-        rig.body(self.ball)
-            .map_or((Vector::ZERO, Vector::ZERO), |b| {
-                (b.translation(), b.linvel())
-            })
-    }
 }
 
 impl Scenario for AntDribble {
@@ -76,43 +69,17 @@ impl Scenario for AntDribble {
         500
     }
     fn extra_observations(&self) -> Vec<&'static str> {
-        vec![
-            "command_x",
-            "command_z",
-            "ball_x",
-            "ball_y",
-            "ball_z",
-            "ball_vx",
-            "ball_vy",
-            "ball_vz",
-        ]
+        ["command_x", "command_z"]
+            .into_iter()
+            .chain(BALL_OBSERVATIONS)
+            .collect()
     }
 
     fn build(&mut self) -> Rig {
-        let mut w = robot_world(CONTROL_DT, SUBSTEPS);
-        ground(&mut w);
-        self.ball = w.insert_body(
-            RigidBodyBuilder::dynamic()
-                .translation(Vector::new(0.45, BALL_RADIUS, 0.0))
-                // Rolling resistance on grass, roughly: the ball stops within a few metres.
-                .angular_damping(0.5),
-        );
-        w.insert_collider(
-            ColliderBuilder::ball(BALL_RADIUS)
-                .mass(BALL_MASS)
-                .friction(0.8)
-                .collision_groups(scene_groups()),
-            Some(self.ball),
-        );
-        let robot = quadruped(0.1);
-        let height = robot.standing_height(0.0, 0.0, |_, _| 0.0);
-        Rig::new(
-            robot,
-            w,
-            Vector::new(0.0, height, 0.0),
-            Rotation::IDENTITY,
-            SUBSTEPS,
-        )
+        let mut w = robot_world();
+        // Angular damping: rolling resistance on grass, roughly (it stops within metres).
+        self.ball = insert_ball(&mut w, 0.45, BALL_RADIUS, BALL_MASS, 0.8, 0.5);
+        Rig::standing_on(quadruped(0.1), w, |_, _| 0.0)
     }
 
     fn reset(&mut self, rig: &mut Rig, rng: &mut dyn rand::RngCore) {
@@ -135,15 +102,13 @@ impl Scenario for AntDribble {
 
     fn observe_extra(&self, rig: &Rig, torso: &TorsoState, out: &mut [f32]) {
         let d = torso.to_local(self.direction());
-        let (p, v) = self.ball(rig);
-        let p = torso.to_local(p - torso.position);
-        let v = torso.to_local(v);
-        out[..8].copy_from_slice(&[d.x, d.z, p.x, p.y, p.z, v.x, v.y, v.z]);
+        (out[0], out[1]) = (d.x, d.z);
+        rig.observe_ball(self.ball, torso, &mut out[2..]);
     }
 
     fn outcome(&mut self, rig: &Rig, torso: &TorsoState) -> Outcome {
         let d = self.direction();
-        let (p, v) = self.ball(rig);
+        let (p, v) = rig.ball(self.ball);
         let v = Vector::new(v.x, 0.0, v.z);
         let along = v.dot(d);
         let gap = Vector::new(p.x - torso.position.x, 0.0, p.z - torso.position.z).length();

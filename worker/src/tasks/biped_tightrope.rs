@@ -9,8 +9,7 @@
 use rapier3d::prelude::*;
 
 use super::legged::{
-    ground, robot_world, scene_groups, tracking, Outcome, Rig, Scenario, TorsoState, Weights,
-    CONTROL_DT, SUBSTEPS,
+    robot_world, scene_groups, tracking, Outcome, Rig, Scenario, TorsoState, Weights,
 };
 use super::robots::biped;
 
@@ -44,8 +43,7 @@ impl Scenario for BipedTightrope {
     }
 
     fn build(&mut self) -> Rig {
-        let mut w = robot_world(CONTROL_DT, SUBSTEPS);
-        ground(&mut w);
+        let mut w = robot_world();
         let bar = w.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(
             0.5 * LENGTH - 2.0,
             TOP - HALF_WIDTH,
@@ -57,15 +55,7 @@ impl Scenario for BipedTightrope {
                 .collision_groups(scene_groups()),
             Some(bar),
         );
-        let robot = biped();
-        let height = robot.standing_height(0.0, 0.0, |_, _| TOP);
-        Rig::new(
-            robot,
-            w,
-            Vector::new(0.0, height, 0.0),
-            Rotation::IDENTITY,
-            SUBSTEPS,
-        )
+        Rig::standing_on(biped(), w, |_, _| TOP)
     }
 
     fn observe_extra(&self, _rig: &Rig, torso: &TorsoState, out: &mut [f32]) {

@@ -8,10 +8,7 @@
 
 use rapier3d::prelude::*;
 
-use super::legged::{
-    ground, robot_world, tracking, Outcome, Rig, Scenario, TorsoState, Weights, CONTROL_DT,
-    SUBSTEPS,
-};
+use super::legged::{robot_world, tracking, Outcome, Rig, Scenario, TorsoState, Weights};
 use super::robots::cheetah;
 
 /// Target rotation rate about +z (nose up: a back flip), rad/s.
@@ -38,17 +35,8 @@ impl Scenario for CheetahFlip {
     }
 
     fn build(&mut self) -> Rig {
-        let mut w = robot_world(CONTROL_DT, SUBSTEPS);
-        ground(&mut w);
-        let robot = cheetah();
-        let height = robot.standing_height(0.0, 0.0, |_, _| 0.0);
-        Rig::new(
-            robot,
-            w,
-            Vector::new(0.0, height, 0.0),
-            Rotation::IDENTITY,
-            SUBSTEPS,
-        )
+        let w = robot_world();
+        Rig::standing_on(cheetah(), w, |_, _| 0.0)
     }
 
     fn outcome(&mut self, _rig: &Rig, torso: &TorsoState) -> Outcome {

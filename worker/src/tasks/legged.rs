@@ -172,7 +172,6 @@ pub struct Rig {
     torso_link: usize,
     links: Vec<usize>,
     actuated: Vec<usize>,
-    substeps: usize,
 }
 
 impl Rig {
@@ -183,7 +182,6 @@ impl Rig {
         mut physics: PhysicsWorld,
         position: Vector,
         rotation: Rotation,
-        substeps: usize,
     ) -> Self {
         let torso = physics.insert_body(
             RigidBodyBuilder::dynamic()
@@ -285,8 +283,22 @@ impl Rig {
             torso_link,
             links,
             actuated,
-            substeps,
         }
+    }
+
+    /// The robot standing upright at x = z = 0 on `surface(x, z)` (its height there).
+    pub fn standing_on(
+        spec: RobotSpec,
+        physics: PhysicsWorld,
+        surface: impl Fn(f32, f32) -> f32,
+    ) -> Self {
+        let height = spec.standing_height(0.0, 0.0, surface);
+        Self::new(
+            spec,
+            physics,
+            Vector::new(0.0, height, 0.0),
+            Rotation::IDENTITY,
+        )
     }
 
     pub fn spec(&self) -> &RobotSpec {
@@ -349,9 +361,23 @@ impl Rig {
         }
     }
 
-    /// A rigid body of the scene (a ball).
-    pub fn body(&self, h: RigidBodyHandle) -> Option<&RigidBody> {
-        self.world.physics.bodies.get(h)
+    /// Position and velocity of a ball of the scene (world frame).
+    pub fn ball(&self, h: RigidBodyHandle) -> (Vector, Vector) {
+        self.world
+            .physics
+            .bodies
+            .get(h)
+            .map_or((Vector::ZERO, Vector::ZERO), |b| {
+                (b.translation(), b.linvel())
+            })
+    }
+
+    /// Writes [`BALL_OBSERVATIONS`]: the ball's position and velocity in the torso's frame.
+    pub fn observe_ball(&self, h: RigidBodyHandle, torso: &TorsoState, out: &mut [f32]) {
+        let (p, v) = self.ball(h);
+        let p = torso.to_local(p - torso.position);
+        let v = torso.to_local(v);
+        out[..6].copy_from_slice(&[p.x, p.y, p.z, v.x, v.y, v.z]);
     }
 
     /// Resets to the built state, then offsets the joints by `dq` (limb order) and gives the
@@ -383,7 +409,7 @@ impl Rig {
                 }
             }
         }
-        for _ in 0..self.substeps {
+        for _ in 0..SUBSTEPS {
             self.world.step();
         }
     }
@@ -396,8 +422,42 @@ impl Rig {
     }
 }
 
-/// A flat ground with its top at y = 0.
-pub fn ground(w: &mut PhysicsWorld) {
+/// A dynamic ball of the scene, resting on the ground at `(x, 0)`.
+pub fn insert_ball(
+    w: &mut PhysicsWorld,
+    x: f32,
+    radius: f32,
+    mass: f32,
+    friction: f32,
+    angular_damping: f32,
+) -> RigidBodyHandle {
+    let ball = w.insert_body(
+        RigidBodyBuilder::dynamic()
+            .translation(Vector::new(x, radius, 0.0))
+            .angular_damping(angular_damping),
+    );
+    w.insert_collider(
+        ColliderBuilder::ball(radius)
+            .mass(mass)
+            .friction(friction)
+            .collision_groups(scene_groups()),
+        Some(ball),
+    );
+    ball
+}
+
+/// The names of what [`Rig::observe_ball`] writes.
+pub const BALL_OBSERVATIONS: [&str; 6] = [
+    "ball_x", "ball_y", "ball_z", "ball_vx", "ball_vy", "ball_vz",
+];
+
+/// A world for a robot, with flat ground (top at y = 0): 9.81 gravity, [`SUBSTEPS`]
+/// physics steps per control step. Four solver iterations (rapier's default): at two, the
+/// contacts and motors were soft enough that the quadruped, standing still on the 0.1 m
+/// beam, tipped off it.
+pub fn robot_world() -> PhysicsWorld {
+    let mut w = empty_world(9.81, CONTROL_DT / SUBSTEPS as f32);
+    w.integration_parameters.num_solver_iterations = 4;
     let ground = w.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, -0.5, 0.0)));
     w.insert_collider(
         ColliderBuilder::cuboid(100.0, 0.5, 100.0)
@@ -405,14 +465,6 @@ pub fn ground(w: &mut PhysicsWorld) {
             .collision_groups(scene_groups()),
         Some(ground),
     );
-}
-
-/// A world for a robot: 9.81 gravity, `substeps` physics steps per control step of
-/// `control_dt`. Four solver iterations (rapier's default): at two, the contacts and motors
-/// were soft enough that the quadruped, standing still on the 0.1 m beam, tipped off it.
-pub fn robot_world(control_dt: f32, substeps: usize) -> PhysicsWorld {
-    let mut w = empty_world(9.81, control_dt / substeps as f32);
-    w.integration_parameters.num_solver_iterations = 4;
     w
 }
 
