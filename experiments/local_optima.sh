@@ -4,7 +4,8 @@
 # the paper's tuned entropy coefficient (table 2), the same budget and seeds, then the
 # summary table and the SVG curves under experiments/results/.
 #
-#   bash experiments/local_optima.sh            # BUDGET=150000 env steps per run, seeds 1-3
+#   bash experiments/local_optima.sh            # BUDGET=400000 env steps per run, seeds 1-3
+#                                               # (the committed results; ~75 min on 2 cores)
 #   BUDGET=1000000 SEEDS="1 2 3 4 5" JOBS=2 bash experiments/local_optima.sh
 #
 # Runs go to experiments/runs/<task>/<config>/seed<k>/ (not committed); a run that has a
@@ -12,7 +13,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-BUDGET=${BUDGET:-150000}
+BUDGET=${BUDGET:-400000}
 SEEDS=${SEEDS:-"1 2 3"}
 JOBS=${JOBS:-2}
 TASKS=${TASKS:-"ant_beam ant_ball_pole biped_tightrope ant_dribble cheetah_flip"}

@@ -5,7 +5,7 @@
 //! `<task>.svg` per task: episode return, goal achievement and mean sigma against env steps,
 //! the mean over seeds with one standard deviation shaded, as the paper's figure 2 shows.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -36,22 +36,13 @@ struct Run {
     sigma: Vec<f64>,
 }
 
-/// What a full episode of standing still, upright, earns in the alive and orientation
-/// terms: the yardstick for "high auxiliary reward".
-fn standing_auxiliary(model: &RewardModel, info: &tasks::TaskInfo) -> f64 {
-    info.reward_terms
-        .iter()
-        .zip(&model.weights)
-        .filter(|(t, _)| t.name == "alive" || t.name == "orientation")
-        .map(|(_, w)| *w as f64)
-        .sum::<f64>()
-        * model.episode_length as f64
-}
-
-fn read_run(dir: &Path) -> Result<(JobSpec, Run)> {
+/// A run's task, what standing still earns there ([`tasks::standing_still_auxiliary`], the
+/// yardstick for "high auxiliary reward"), and its curves.
+fn read_run(dir: &Path) -> Result<(String, f64, Run)> {
     let spec = JobSpec::from_json(&fs::read_to_string(dir.join("spec.json"))?)?;
     let info = tasks::info(&spec.task).with_context(|| format!("unknown task {}", spec.task))?;
     let model = RewardModel::new(&info, &spec.task_params);
+    let standing = tasks::standing_still_auxiliary(&info, &model) as f64;
     let goal_max = model.goal_max_per_step as f64 * model.episode_length as f64;
     let text = fs::read_to_string(dir.join("metrics.csv"))
         .with_context(|| format!("reading {}/metrics.csv", dir.display()))?;
@@ -81,8 +72,9 @@ fn read_run(dir: &Path) -> Result<(JobSpec, Run)> {
             .split(',')
             .map(|x| x.parse().unwrap_or(f64::NAN))
             .collect();
-        // Iterations before the first finished episode have no return yet.
-        if v.len() != header.len() || !v[ret].is_finite() {
+        // Iterations before the first finished episode have no return yet: they stay, as
+        // NaN, so that every seed's rows line up by iteration.
+        if v.len() != header.len() {
             continue;
         }
         run.steps.push(v[steps]);
@@ -91,19 +83,21 @@ fn read_run(dir: &Path) -> Result<(JobSpec, Run)> {
         run.auxiliary.push(v[ret] - v[goal] * goal_max);
         run.sigma.push(v[sigma]);
     }
-    Ok((spec, run))
+    Ok((spec.task, standing, run))
 }
 
+/// Mean and standard deviation of the finite values (NaN when there are none).
 fn mean_sd(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len().max(1) as f64;
-    let m = xs.iter().sum::<f64>() / n;
-    let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n;
+    let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    let n = finite.len() as f64;
+    let m = finite.iter().sum::<f64>() / n;
+    let var = finite.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n;
     (m, var.sqrt())
 }
 
 /// The mean of a curve's last tenth (at least one point): its final value, less noisy.
 fn last_tenth(xs: &[f64]) -> f64 {
-    let k = (xs.len() / 10).max(1).min(xs.len().max(1));
+    let k = (xs.len() / 10).max(1);
     mean_sd(&xs[xs.len().saturating_sub(k)..]).0
 }
 
@@ -123,15 +117,12 @@ pub fn report(args: ReportArgs) -> Result<()> {
                 if !seed_dir.join("metrics.csv").exists() {
                     continue;
                 }
-                let (spec, run) = read_run(&seed_dir)?;
-                let info = tasks::info(&spec.task).context("unknown task")?;
-                let model = RewardModel::new(&info, &spec.task_params);
-                let key = (spec.task.clone(), file_name(&config_dir));
+                let (task, standing, run) = read_run(&seed_dir)?;
                 groups
-                    .entry(key)
+                    .entry((task, file_name(&config_dir)))
                     .or_insert_with(|| Group {
                         runs: vec![],
-                        standing: standing_auxiliary(&model, &info),
+                        standing,
                     })
                     .runs
                     .push(run);
@@ -143,15 +134,14 @@ pub fn report(args: ReportArgs) -> Result<()> {
     }
     fs::create_dir_all(&args.out)?;
     write_summary(&args, &groups)?;
-    let task_names: Vec<String> = groups.keys().map(|(t, _)| t.clone()).collect();
-    let mut seen = std::collections::BTreeSet::new();
-    for task in task_names.into_iter().filter(|t| seen.insert(t.clone())) {
+    let task_names: BTreeSet<&str> = groups.keys().map(|(t, _)| t.as_str()).collect();
+    for task in task_names {
         let configs: Vec<(&str, &Group)> = groups
             .iter()
-            .filter(|((t, _), _)| *t == task)
+            .filter(|((t, _), _)| t == task)
             .map(|((_, c), g)| (c.as_str(), g))
             .collect();
-        plot_task(&args.out.join(format!("{task}.svg")), &task, &configs)?;
+        plot_task(&args.out.join(format!("{task}.svg")), task, &configs)?;
     }
     println!("wrote {}", args.out.display());
     Ok(())
@@ -222,8 +212,8 @@ const COLORS: [RGBColor; 4] = [
     RGBColor(148, 103, 189),
 ];
 
-/// Mean and standard deviation over seeds at each logged iteration, over the iterations
-/// every seed reached.
+/// Mean and standard deviation over seeds at each logged iteration that every seed reached
+/// (seeds with no finished episode yet are left out of that point).
 fn band(runs: &[Run], f: Curve) -> Vec<(f64, f64, f64)> {
     let n = runs.iter().map(|r| f(r).len()).min().unwrap_or(0);
     (0..n)
@@ -232,6 +222,7 @@ fn band(runs: &[Run], f: Curve) -> Vec<(f64, f64, f64)> {
             let (m, sd) = mean_sd(&xs);
             (runs[0].steps[i], m, sd)
         })
+        .filter(|p| p.1.is_finite())
         .collect()
 }
 

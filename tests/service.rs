@@ -418,19 +418,8 @@ fn list_pages_newest_first_with_a_cursor() {
         .iter()
         .map(|t| t["name"].as_str().unwrap())
         .collect();
-    assert_eq!(
-        names,
-        [
-            "cartpole",
-            "cartpole_swingup",
-            "pendulum",
-            "ant_beam",
-            "ant_ball_pole",
-            "biped_tightrope",
-            "ant_dribble",
-            "cheetah_flip"
-        ]
-    );
+    // The endpoint serves the engine's catalog (tests/train.rs pins the catalog itself).
+    assert_eq!(names, worker::tasks::names());
     let (status, _, text) = call("GET", &format!("{url}/metrics"), None);
     assert_eq!(status, 200);
     let text = text.as_str().unwrap();

@@ -93,7 +93,7 @@ impl Scenario for AntDribble {
         }
     }
 
-    fn before_step(&mut self, _rig: &mut Rig) {
+    fn before_step(&mut self) {
         self.t += 1;
         if self.t == self.turn_at {
             self.heading = self.turn_to;

@@ -152,10 +152,6 @@ impl TorsoState {
     pub fn up(&self) -> Vector {
         self.rotation * Vector::Y
     }
-    /// The torso's forward (+x) axis in the world.
-    pub fn forward(&self) -> Vector {
-        self.rotation * Vector::X
-    }
     /// A world vector in the torso's frame.
     pub fn to_local(&self, v: Vector) -> Vector {
         self.rotation.inverse() * v
@@ -183,11 +179,8 @@ impl Rig {
         position: Vector,
         rotation: Rotation,
     ) -> Self {
-        let torso = physics.insert_body(
-            RigidBodyBuilder::dynamic()
-                .pose(Pose::from_parts(position, rotation))
-                .angular_damping(0.0),
-        );
+        let torso = physics
+            .insert_body(RigidBodyBuilder::dynamic().pose(Pose::from_parts(position, rotation)));
         let torso_collider =
             ColliderBuilder::cuboid(spec.torso_half.x, spec.torso_half.y, spec.torso_half.z)
                 .mass(spec.torso_mass)
@@ -210,8 +203,7 @@ impl Rig {
             let parent = l.parent.map_or(torso, |p| bodies[p]);
             let body = physics.insert_body(
                 RigidBodyBuilder::dynamic()
-                    .pose(Pose::from_parts(position + rotation * *offset, rotation))
-                    .angular_damping(0.0),
+                    .pose(Pose::from_parts(position + rotation * *offset, rotation)),
             );
             let groups = if l.contacts {
                 robot_groups()
@@ -345,19 +337,15 @@ impl Rig {
 
     /// Angle and angular velocity of limb `i`'s joint.
     pub fn joint(&self, i: usize) -> (f32, f32) {
-        let mb = self.multibody();
-        mb.link(self.links[i]).map_or((0.0, 0.0), |l| {
-            (
-                l.joint.coords()[3],
-                mb.generalized_velocity()[l.assembly_id()],
-            )
-        })
+        joint_state(self.multibody(), self.links[i])
     }
 
-    /// Angle and angular velocity of every limb's joint, in limb order.
+    /// Angle and angular velocity of every limb's joint, in limb order (one multibody
+    /// lookup for all).
     pub fn joints(&self, q: &mut [f32], qd: &mut [f32]) {
-        for i in 0..self.links.len() {
-            (q[i], qd[i]) = self.joint(i);
+        let mb = self.multibody();
+        for (i, &id) in self.links.iter().enumerate() {
+            (q[i], qd[i]) = joint_state(mb, id);
         }
     }
 
@@ -380,21 +368,16 @@ impl Rig {
         out[..6].copy_from_slice(&[p.x, p.y, p.z, v.x, v.y, v.z]);
     }
 
-    /// Resets to the built state, then offsets the joints by `dq` (limb order) and gives the
-    /// torso the velocity `torso_velocity` (linear, then angular; world frame).
-    pub fn reset(&mut self, dq: &[f32], torso_velocity: [f32; 6]) {
+    /// Resets to the built state, at rest, with the joints offset by `dq` (limb order).
+    pub fn reset(&mut self, dq: &[f32]) {
         self.world.reset();
         let root_dofs = match self.spec.root {
             Root::Free => 6,
             Root::Planar => 3,
         };
         let mut disp = vec![0.0; root_dofs];
-        let mut vel = match self.spec.root {
-            Root::Free => torso_velocity.to_vec(),
-            Root::Planar => vec![torso_velocity[0], torso_velocity[1], torso_velocity[5]],
-        };
         disp.extend_from_slice(dq);
-        vel.extend(std::iter::repeat_n(0.0, dq.len()));
+        let vel = vec![0.0; disp.len()];
         self.world.set_multibody_state(self.handle, &disp, &vel);
     }
 
@@ -420,6 +403,16 @@ impl Rig {
         (self.spec.stiffness * (target - q) - self.spec.damping * qd)
             .clamp(-limb.max_torque, limb.max_torque)
     }
+}
+
+/// A one-degree-of-freedom joint's angle and velocity, from the multibody's coordinates.
+fn joint_state(mb: &Multibody, link: usize) -> (f32, f32) {
+    mb.link(link).map_or((0.0, 0.0), |l| {
+        (
+            l.joint.coords()[3],
+            mb.generalized_velocity()[l.assembly_id()],
+        )
+    })
 }
 
 /// A dynamic ball of the scene, resting on the ground at `(x, 0)`.
@@ -569,7 +562,7 @@ pub trait Scenario: Send + 'static {
     /// Starts an episode: the rig is already reset; place objects, draw commands.
     fn reset(&mut self, _rig: &mut Rig, _rng: &mut dyn rand::RngCore) {}
     /// Called once per control step, before the physics steps.
-    fn before_step(&mut self, _rig: &mut Rig) {}
+    fn before_step(&mut self) {}
     fn observe_extra(&self, _rig: &Rig, _torso: &TorsoState, _out: &mut [f32]) {}
     fn outcome(&mut self, rig: &Rig, torso: &TorsoState) -> Outcome;
 }
@@ -614,7 +607,7 @@ impl<S: Scenario> Legged<S> {
             .chain(["angvel_x", "angvel_y", "angvel_z"])
             .map(|n| unbounded(n.into()))
             .collect();
-        for (what, _) in [("q", 0), ("qd", 1), ("prev_action", 2)] {
+        for what in ["q", "qd", "prev_action"] {
             observations.extend(act.iter().map(|l| unbounded(format!("{what}_{}", l.name))));
         }
         observations.extend(
@@ -699,7 +692,7 @@ impl<S: Scenario> Task for Legged<S> {
             // A passive joint (the pole) starts nearly still: balancing it is the task.
             .map(|l| super::uniform(rng, if l.actuated() { 0.05 } else { 0.01 } * l.range))
             .collect();
-        self.rig.reset(&dq, [0.0; 6]);
+        self.rig.reset(&dq);
         self.scenario.reset(&mut self.rig, rng);
         self.rig.joints(&mut self.q, &mut self.qd);
         self.prev_qd.copy_from_slice(&self.qd);
@@ -725,7 +718,7 @@ impl<S: Scenario> Task for Legged<S> {
     }
 
     fn step(&mut self, action: &[f32], terms: &mut [f32], _metrics: &mut [f32]) -> StepResult {
-        self.scenario.before_step(&mut self.rig);
+        self.scenario.before_step();
         self.rig.step(action);
         self.prev_qd.copy_from_slice(&self.qd);
         self.rig.joints(&mut self.q, &mut self.qd);
@@ -776,7 +769,12 @@ impl<S: Scenario> Task for Legged<S> {
 mod tests {
     use rand::Rng;
 
-    use super::super::{make, RewardModel, TaskInfo, TaskParams};
+    use super::super::ant_ball_pole::AntBallPole;
+    use super::super::ant_beam::AntBeam;
+    use super::super::ant_dribble::AntDribble;
+    use super::super::biped_tightrope::BipedTightrope;
+    use super::super::cheetah_flip::CheetahFlip;
+    use super::super::{make, standing_still_auxiliary, RewardModel, TaskInfo, TaskParams};
     use super::*;
 
     const LEGGED: [&str; 5] = [
@@ -786,14 +784,6 @@ mod tests {
         "ant_dribble",
         "cheetah_flip",
     ];
-
-    fn task_spec(name: &str) -> RobotSpec {
-        match name {
-            "cheetah_flip" => super::super::robots::cheetah(),
-            "biped_tightrope" => super::super::robots::biped(),
-            _ => super::super::robots::quadruped(0.1),
-        }
-    }
 
     fn height(obs: &[f32]) -> f32 {
         obs[0]
@@ -843,44 +833,50 @@ mod tests {
         }
     }
 
+    /// 400 steps of uniform random actions on the real task, past any termination.
+    fn physics_stays_sound<S: Scenario>(scenario: S) {
+        let mut task = Legged::new(scenario);
+        let info = task.info().clone();
+        let name = info.name.as_str();
+        let spec = task.rig().spec();
+        let ranges: Vec<f32> = spec
+            .actuated()
+            .iter()
+            .map(|&i| spec.limbs[i].range)
+            .collect();
+        let (mut obs, mut terms, mut action) = buffers(&info);
+        let mut rng = rand_pcg::Pcg64::new(3, 4);
+        task.reset(&mut rng);
+        for step in 0..400 {
+            for (i, a) in action.iter_mut().enumerate() {
+                let (lo, hi) = info.action_bounds(i);
+                *a = rng.random_range(lo..=hi);
+            }
+            // Past a termination on purpose: the physics must stay sound anyway.
+            task.step(&action, &mut terms, &mut []);
+            task.observe(&mut obs);
+            assert!(obs.iter().all(|v| v.is_finite()), "{name}: step {step}");
+            assert!(terms.iter().all(|v| v.is_finite()), "{name}: step {step}");
+            let speed = obs[4..7].iter().map(|v| v * v).sum::<f32>().sqrt();
+            assert!(speed < 20.0, "{name}: torso at {speed} m/s, step {step}");
+            for (j, (q, range)) in obs[10..].iter().zip(&ranges).enumerate() {
+                assert!(
+                    q.abs() < range + 0.1,
+                    "{name}: joint {j} at {q} past its limit {range}, step {step}"
+                );
+            }
+            let goal = terms[0];
+            assert!((0.0..=1.0).contains(&goal), "{name}: goal term {goal}");
+        }
+    }
+
     #[test]
     fn random_actions_keep_the_physics_sound() {
-        for name in LEGGED {
-            let mut task = make(name).unwrap();
-            let info = task.info().clone();
-            let (mut obs, mut terms, mut action) = buffers(&info);
-            let mut rng = rand_pcg::Pcg64::new(3, 4);
-            task.reset(&mut rng);
-            let n = info.action_dim();
-            for step in 0..400 {
-                for (i, a) in action.iter_mut().enumerate() {
-                    let (lo, hi) = info.action_bounds(i);
-                    *a = rng.random_range(lo..=hi);
-                }
-                // Past a termination on purpose: the physics must stay sound anyway.
-                task.step(&action, &mut terms, &mut []);
-                task.observe(&mut obs);
-                assert!(obs.iter().all(|v| v.is_finite()), "{name}: step {step}");
-                assert!(terms.iter().all(|v| v.is_finite()), "{name}: step {step}");
-                let speed = obs[4..7].iter().map(|v| v * v).sum::<f32>().sqrt();
-                assert!(speed < 20.0, "{name}: torso at {speed} m/s, step {step}");
-                let spec = task_spec(name);
-                let ranges: Vec<f32> = spec
-                    .actuated()
-                    .iter()
-                    .map(|&i| spec.limbs[i].range)
-                    .collect();
-                for (j, q) in obs[10..10 + n].iter().enumerate() {
-                    let range = ranges[j];
-                    assert!(
-                        q.abs() < range + 0.1,
-                        "{name}: joint {j} at {q} past its limit {range}, step {step}"
-                    );
-                }
-                let goal = terms[0];
-                assert!((0.0..=1.0).contains(&goal), "{name}: goal term {goal}");
-            }
-        }
+        physics_stays_sound(AntBeam);
+        physics_stays_sound(AntBallPole::default());
+        physics_stays_sound(BipedTightrope);
+        physics_stays_sound(AntDribble::default());
+        physics_stays_sound(CheetahFlip);
     }
 
     #[test]
@@ -945,13 +941,7 @@ mod tests {
                 goal += g;
             }
             let g = model.goal_achievement(goal);
-            let standing: f32 = info
-                .reward_terms
-                .iter()
-                .zip(&model.weights)
-                .filter(|(t, _)| t.name == "alive" || t.name == "orientation")
-                .map(|(_, w)| w * model.episode_length as f32)
-                .sum();
+            let standing = standing_still_auxiliary(&info, &model);
             assert!((0.0..0.05).contains(&g), "{name}: goal achievement {g}");
             assert!(
                 total - goal > 0.9 * standing,

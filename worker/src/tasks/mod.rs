@@ -242,6 +242,18 @@ impl RewardModel {
     }
 }
 
+/// What a full episode of standing still, upright, earns in the `alive` and `orientation`
+/// terms (scaled): the locomotion tasks' safe behaviour, against which an agent's
+/// auxiliary return counts as high or low. 0 for tasks without those terms.
+pub fn standing_still_auxiliary(info: &TaskInfo, model: &RewardModel) -> f32 {
+    info.reward_terms
+        .iter()
+        .zip(&model.weights)
+        .filter(|(t, _)| t.name == "alive" || t.name == "orientation")
+        .map(|(_, w)| w * model.episode_length as f32)
+        .sum()
+}
+
 /// Uniform sample in `[-half, half]`.
 pub(crate) fn uniform(rng: &mut dyn rand::RngCore, half: f32) -> f32 {
     rng.random_range(-half..=half)

@@ -16,7 +16,7 @@ fn capsule(x: f32, y: f32, z: f32, radius: f32) -> Shape {
 }
 
 /// A 12-joint quadruped the size of a small dog (Unitree Go2's joint layout: hip roll,
-/// hip pitch and knee per leg; 0.5 m long, 0.3 m tall, 10.4 kg), its feet `2 half_stance`
+/// hip pitch and knee per leg; 0.54 m long, 0.4 m tall, 10.6 kg), its feet `2 half_stance`
 /// apart across: 5 cm to stand on a 0.1 m beam (the feet are 4 cm balls), 20 cm on the
 /// ground.
 pub fn quadruped(half_stance: f32) -> RobotSpec {
@@ -83,7 +83,7 @@ pub fn quadruped(half_stance: f32) -> RobotSpec {
     }
 }
 
-/// An 8-joint biped (hip roll, hip pitch, knee, ankle pitch per leg; 0.6 m tall, 8.2 kg)
+/// An 8-joint biped (hip roll, hip pitch, knee, ankle pitch per leg; 0.7 m tall, 8.2 kg)
 /// facing +z, so that walking sideways is walking along x. Box feet.
 pub fn biped() -> RobotSpec {
     let mut limbs = Vec::new();
