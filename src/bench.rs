@@ -8,14 +8,14 @@ use std::time::Instant;
 use anyhow::Result;
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
+use engine::env::VecEnv;
+use engine::rl::adam::Adam;
+use engine::rl::mlp::{named_vars, Activation, Mlp};
+use engine::spec::JobSpec;
+use engine::tasks::{self, TaskParams};
+use engine::train::Trainer;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
-use worker::env::VecEnv;
-use worker::rl::adam::Adam;
-use worker::rl::mlp::{named_vars, Activation, Mlp};
-use worker::spec::JobSpec;
-use worker::tasks::{self, TaskParams};
-use worker::train::Trainer;
 
 /// Runs `f` repeatedly for about `seconds`, in `rounds` timed rounds; returns the median
 /// rate (work units per second) of the rounds.

@@ -10,11 +10,14 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+use engine::export;
+use engine::spec::JobSpec;
+use engine::tasks;
+use engine::train::{
+    self, Checkpoint, Metrics, MetricsRow, Next, Outcome, RunError, Sink, Trainer,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
-use worker::spec::JobSpec;
-use worker::tasks;
-use worker::train::{Checkpoint, Metrics, TrainState, Trainer};
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
@@ -56,10 +59,9 @@ struct Summary {
 pub fn train(args: TrainArgs) -> Result<()> {
     let (dir, spec, mut trainer) = match (&args.resume, &args.spec, &args.out) {
         (Some(dir), _, _) => {
-            let spec = read_spec(&dir.join("spec.json"))?;
-            let ck = read_checkpoint(dir)?;
+            let (spec, ck) = read_run(dir)?;
             let trainer = Trainer::resume(&spec, &ck)?;
-            truncate_metrics(&dir.join("metrics.csv"), ck.state.progress.iteration)?;
+            truncate_metrics(&dir.join("metrics.csv"), ck.iteration())?;
             (dir.clone(), spec, trainer)
         }
         (None, Some(path), Some(out)) => {
@@ -77,27 +79,27 @@ pub fn train(args: TrainArgs) -> Result<()> {
     bar.set_position(trainer.env_steps().min(spec.total_steps));
     let started = Instant::now();
     let steps_at_start = trainer.env_steps();
-    let mut last: Option<Metrics> = None;
-    let mut ran = 0;
-    while !trainer.done() && args.max_iterations.is_none_or(|m| ran < m) {
-        let m = trainer.iterate()?;
-        append_metrics(&dir.join("metrics.csv"), &m)?;
-        bar.set_position(m.env_steps.min(spec.total_steps));
-        bar.set_message(format!(
-            "return {:.1}  goal {:.3}  g {:.3}  {:.0} steps/s",
-            m.episode_return, m.goal_achievement, m.g, m.steps_per_second
-        ));
-        ran += 1;
-        if m.iteration % args.checkpoint_every.max(1) == 0 {
-            write_checkpoint(&dir, &trainer.checkpoint()?)?;
-        }
-        last = Some(m);
-    }
-    write_checkpoint(&dir, &trainer.checkpoint()?)?;
-    fs::write(dir.join("policy.wasm"), trainer.export(None)?.wasm)?;
+    let mut sink = RunDir {
+        dir: dir.clone(),
+        bar: &bar,
+        total_steps: spec.total_steps,
+        max_iterations: args.max_iterations,
+        ran: 0,
+        last: None,
+    };
+    let ck = match train::run(&mut trainer, &mut sink, args.checkpoint_every) {
+        Ok(Outcome::Finished(ck) | Outcome::Paused(ck)) => ck,
+        Ok(Outcome::Stopped) => bail!("the run stopped without a checkpoint"),
+        Err(RunError::Train(e) | RunError::Checkpoint(e)) => return Err(e.into()),
+        Err(RunError::Sink(e)) => return Err(e),
+    };
+    fs::write(
+        dir.join("policy.wasm"),
+        export::compile_checkpoint(&spec, &ck, None)?.wasm,
+    )?;
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
-    let Some(m) = last else {
+    let Some(m) = sink.last else {
         println!("nothing to do: {} already trained", dir.display());
         return Ok(());
     };
@@ -123,6 +125,42 @@ pub fn train(args: TrainArgs) -> Result<()> {
     Ok(())
 }
 
+/// The training loop's sink for a run directory: `metrics.csv`, `checkpoint/`, and the
+/// progress bar.
+struct RunDir<'a> {
+    dir: PathBuf,
+    bar: &'a ProgressBar,
+    total_steps: u64,
+    /// Iterations this invocation may run (the run can be resumed).
+    max_iterations: Option<u64>,
+    ran: u64,
+    last: Option<Metrics>,
+}
+
+impl Sink for RunDir<'_> {
+    type Error = anyhow::Error;
+
+    fn record(&mut self, m: &Metrics) -> Result<Next> {
+        append_metrics(&self.dir.join("metrics.csv"), m)?;
+        self.bar.set_position(m.env_steps.min(self.total_steps));
+        self.bar.set_message(format!(
+            "return {:.1}  goal {:.3}  g {:.3}  {:.0} steps/s",
+            m.episode_return, m.goal_achievement, m.g, m.steps_per_second
+        ));
+        self.ran += 1;
+        self.last = Some(m.clone());
+        Ok(match self.max_iterations {
+            Some(max) if self.ran >= max => Next::Pause,
+            _ => Next::Continue,
+        })
+    }
+
+    fn checkpoint(&mut self, ck: &Checkpoint) -> Result<bool> {
+        write_checkpoint(&self.dir, ck)?;
+        Ok(true)
+    }
+}
+
 fn progress(args: &TrainArgs, spec: &JobSpec) -> ProgressBar {
     if args.quiet {
         return ProgressBar::hidden();
@@ -142,27 +180,17 @@ fn read_spec(path: &Path) -> Result<JobSpec> {
 }
 
 fn append_metrics(path: &Path, m: &Metrics) -> Result<()> {
-    let cols = m.columns();
+    let row = MetricsRow::from(m);
+    let header: Vec<&str> = row.names().collect();
     let new = !path.exists();
     let mut f = fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(path)?;
     if new {
-        let header: Vec<&str> = cols.iter().map(|(k, _)| k.as_str()).collect();
         writeln!(f, "{}", header.join(","))?;
     }
-    let row: Vec<String> = cols
-        .iter()
-        .map(|(_, v)| {
-            if v.is_finite() {
-                format!("{v}")
-            } else {
-                String::new()
-            }
-        })
-        .collect();
-    writeln!(f, "{}", row.join(","))?;
+    writeln!(f, "{}", row.csv_cells(&header).join(","))?;
     Ok(())
 }
 
@@ -194,22 +222,21 @@ fn write_checkpoint(dir: &Path, ck: &Checkpoint) -> Result<()> {
     fs::write(&tmp, &ck.weights)?;
     fs::rename(&tmp, ckdir.join("weights.safetensors"))?;
     let tmp = ckdir.join("state.json.tmp");
-    fs::write(&tmp, serde_json::to_string_pretty(&ck.state)?)?;
+    fs::write(&tmp, ck.state_json()?)?;
     fs::rename(&tmp, ckdir.join("state.json"))?;
     Ok(())
 }
 
 /// The spec and checkpoint of a run directory.
 pub fn read_run(dir: &Path) -> Result<(JobSpec, Checkpoint)> {
-    Ok((read_spec(&dir.join("spec.json"))?, read_checkpoint(dir)?))
-}
-
-fn read_checkpoint(dir: &Path) -> Result<Checkpoint> {
     let ckdir = dir.join("checkpoint");
     let weights = fs::read(ckdir.join("weights.safetensors"))
         .with_context(|| format!("no checkpoint in {}", dir.display()))?;
-    let state: TrainState = serde_json::from_str(&fs::read_to_string(ckdir.join("state.json"))?)?;
-    Ok(Checkpoint { weights, state })
+    let state = fs::read_to_string(ckdir.join("state.json"))?;
+    Ok((
+        read_spec(&dir.join("spec.json"))?,
+        Checkpoint::decode(weights, &state)?,
+    ))
 }
 
 pub fn list_tasks(json: bool) -> Result<()> {

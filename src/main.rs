@@ -1,10 +1,6 @@
 //! The `gage` command: train locally, list tasks, benchmark.
 
-mod bench;
-mod local;
-mod policy;
-mod report;
-mod service;
+use gage::{bench, local, policy, report, service};
 
 use std::net::SocketAddr;
 use std::process::ExitCode;
@@ -177,6 +173,7 @@ fn main() -> ExitCode {
 }
 
 // candle allocates a fresh buffer for every op; glibc's malloc returns large ones to the
-// kernel each time, and page faults took ~20 % of a training step (FACTS).
+// kernel each time, and page faults took ~20 % of a training step in a profile on
+// this 2-core machine.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;

@@ -5,11 +5,11 @@ use std::fs;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
+use engine::spec::JobSpec;
+use engine::tasks;
+use engine::train::evaluate_with;
 use serde::Serialize;
 use wasm_policy::{Host, HostConfig, Mode, Policy, Session};
-use worker::spec::JobSpec;
-use worker::tasks;
-use worker::train::evaluate_with;
 
 #[derive(clap::Subcommand)]
 pub enum PolicyCommand {
@@ -115,7 +115,7 @@ pub fn run(cmd: PolicyCommand) -> Result<()> {
         }
         PolicyCommand::Export { run, out } => {
             let (spec, ck) = crate::local::read_run(&run)?;
-            let exported = worker::export::compile_checkpoint(&spec, &ck, None)?;
+            let exported = engine::export::compile_checkpoint(&spec, &ck, None)?;
             fs::write(&out, &exported.wasm)
                 .with_context(|| format!("writing {}", out.display()))?;
             println!("{} ({} bytes)", out.display(), exported.wasm.len());

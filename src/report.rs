@@ -11,9 +11,9 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
+use engine::spec::JobSpec;
+use engine::tasks::{self, RewardModel};
 use plotters::prelude::*;
-use worker::spec::JobSpec;
-use worker::tasks::{self, RewardModel};
 
 #[derive(clap::Args)]
 pub struct ReportArgs {

@@ -4,9 +4,9 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
+use jobs::store::Store;
 use tokio::sync::watch;
-use worker::runner::{self, RunnerConfig};
-use worker::store::Store;
+use worker::{self as runner, RunnerConfig};
 
 pub struct ServeArgs {
     pub listen: SocketAddr,
@@ -85,7 +85,10 @@ pub async fn serve(args: ServeArgs) -> Result<()> {
     println!("listening on http://{addr}");
     let stop = shutdown_signal();
     let workers = spawn_workers(&store, &args.runner, args.workers, &stop);
-    let app = server::router(server::AppState::new(store, 3)?);
+    let app = server::router(server::AppState::new(
+        store,
+        jobs::store::DEFAULT_MAX_ATTEMPTS,
+    )?);
     let mut stop_http = stop.clone();
     axum::serve(listener, app)
         .with_graceful_shutdown(async move {

@@ -6,8 +6,8 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use engine::train::Metrics;
 use serde_json::{json, Value};
-use worker::train::Metrics;
 
 mod common;
 use common::action_bits;
@@ -419,7 +419,7 @@ fn list_pages_newest_first_with_a_cursor() {
         .map(|t| t["name"].as_str().unwrap())
         .collect();
     // The endpoint serves the engine's catalog (tests/train.rs pins the catalog itself).
-    assert_eq!(names, worker::tasks::names());
+    assert_eq!(names, engine::tasks::names());
     let (status, _, text) = call("GET", &format!("{url}/metrics"), None);
     assert_eq!(status, 200);
     let text = text.as_str().unwrap();
@@ -810,7 +810,7 @@ fn the_served_openapi_document_matches_the_code() {
 
     // The JobSpec schema lists exactly the fields the spec type (de)serializes.
     let spec: Value = serde_json::to_value(
-        worker::spec::JobSpec::from_json(
+        engine::spec::JobSpec::from_json(
             r#"{"task": "pendulum", "total_steps": 1, "goal": {"source": "goal_terms"},
                 "task_params": {"episode_length": 5}}"#,
         )

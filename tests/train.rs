@@ -5,8 +5,8 @@
 
 use std::path::Path;
 
+use engine::train::Metrics;
 use serde_json::{json, Value};
-use worker::train::Metrics;
 
 mod common;
 use common::gage;

@@ -10,7 +10,7 @@ use axum::http::header::AUTHORIZATION;
 use axum::http::request::Parts;
 use axum::http::StatusCode;
 
-use worker::store::{now_ms, Store, StoreError};
+use jobs::store::{now_ms, Store, StoreError};
 
 use crate::{AppState, Problem};
 

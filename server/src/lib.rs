@@ -15,15 +15,16 @@ use axum::middleware::{from_fn_with_state, map_response};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
+use engine::spec::JobSpec;
+use engine::train::MetricsRow;
+use jobs::store::{sha256_hex, Job, Reservation, Status, Store};
 use serde::Deserialize;
 use serde_json::json;
 use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::timeout::TimeoutLayer;
-use worker::spec::JobSpec;
-use worker::store::{sha256_hex, Job, Reservation, Status, Store};
 
 use auth::Tenant;
-use worker::tasks;
+use engine::tasks;
 
 pub use auth::OPEN_TENANT;
 pub use problem::Problem;
@@ -228,7 +229,7 @@ struct ListQuery {
 fn bad_query(field: &str, message: &str) -> Problem {
     Problem::invalid(
         format!("{field}: {message}"),
-        vec![worker::spec::Problem {
+        vec![engine::spec::Problem {
             field: field.into(),
             message: message.into(),
         }],
@@ -342,34 +343,13 @@ async fn job_metrics(
         .await?;
     match q.format.as_deref() {
         None | Some("json") => Ok(Json(json!({ "metrics": rows })).into_response()),
-        Some("csv") => Ok(([(header::CONTENT_TYPE, "text/csv")], to_csv(&rows)).into_response()),
+        Some("csv") => Ok((
+            [(header::CONTENT_TYPE, "text/csv")],
+            MetricsRow::to_csv(&rows),
+        )
+            .into_response()),
         Some(_) => Err(bad_query("format", "must be json or csv")),
     }
-}
-
-fn to_csv(rows: &[serde_json::Value]) -> String {
-    let Some(first) = rows.first().and_then(|r| r.as_object()) else {
-        return String::new();
-    };
-    let keys: Vec<&String> = first.keys().collect();
-    let mut out = keys
-        .iter()
-        .map(|k| k.as_str())
-        .collect::<Vec<_>>()
-        .join(",")
-        + "\n";
-    for r in rows {
-        let cells: Vec<String> = keys
-            .iter()
-            .map(|k| match r.get(k.as_str()) {
-                Some(serde_json::Value::Number(n)) => n.to_string(),
-                _ => String::new(),
-            })
-            .collect();
-        out.push_str(&cells.join(","));
-        out.push('\n');
-    }
-    out
 }
 
 #[derive(Deserialize)]

@@ -9,11 +9,10 @@ use axum::extract::{Path, Query, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
+use jobs::store::StoredPolicy;
 use serde::Deserialize;
 use serde_json::json;
 use wasm_policy::{Host, HostConfig, Mode, Policy};
-use worker::store::StoredPolicy;
-use worker::train::{Checkpoint, TrainState};
 
 use crate::auth::Tenant;
 use crate::{bad_query, query, tenant_job, AppState, Problem};
@@ -103,28 +102,12 @@ async fn stored_policy(
                     format!("job {id} has not written a checkpoint"),
                 )
             })?;
-            let state: TrainState = serde_json::from_str(&ck.state)
-                .map_err(|e| Problem::internal(format!("stored checkpoint state: {e}")))?;
-            let spec: worker::spec::JobSpec = serde_json::from_str(job.spec.get())
-                .map_err(|e| Problem::internal(format!("stored spec: {e}")))?;
+            let spec = job.job_spec()?;
             let id = id.to_string();
-            let exported = tokio::task::spawn_blocking(move || {
-                let ck = Checkpoint {
-                    weights: ck.weights,
-                    state,
-                };
-                worker::export::compile_checkpoint(&spec, &ck, Some(&id))
-            })
-            .await
-            .map_err(|e| Problem::internal(e.to_string()))?
-            .map_err(|e| Problem::internal(format!("compiling the checkpoint: {e}")))?;
-            Ok(StoredPolicy {
-                sha256: worker::store::sha256_hex(&exported.wasm),
-                metadata: serde_json::to_string(&exported.metadata)
-                    .map_err(|e| Problem::internal(e.to_string()))?,
-                wasm: exported.wasm,
-                created_at: worker::store::now_ms(),
-            })
+            tokio::task::spawn_blocking(move || jobs::policy::compile(&spec, &ck, &id))
+                .await
+                .map_err(|e| Problem::internal(e.to_string()))?
+                .map_err(|e| Problem::internal(format!("compiling the checkpoint: {e}")))
         }
         Some(_) => Err(bad_query("source", "must be final or checkpoint")),
     }

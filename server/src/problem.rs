@@ -2,9 +2,9 @@
 
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
+use engine::spec::Problem as FieldProblem;
+use jobs::store::StoreError;
 use serde_json::json;
-use worker::spec::Problem as FieldProblem;
-use worker::store::StoreError;
 
 #[derive(Debug)]
 pub struct Problem {

@@ -11,7 +11,7 @@ use axum::http::header;
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 
-use worker::store::Status;
+use jobs::store::Status;
 
 use crate::{AppState, Problem};
 

@@ -9,7 +9,7 @@ use axum::extract::{Path, State};
 use axum::http::HeaderMap;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures_util::stream::{self, Stream};
-use worker::store::{JobProgress, Store};
+use jobs::store::{JobProgress, Store};
 
 use crate::auth::Tenant;
 use crate::{AppState, Problem};

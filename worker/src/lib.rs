@@ -1,11 +1,253 @@
-//! The GAGE domain: job specs, rapier3d tasks, PPO with GAGE, and the training loop.
+//! The worker: claims a job, trains it through the engine's loop with the database as
+//! its sink (metrics, heartbeats, checkpoints), then stores the policy and finishes the
+//! job, or hands it back. Training runs on a blocking thread; the store is reached
+//! through the async runtime's handle.
 
-pub mod env;
-pub mod export;
-pub mod rl;
-pub mod runner;
-pub mod spec;
-pub mod store;
-pub mod tasks;
-pub mod train;
-mod validate;
+use std::time::Duration;
+
+use engine::train::{
+    self, Checkpoint, Metrics, Next, Outcome, RunError, Sink, TrainError, Trainer,
+};
+use jobs::store::{Beat, Claim, JobError, JobProgress, Status, Store, StoreError};
+use tokio::runtime::Handle;
+use tokio::sync::watch;
+
+#[derive(Clone, Debug)]
+pub struct RunnerConfig {
+    /// Names this worker in the job's events.
+    pub name: String,
+    /// A lease not renewed for this long is taken over by another worker.
+    pub lease: Duration,
+    /// Idle wait between looks at the queue.
+    pub poll: Duration,
+    /// Iterations between checkpoints written to the database.
+    pub checkpoint_every: u64,
+    /// Base delay before an expired job runs again (times its attempt number).
+    pub backoff: Duration,
+}
+
+impl Default for RunnerConfig {
+    fn default() -> Self {
+        Self {
+            name: format!("worker-{}", std::process::id()),
+            lease: Duration::from_secs(15),
+            poll: Duration::from_millis(250),
+            checkpoint_every: 5,
+            backoff: Duration::from_secs(1),
+        }
+    }
+}
+
+/// Claims and runs jobs until `shutdown` turns true. A job running at shutdown is
+/// checkpointed and put back in the queue.
+///
+/// A store error (a database locked past the busy timeout, a full disk) does not stop the
+/// worker: it waits with a backoff that grows to 32 poll intervals and goes on. The job it
+/// held, if any, goes back to the queue when its lease expires (the reaper applies the
+/// backoff and `max_attempts`) and resumes from its checkpoint.
+pub async fn run(store: Store, cfg: RunnerConfig, mut shutdown: watch::Receiver<bool>) {
+    let mut failures = 0u32;
+    loop {
+        if *shutdown.borrow() {
+            return;
+        }
+        let wait = match next_job(&store, &cfg, &shutdown).await {
+            Ok(true) => {
+                failures = 0;
+                continue;
+            }
+            Ok(false) => {
+                failures = 0;
+                cfg.poll
+            }
+            Err(e) => {
+                failures += 1;
+                let wait = cfg.poll * 2u32.pow(failures.min(5));
+                tracing::warn!(worker = %cfg.name, error = %e, retry_in = ?wait, "store error");
+                wait
+            }
+        };
+        tokio::select! {
+            _ = tokio::time::sleep(wait) => {}
+            _ = shutdown.changed() => {}
+        }
+    }
+}
+
+/// Reaps expired leases and trains the next job, if there is one; `Ok(false)` when the
+/// queue is empty.
+async fn next_job(
+    store: &Store,
+    cfg: &RunnerConfig,
+    shutdown: &watch::Receiver<bool>,
+) -> Result<bool, StoreError> {
+    store.reap(cfg.backoff.as_millis() as i64).await?;
+    let Some(claim) = store.claim(&cfg.name, cfg.lease.as_millis() as i64).await? else {
+        return Ok(false);
+    };
+    let (s, c, stop, job) = (store.clone(), cfg.clone(), shutdown.clone(), claim.clone());
+    let handle = Handle::current();
+    match tokio::task::spawn_blocking(move || train_job(&handle, &s, &c, &job, &stop)).await {
+        Ok(trained) => trained.map(|()| true),
+        // A panic would come back on every attempt: fail the job with it.
+        Err(e) => {
+            let e = error("panicked", e);
+            store
+                .finish(&claim.id, claim.attempt, Status::Failed, Some(&e))
+                .await?;
+            Ok(true)
+        }
+    }
+}
+
+/// Renews a job's lease on a timer while it trains. Heartbeats also come after every
+/// iteration, but one iteration can outlast the lease: SAC logs every `log_every` env
+/// steps, about a minute for the paper's [512, 512] networks on this machine. Stale or
+/// cancelled attempts are caught by the next per-iteration heartbeat, which checks the
+/// same fence; this task only keeps a healthy attempt's lease.
+struct Keepalive(tokio::task::JoinHandle<()>);
+
+impl Keepalive {
+    fn start(handle: &Handle, store: &Store, id: &str, attempt: i64, lease: Duration) -> Self {
+        let (store, id) = (store.clone(), id.to_string());
+        Self(handle.spawn(async move {
+            loop {
+                tokio::time::sleep((lease / 3).max(Duration::from_millis(100))).await;
+                match store
+                    .heartbeat(&id, attempt, lease.as_millis() as i64, None)
+                    .await
+                {
+                    Ok(Beat::Continue) => {}
+                    Ok(Beat::Cancel | Beat::Lost) => return,
+                    Err(e) => tracing::warn!(job = %id, error = %e, "lease renewal failed"),
+                }
+            }
+        }))
+    }
+}
+
+impl Drop for Keepalive {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
+fn error(code: &str, message: impl ToString) -> JobError {
+    JobError {
+        code: code.into(),
+        message: message.to_string(),
+    }
+}
+
+fn progress(m: &Metrics, total_steps: u64) -> JobProgress {
+    let finite = |v: f64| v.is_finite().then_some(v);
+    let remaining = total_steps.saturating_sub(m.env_steps) as f64;
+    JobProgress {
+        env_steps: m.env_steps,
+        total_steps,
+        episode_return: finite(m.episode_return),
+        goal_achievement: finite(m.goal_achievement),
+        g: finite(m.g),
+        sigma: m.get("sigma_mean").and_then(finite),
+        steps_per_second: finite(m.steps_per_second),
+        eta_seconds: finite(remaining / m.steps_per_second),
+    }
+}
+
+/// The training loop's sink for one attempt: every write fenced by the attempt number.
+struct Database<'a> {
+    handle: &'a Handle,
+    store: &'a Store,
+    claim: &'a Claim,
+    lease_ms: i64,
+    shutdown: &'a watch::Receiver<bool>,
+}
+
+impl Sink for Database<'_> {
+    type Error = StoreError;
+
+    fn record(&mut self, m: &Metrics) -> Result<Next, StoreError> {
+        let (id, attempt) = (self.claim.id.as_str(), self.claim.attempt);
+        if !self.handle.block_on(
+            self.store
+                .write_metrics(id, attempt, std::slice::from_ref(m)),
+        )? {
+            return Ok(Next::Stop); // another attempt owns the job now
+        }
+        let progress = progress(m, self.claim.spec.total_steps);
+        let beat = self
+            .store
+            .heartbeat(id, attempt, self.lease_ms, Some(&progress));
+        Ok(match self.handle.block_on(beat)? {
+            Beat::Lost => Next::Stop,
+            Beat::Cancel => {
+                self.handle
+                    .block_on(self.store.finish(id, attempt, Status::Cancelled, None))?;
+                Next::Stop
+            }
+            // A stopping worker checkpoints and hands the job back.
+            Beat::Continue if *self.shutdown.borrow() => Next::Pause,
+            Beat::Continue => Next::Continue,
+        })
+    }
+
+    fn checkpoint(&mut self, ck: &Checkpoint) -> Result<bool, StoreError> {
+        let (id, attempt) = (self.claim.id.as_str(), self.claim.attempt);
+        self.handle
+            .block_on(self.store.save_checkpoint(id, attempt, ck))
+    }
+}
+
+fn train_job(
+    handle: &Handle,
+    store: &Store,
+    cfg: &RunnerConfig,
+    claim: &Claim,
+    shutdown: &watch::Receiver<bool>,
+) -> Result<(), StoreError> {
+    let (id, attempt) = (claim.id.as_str(), claim.attempt);
+    let _keepalive = Keepalive::start(handle, store, id, attempt, cfg.lease);
+    let fail = |e: JobError| {
+        handle
+            .block_on(store.finish(id, attempt, Status::Failed, Some(&e)))
+            .map(|_| ())
+    };
+    let trainer = match handle.block_on(store.resume_point(id, attempt)) {
+        Ok(Some(ck)) => Trainer::resume(&claim.spec, &ck).map_err(|e| error("bad_checkpoint", e)),
+        // Retrying cannot fix a spec the engine refuses: fail at once with the reason.
+        Ok(None) => Trainer::new(&claim.spec).map_err(|e| error("invalid_spec", e)),
+        Err(StoreError::BadCheckpoint(e)) => Err(error("bad_checkpoint", e)),
+        Err(e) => return Err(e),
+    };
+    let mut trainer = match trainer {
+        Ok(t) => t,
+        Err(e) => return fail(e),
+    };
+    let mut sink = Database {
+        handle,
+        store,
+        claim,
+        lease_ms: cfg.lease.as_millis() as i64,
+        shutdown,
+    };
+    let last = match train::run(&mut trainer, &mut sink, cfg.checkpoint_every) {
+        Ok(Outcome::Finished(ck)) => ck,
+        Ok(Outcome::Paused(_)) => return handle.block_on(store.release(id, attempt)).map(|_| ()),
+        Ok(Outcome::Stopped) => return Ok(()),
+        Err(RunError::Train(e @ TrainError::NonFinite(_))) => return fail(error("non_finite", e)),
+        Err(RunError::Train(e)) => return fail(error("train_error", e)),
+        // Resuming would lose the run: fail rather than carry on without checkpoints.
+        Err(RunError::Checkpoint(e)) => return fail(error("checkpoint_failed", e)),
+        Err(RunError::Sink(e)) => return Err(e),
+    };
+    // The trained policy as a sandboxed module, stored before the job is marked done.
+    let policy = match jobs::policy::compile(&claim.spec, &last, id) {
+        Ok(p) => p,
+        Err(e) => return fail(error("export_failed", e)),
+    };
+    if !handle.block_on(store.save_policy(id, attempt, &policy))? {
+        return Ok(());
+    }
+    handle.block_on(store.finish(id, attempt, Status::Succeeded, None))?;
+    Ok(())
+}

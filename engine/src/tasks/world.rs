@@ -1,6 +1,7 @@
 //! A rapier3d world for one environment, with a pristine snapshot to reset to.
 //!
-//! Resetting copies the saved sets back (FACTS: ~2.5 us) instead of rebuilding the scene.
+//! Resetting copies the saved sets back (~2.5 us for a quadruped's
+//! sets, against ~12 us to rebuild them) instead of rebuilding the scene.
 //! Every environment owns its own world and pipeline: sharing a pipeline between worlds
 //! with different joints panics in rapier 0.36.
 
@@ -91,7 +92,7 @@ impl World {
 
     /// Revolute angle (`Revolute`) or prismatic offset (`Prismatic`) of the joint that
     /// attaches `link` to its parent, read from the multibody's generalized coordinates
-    /// (the link bodies' poses lag, see FACTS).
+    /// (the link rigid bodies' poses lag the multibody's by millimetres).
     pub fn joint_position(&self, link: MultibodyJointHandle, kind: JointKind) -> f32 {
         self.physics
             .multibody_joints
@@ -165,7 +166,7 @@ pub fn empty_world(gravity: f32, dt: f32) -> PhysicsWorld {
     w
 }
 
-/// Multibody joints get a default damping of 0.1 (FACTS); the tasks' equations have none.
+/// Multibody joints get a default angular damping of 0.1, also on a free root; the tasks' equations have none.
 pub fn remove_joint_damping(w: &mut PhysicsWorld, link: MultibodyJointHandle) {
     if let Some((mb, _)) = w.multibody_joints.get_mut(link) {
         mb.damping_mut().fill(0.0);

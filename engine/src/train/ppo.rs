@@ -11,7 +11,7 @@ use rand_pcg::Pcg64;
 use super::{
     serialize, Checkpoint, Metrics, OptimizerState, Progress, Timing, TrainError, TrainState,
 };
-use crate::env::{Episode, VecEnv};
+use crate::env::VecEnv;
 use crate::rl::adam::Adam;
 use crate::rl::gage;
 use crate::rl::mlp::named_vars;
@@ -27,6 +27,60 @@ pub struct PpoRun {
     env: VecEnv,
     policy: ActorCritic,
     opt: Adam,
+}
+
+/// What acting needs for one rollout: the sampling floor, fixed for the rollout, and
+/// per-step buffers reused across its steps.
+struct Acting {
+    /// The sigma the rollout samples with (Gaussian heads).
+    sigma: Vec<f32>,
+    /// delta_z,LB the rollout smooths with (categorical heads under GAGE).
+    dz_lb: Option<f64>,
+    /// Raw Gaussian samples, or bin indices.
+    actions: Vec<f32>,
+    log_probs: Vec<f32>,
+    /// Smoothed probabilities (categorical heads).
+    probs: Vec<f32>,
+    /// Actions in policy units, as the environments take them.
+    env_actions: Vec<f32>,
+}
+
+impl Acting {
+    fn new(run: &PpoRun) -> Result<Self, TrainError> {
+        let (n, ad) = (run.env.num_envs(), run.info.action_dim());
+        let dist_width = match run.policy.shape.head {
+            HeadKind::Gaussian => ad,
+            HeadKind::Categorical { bins } => ad * bins,
+        };
+        Ok(Self {
+            sigma: run.policy.sigma()?,
+            dz_lb: run.delta_z_lb(),
+            actions: vec![0.0; n * ad],
+            log_probs: vec![0.0; n],
+            probs: vec![0.0; n * dist_width],
+            env_actions: vec![0.0; n * ad],
+        })
+    }
+}
+
+/// What a rollout gathers besides its transitions.
+struct RolloutStats {
+    /// Sum over steps and dimensions of the logits' range (categorical heads).
+    logit_range_sum: f64,
+    /// The least smoothed action probability sampled from (categorical heads).
+    min_prob: f64,
+    /// g_e of each episode that finished during the rollout.
+    finished_goal: Vec<f64>,
+}
+
+impl Default for RolloutStats {
+    fn default() -> Self {
+        Self {
+            logit_range_sum: 0.0,
+            min_prob: 1.0,
+            finished_goal: Vec::new(),
+        }
+    }
 }
 
 impl PpoRun {
@@ -113,121 +167,152 @@ impl PpoRun {
         }
     }
 
-    /// Collects one rollout, updates the policy, updates g; returns the iteration's metrics.
+    /// One iteration of algorithm 2: a rollout of `num_steps_per_env` steps (act, then
+    /// process the environment's step), returns and advantages, the PPO update, then g
+    /// and the sigma floor. Returns the iteration's metrics.
     pub fn iterate(&mut self) -> Result<Metrics, TrainError> {
         let started = Instant::now();
-        let cfg = self.spec.ppo.clone();
-        let n = self.env.num_envs();
-        let (od, ad) = (self.info.obs_dim(), self.info.action_dim());
-        let steps = cfg.num_steps_per_env;
-        let rows = steps * n;
+        let steps = self.spec.ppo.num_steps_per_env;
+        let rows = steps * self.env.num_envs();
         // One stream per iteration: a resumed run draws what the original would have.
         let mut rng = Pcg64::new(
             ((self.spec.seed as u128) << 64) | self.progress.iteration as u128,
             0xda7a,
         );
-        let head = self.policy.shape.head;
-        let dz_lb = self.delta_z_lb();
-        let sigma = self.policy.sigma()?;
-        let mut r = Rollout::with_capacity(rows * od);
-        let dist_width = match head {
-            HeadKind::Gaussian => ad,
-            HeadKind::Categorical { bins } => ad * bins,
-        };
-        let mut actions = vec![0.0f32; n * ad];
-        let mut log_probs = vec![0.0f32; n];
-        let mut probs = vec![0.0f32; n * dist_width];
-        let mut env_actions = vec![0.0f32; n * ad];
-        let mut logit_range_sum = 0.0f64;
-        let mut min_prob = 1.0f64;
-        let mut finished_goal = Vec::new();
-
+        let mut acting = Acting::new(self)?;
+        let mut rollout = Rollout::with_capacity(rows * self.info.obs_dim());
+        let mut stats = RolloutStats::default();
         for _ in 0..steps {
-            if let Some(norm) = &mut self.policy.normalizer {
-                norm.update(self.env.obs());
-            }
-            let obs = self.policy.prepare(self.env.obs());
-            let obs_t = self.policy.batch(&obs)?;
-            let out = self
-                .policy
-                .actor_output(&obs_t)?
-                .flatten_all()?
-                .to_vec1::<f32>()?;
-            let values = self.policy.value(&obs_t)?.to_vec1::<f32>()?;
-            match head {
-                HeadKind::Gaussian => {
-                    policy::sample_gaussian(&out, &sigma, &mut rng, &mut actions, &mut log_probs);
-                    for (e, a) in env_actions.iter_mut().zip(&actions) {
-                        *e = *a;
-                    }
-                    r.dist.extend_from_slice(&out);
-                    for _ in 0..n {
-                        r.sigma.extend_from_slice(&sigma);
-                    }
-                }
-                HeadKind::Categorical { bins } => {
-                    policy::sample_categorical(
-                        &out,
-                        bins,
-                        dz_lb,
-                        &mut rng,
-                        &mut actions,
-                        &mut log_probs,
-                        &mut probs,
-                    );
-                    for (e, k) in env_actions.iter_mut().zip(&actions) {
-                        *e = policy::bin_value(*k, bins);
-                    }
-                    for z in out.chunks(bins) {
-                        let max = z.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                        let min = z.iter().copied().fold(f32::INFINITY, f32::min);
-                        logit_range_sum += (max - min) as f64;
-                    }
-                    min_prob = probs.iter().fold(min_prob, |m, &p| m.min(p as f64));
-                    r.dist.extend_from_slice(&probs);
-                }
-            }
-            r.obs.extend_from_slice(&obs);
-            r.actions.extend_from_slice(&actions);
-            r.log_probs.extend_from_slice(&log_probs);
-            r.values.extend_from_slice(&values);
-
-            let step = self.env.step(&env_actions);
-            let mut rewards = step.rewards.clone();
-            let truncated: Vec<usize> = (0..n).filter(|&i| step.truncated[i]).collect();
-            for i in 0..n {
-                r.dones.push(step.terminated[i] || step.truncated[i]);
-            }
-            let finished: Vec<Episode> = step.finished.clone();
-            if !truncated.is_empty() {
-                // Time-out: r += gamma V(s_final), then the episode boundary cuts GAE.
-                let mut fin = Vec::with_capacity(truncated.len() * od);
-                for &i in &truncated {
-                    fin.extend_from_slice(&step.final_obs[i * od..(i + 1) * od]);
-                }
-                let fin = self.policy.prepare(&fin);
-                let v = self
-                    .policy
-                    .value(&self.policy.batch(&fin)?)?
-                    .to_vec1::<f32>()?;
-                for (&i, v) in truncated.iter().zip(v) {
-                    rewards[i] += cfg.gamma as f32 * v;
-                }
-            }
-            r.rewards.extend_from_slice(&rewards);
-            let source = self.spec.goal_source();
-            for e in &finished {
-                finished_goal.push(self.progress.record(e, &source));
-            }
+            self.act(&mut acting, &mut rollout, &mut stats, &mut rng)?;
+            self.process_env_step(&acting.env_actions, &mut rollout, &mut stats)?;
         }
         let collection_seconds = started.elapsed().as_secs_f64();
 
+        let (advantages, returns) = self.compute_returns(&rollout)?;
+        let update_started = Instant::now();
+        let update = self.update(&rollout, &advantages, &returns, acting.dz_lb, &mut rng)?;
+        let update_seconds = update_started.elapsed().as_secs_f64();
+        self.update_goal_achievement(&stats.finished_goal)?;
+
+        self.progress.iteration += 1;
+        self.progress.env_steps += rows as u64;
+        let timing = Timing {
+            steps: rows as u64,
+            total_seconds: started.elapsed().as_secs_f64(),
+            collection_seconds,
+            update_seconds,
+        };
+        let values = self.named_values(&acting, &stats, &update, rows);
+        Ok(self.progress.metrics(&self.info, values, timing))
+    }
+
+    /// Samples actions for every environment from the current observations, and stores
+    /// what the update needs (normalized observation, action, log-probability, value,
+    /// the distribution for the KL).
+    fn act(
+        &mut self,
+        a: &mut Acting,
+        r: &mut Rollout,
+        stats: &mut RolloutStats,
+        rng: &mut Pcg64,
+    ) -> Result<(), TrainError> {
+        let n = self.env.num_envs();
+        if let Some(norm) = &mut self.policy.normalizer {
+            norm.update(self.env.obs());
+        }
+        let obs = self.policy.prepare(self.env.obs());
+        let obs_t = self.policy.batch(&obs)?;
+        let out = self
+            .policy
+            .actor_output(&obs_t)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        let values = self.policy.value(&obs_t)?.to_vec1::<f32>()?;
+        match self.policy.shape.head {
+            HeadKind::Gaussian => {
+                policy::sample_gaussian(&out, &a.sigma, rng, &mut a.actions, &mut a.log_probs);
+                a.env_actions.copy_from_slice(&a.actions);
+                r.dist.extend_from_slice(&out);
+                for _ in 0..n {
+                    r.sigma.extend_from_slice(&a.sigma);
+                }
+            }
+            HeadKind::Categorical { bins } => {
+                policy::sample_categorical(
+                    &out,
+                    bins,
+                    a.dz_lb,
+                    rng,
+                    &mut a.actions,
+                    &mut a.log_probs,
+                    &mut a.probs,
+                );
+                for (e, k) in a.env_actions.iter_mut().zip(&a.actions) {
+                    *e = policy::bin_value(*k, bins);
+                }
+                for z in out.chunks(bins) {
+                    let max = z.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let min = z.iter().copied().fold(f32::INFINITY, f32::min);
+                    stats.logit_range_sum += (max - min) as f64;
+                }
+                stats.min_prob = a.probs.iter().fold(stats.min_prob, |m, &p| m.min(p as f64));
+                r.dist.extend_from_slice(&a.probs);
+            }
+        }
+        r.obs.extend_from_slice(&obs);
+        r.actions.extend_from_slice(&a.actions);
+        r.log_probs.extend_from_slice(&a.log_probs);
+        r.values.extend_from_slice(&values);
+        Ok(())
+    }
+
+    /// Steps the environments and stores rewards and episode ends. A time-out is
+    /// bootstrapped, r += gamma V(s_final), and the episode boundary then cuts GAE.
+    fn process_env_step(
+        &mut self,
+        env_actions: &[f32],
+        r: &mut Rollout,
+        stats: &mut RolloutStats,
+    ) -> Result<(), TrainError> {
+        let od = self.info.obs_dim();
+        let gamma = self.spec.ppo.gamma as f32;
+        let step = self.env.step(env_actions);
+        let mut rewards = step.rewards.clone();
+        let truncated: Vec<usize> = (0..rewards.len()).filter(|&i| step.truncated[i]).collect();
+        r.dones
+            .extend((0..rewards.len()).map(|i| step.terminated[i] || step.truncated[i]));
+        if !truncated.is_empty() {
+            let mut fin = Vec::with_capacity(truncated.len() * od);
+            for &i in &truncated {
+                fin.extend_from_slice(&step.final_obs[i * od..(i + 1) * od]);
+            }
+            let fin = self.policy.prepare(&fin);
+            let v = self
+                .policy
+                .value(&self.policy.batch(&fin)?)?
+                .to_vec1::<f32>()?;
+            for (&i, v) in truncated.iter().zip(v) {
+                rewards[i] += gamma * v;
+            }
+        }
+        r.rewards.extend_from_slice(&rewards);
+        let source = self.spec.goal_source();
+        for e in &step.finished {
+            stats.finished_goal.push(self.progress.record(e, &source));
+        }
+        Ok(())
+    }
+
+    /// GAE(gamma, lambda) returns and normalized advantages, bootstrapped from the values
+    /// of the observations the rollout ended on.
+    fn compute_returns(&self, r: &Rollout) -> Result<(Vec<f32>, Vec<f32>), TrainError> {
+        let cfg = &self.spec.ppo;
         let last_obs = self.policy.prepare(self.env.obs());
         let last_values = self
             .policy
             .value(&self.policy.batch(&last_obs)?)?
             .to_vec1::<f32>()?;
-        let (mut adv, returns) = ppo::gae(
+        let (mut advantages, returns) = ppo::gae(
             &r.rewards,
             &r.values,
             &r.dones,
@@ -235,7 +320,21 @@ impl PpoRun {
             cfg.gamma as f32,
             cfg.lam as f32,
         );
-        ppo::normalize_advantages(&mut adv);
+        ppo::normalize_advantages(&mut advantages);
+        Ok((advantages, returns))
+    }
+
+    /// PPO's epochs over the rollout with the exploration method's terms: the entropy
+    /// bonus (baseline), or GAGE's sigma floor / action smoothing and logit penalty.
+    fn update(
+        &mut self,
+        r: &Rollout,
+        advantages: &[f32],
+        returns: &[f32],
+        dz_lb: Option<f64>,
+        rng: &mut Pcg64,
+    ) -> Result<ppo::UpdateStats, TrainError> {
+        let head = self.policy.shape.head;
         let (entropy_coef, logit_l2) = match &self.spec.exploration {
             Exploration::Gage(g) => (0.0, g.logit_l2),
             Exploration::Entropy { coef } => (coef.unwrap_or(0.0), 0.0),
@@ -252,82 +351,79 @@ impl PpoRun {
             logit_l2,
             sigma_lb: Some(self.sigma_floor()),
         };
-        let update_started = Instant::now();
         let stats = ppo::update(
             &self.policy,
             &mut self.opt,
-            &cfg,
-            &r,
-            &adv,
-            &returns,
+            &self.spec.ppo,
+            r,
+            advantages,
+            returns,
             terms,
-            &mut rng,
+            rng,
         )?;
-        let update_seconds = update_started.elapsed().as_secs_f64();
         if !(stats.surrogate_loss.is_finite() && stats.value_loss.is_finite()) {
             return Err(TrainError::NonFinite(self.progress.iteration));
         }
+        Ok(stats)
+    }
 
-        // g_k+1 = lambda g_k + (1 - lambda) R over this iteration's episodes (alg. 2 line 9),
-        // then sigma >= sigma_LB(g_k+1) (line 10).
+    /// g_k+1 = lambda g_k + (1 - lambda) R over this iteration's episodes (alg. 2 line 9),
+    /// then sigma >= sigma_LB(g_k+1) (line 10).
+    fn update_goal_achievement(&mut self, finished_goal: &[f64]) -> Result<(), TrainError> {
         if !finished_goal.is_empty() {
             let mean = finished_goal.iter().sum::<f64>() / finished_goal.len() as f64;
             self.progress.tracker.update(mean);
         }
         self.policy.clamp_sigma(self.sigma_floor() as f32)?;
+        Ok(())
+    }
 
-        self.progress.iteration += 1;
-        self.progress.env_steps += rows as u64;
-        let bins = match head {
-            HeadKind::Categorical { bins } => bins,
-            HeadKind::Gaussian => 0,
-        };
+    /// The iteration's algorithm columns, in their fixed order.
+    fn named_values(
+        &self,
+        a: &Acting,
+        stats: &RolloutStats,
+        update: &ppo::UpdateStats,
+        rows: usize,
+    ) -> Vec<(String, f64)> {
         let avg = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>() / v.len().max(1) as f64;
         let mut values: Vec<(&str, f64)> = Vec::new();
-        if bins == 0 {
-            values.extend([
-                ("sigma_mean", avg(&sigma)),
-                ("sigma_raw_mean", stats.sigma_raw),
+        match self.policy.shape.head {
+            HeadKind::Gaussian => values.extend([
+                ("sigma_mean", avg(&a.sigma)),
+                ("sigma_raw_mean", update.sigma_raw),
                 ("sigma_lb", self.sigma_lb()),
-                ("sigma_clamp_fraction", stats.sigma_clamp_fraction),
-            ]);
-        } else {
-            let nan = f64::NAN;
-            values.extend([
-                ("logit_range", logit_range_sum / (rows * ad) as f64),
-                ("delta_z_lb", dz_lb.unwrap_or(nan)),
-                ("min_action_prob", min_prob),
-                (
-                    "min_action_prob_floor",
-                    dz_lb
-                        .map(|dz| gage::min_probability_floor(dz, bins))
-                        .unwrap_or(nan),
-                ),
-            ]);
+                ("sigma_clamp_fraction", update.sigma_clamp_fraction),
+            ]),
+            HeadKind::Categorical { bins } => {
+                let nan = f64::NAN;
+                let ad = self.info.action_dim();
+                values.extend([
+                    ("logit_range", stats.logit_range_sum / (rows * ad) as f64),
+                    ("delta_z_lb", a.dz_lb.unwrap_or(nan)),
+                    ("min_action_prob", stats.min_prob),
+                    (
+                        "min_action_prob_floor",
+                        a.dz_lb
+                            .map(|dz| gage::min_probability_floor(dz, bins))
+                            .unwrap_or(nan),
+                    ),
+                ]);
+            }
         }
         values.extend([
-            ("entropy", stats.entropy),
-            ("surrogate_loss", stats.surrogate_loss),
-            ("value_loss", stats.value_loss),
-            ("logit_loss", stats.logit_loss),
-            ("kl", stats.kl),
-            ("grad_norm", stats.grad_norm),
+            ("entropy", update.entropy),
+            ("surrogate_loss", update.surrogate_loss),
+            ("value_loss", update.value_loss),
+            ("logit_loss", update.logit_loss),
+            ("kl", update.kl),
+            ("grad_norm", update.grad_norm),
             ("learning_rate", self.opt.lr),
         ]);
-        let timing = Timing {
-            steps: rows as u64,
-            total_seconds: started.elapsed().as_secs_f64(),
-            collection_seconds,
-            update_seconds,
-        };
-        Ok(self.progress.metrics(
-            &self.info,
-            values
-                .into_iter()
-                .map(|(k, v)| (k.to_string(), v))
-                .collect(),
-            timing,
-        ))
+        values
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect()
     }
 
     /// Weights, normalizer, Adam moments and the loop's state.

@@ -12,7 +12,7 @@ use rand_pcg::Pcg64;
 use super::{
     serialize, Checkpoint, Metrics, OptimizerState, Progress, Timing, TrainError, TrainState,
 };
-use crate::env::{Episode, VecEnv};
+use crate::env::VecEnv;
 use crate::rl::adam::Adam;
 use crate::rl::gage;
 use crate::rl::mlp::named_vars;
@@ -31,6 +31,18 @@ pub struct SacRun {
     replay: ReplayBuffer,
     /// Fractional updates owed, so that `updates_per_step` holds on average.
     owed_updates: f64,
+}
+
+/// What one iteration sums up for its metrics row.
+#[derive(Default)]
+struct IterationStats {
+    /// Sums over the updates, for their means.
+    sums: SacStats,
+    updates: u64,
+    update_seconds: f64,
+    /// Pre-tanh sigma of the actions the actor sampled.
+    act_sigma_sum: f64,
+    act_sigma_count: u64,
 }
 
 impl SacRun {
@@ -99,94 +111,123 @@ impl SacRun {
         }
     }
 
-    /// Runs `log_every` environment steps (or up to `total_steps`) and reports them.
+    /// Runs `log_every` environment steps (or up to `total_steps`) of algorithm 1: act,
+    /// store the transitions and update g, then the updates owed; reports them.
     pub fn iterate(&mut self) -> Result<Metrics, TrainError> {
         let started = Instant::now();
-        let cfg = self.spec.sac.clone();
         let n = self.env.num_envs();
-        let (od, ad) = (self.info.obs_dim(), self.info.action_dim());
         // One stream per iteration: a resumed run draws what the original would have.
         let mut rng = Pcg64::new(
             ((self.spec.seed as u128) << 64) | self.progress.iteration as u128,
             0x5ac,
         );
-        let source = self.spec.goal_source();
+        let mut stats = IterationStats::default();
+        let mut actions = vec![0.0f32; n * self.info.action_dim()];
         let mut steps = 0u64;
-        let mut update_seconds = 0.0;
-        let mut updates = 0u64;
-        let mut sums = SacStats::default();
-        let mut act_sigma = (0.0f64, 0u64);
-        let mut actions = vec![0.0f32; n * ad];
-        while steps < cfg.log_every && self.progress.env_steps < self.spec.total_steps {
+        while steps < self.spec.sac.log_every && self.progress.env_steps < self.spec.total_steps {
             let obs = self.env.obs().to_vec();
-            if self.progress.env_steps < cfg.learning_starts {
-                actions
-                    .iter_mut()
-                    .for_each(|a| *a = rng.random_range(-1.0..1.0));
-            } else {
-                let s = self
-                    .nets
-                    .sample(&self.nets.batch(&obs, od)?, self.sigma_lb(), &mut rng)?;
-                actions = s.action.flatten_all()?.to_vec1::<f32>()?;
-                let sig = s.sigma.flatten_all()?.to_vec1::<f32>()?;
-                act_sigma.0 += sig.iter().map(|&x| x as f64).sum::<f64>();
-                act_sigma.1 += sig.len() as u64;
-            }
-            let out = self.env.step(&actions);
-            let rewards = out.rewards.clone();
-            let terminated = out.terminated.clone();
-            let ended: Vec<bool> = (0..n)
-                .map(|i| out.terminated[i] || out.truncated[i])
-                .collect();
-            let final_obs = out.final_obs.clone();
-            let finished: Vec<Episode> = out.finished.clone();
-            let next_obs = self.env.obs();
-            for i in 0..n {
-                // The successor of the last step of an episode is its final observation.
-                let next = if ended[i] { &final_obs } else { next_obs };
-                self.replay.push(
-                    &obs[i * od..(i + 1) * od],
-                    &actions[i * ad..(i + 1) * ad],
-                    rewards[i],
-                    &next[i * od..(i + 1) * od],
-                    terminated[i],
-                );
-            }
-            for e in &finished {
-                // g <- lambda g + (1 - lambda) g_e after every episode (alg. 1, line 28).
-                let g_e = self.progress.record(e, &source);
-                self.progress.tracker.update(g_e);
-            }
-            self.progress.env_steps += n as u64;
+            self.act(&obs, &mut actions, &mut stats, &mut rng)?;
+            self.process_env_step(&obs, &actions);
             steps += n as u64;
-
-            // A resumed run starts with an empty buffer: it refills with the policy's own
-            // actions and updates again once a batch can be drawn without repeats piling up.
-            if self.progress.env_steps >= cfg.learning_starts && self.replay.len() >= cfg.batch_size
-            {
-                self.owed_updates += cfg.updates_per_step * n as f64;
-                let t0 = Instant::now();
-                let terms = self.terms();
-                while self.owed_updates >= 1.0 {
-                    let batch = self.replay.sample(cfg.batch_size, &mut rng);
-                    let s =
-                        sac::update(&self.nets, &mut self.opts, &cfg, &batch, &terms, &mut rng)?;
-                    if !(s.critic_loss.is_finite() && s.actor_loss.is_finite()) {
-                        return Err(TrainError::NonFinite(self.progress.iteration));
-                    }
-                    sums.critic_loss += s.critic_loss;
-                    sums.actor_loss += s.actor_loss;
-                    sums.mean_q += s.mean_q;
-                    sums.entropy += s.entropy;
-                    sums.sigma_mean += s.sigma_mean;
-                    self.owed_updates -= 1.0;
-                    updates += 1;
-                }
-                update_seconds += t0.elapsed().as_secs_f64();
-            }
+            self.update(&mut stats, &mut rng)?;
         }
         self.progress.iteration += 1;
         let total = started.elapsed().as_secs_f64();
+        let timing = Timing {
+            steps,
+            total_seconds: total,
+            collection_seconds: total - stats.update_seconds,
+            update_seconds: stats.update_seconds,
+        };
+        let values = self.named_values(&stats)?;
+        Ok(self.progress.metrics(&self.info, values, timing))
+    }
+
+    /// Uniform random actions until `learning_starts`, then the actor's samples at the
+    /// sigma floor.
+    fn act(
+        &self,
+        obs: &[f32],
+        actions: &mut Vec<f32>,
+        stats: &mut IterationStats,
+        rng: &mut Pcg64,
+    ) -> Result<(), TrainError> {
+        if self.progress.env_steps < self.spec.sac.learning_starts {
+            actions
+                .iter_mut()
+                .for_each(|a| *a = rng.random_range(-1.0..1.0));
+            return Ok(());
+        }
+        let od = self.info.obs_dim();
+        let s = self
+            .nets
+            .sample(&self.nets.batch(obs, od)?, self.sigma_lb(), rng)?;
+        *actions = s.action.flatten_all()?.to_vec1::<f32>()?;
+        let sig = s.sigma.flatten_all()?.to_vec1::<f32>()?;
+        stats.act_sigma_sum += sig.iter().map(|&x| x as f64).sum::<f64>();
+        stats.act_sigma_count += sig.len() as u64;
+        Ok(())
+    }
+
+    /// Steps the environments, stores the transitions (the successor of an episode's
+    /// last step is its final observation) and updates g after every finished episode.
+    fn process_env_step(&mut self, obs: &[f32], actions: &[f32]) {
+        let (od, ad) = (self.info.obs_dim(), self.info.action_dim());
+        self.env.step(actions);
+        let (out, next_obs) = (self.env.last_step(), self.env.obs());
+        let n = out.rewards.len();
+        for i in 0..n {
+            let ended = out.terminated[i] || out.truncated[i];
+            let next = if ended { &out.final_obs } else { next_obs };
+            self.replay.push(
+                &obs[i * od..(i + 1) * od],
+                &actions[i * ad..(i + 1) * ad],
+                out.rewards[i],
+                &next[i * od..(i + 1) * od],
+                out.terminated[i],
+            );
+        }
+        let source = self.spec.goal_source();
+        for e in &out.finished {
+            // g <- lambda g + (1 - lambda) g_e after every episode (alg. 1, line 28).
+            let g_e = self.progress.record(e, &source);
+            self.progress.tracker.update(g_e);
+        }
+        self.progress.env_steps += n as u64;
+    }
+
+    /// The updates owed at `updates_per_step` per environment step. A resumed run starts
+    /// with an empty buffer: it refills with the policy's own actions and updates again
+    /// once a batch can be drawn without repeats piling up.
+    fn update(&mut self, stats: &mut IterationStats, rng: &mut Pcg64) -> Result<(), TrainError> {
+        let cfg = &self.spec.sac;
+        if self.progress.env_steps < cfg.learning_starts || self.replay.len() < cfg.batch_size {
+            return Ok(());
+        }
+        self.owed_updates += cfg.updates_per_step * self.env.num_envs() as f64;
+        let t0 = Instant::now();
+        let terms = self.terms();
+        while self.owed_updates >= 1.0 {
+            let batch = self.replay.sample(cfg.batch_size, rng);
+            let s = sac::update(&self.nets, &mut self.opts, cfg, &batch, &terms, rng)?;
+            if !(s.critic_loss.is_finite() && s.actor_loss.is_finite()) {
+                return Err(TrainError::NonFinite(self.progress.iteration));
+            }
+            stats.sums.critic_loss += s.critic_loss;
+            stats.sums.actor_loss += s.actor_loss;
+            stats.sums.mean_q += s.mean_q;
+            stats.sums.entropy += s.entropy;
+            stats.sums.sigma_mean += s.sigma_mean;
+            self.owed_updates -= 1.0;
+            stats.updates += 1;
+        }
+        stats.update_seconds += t0.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// The iteration's algorithm columns, in their fixed order.
+    fn named_values(&self, stats: &IterationStats) -> Result<Vec<(String, f64)>, TrainError> {
+        let updates = stats.updates;
         let per = |x: f64| {
             if updates > 0 {
                 x / updates as f64
@@ -194,48 +235,34 @@ impl SacRun {
                 f64::NAN
             }
         };
-        let values = vec![
-            (
-                "sigma_mean",
-                if act_sigma.1 > 0 {
-                    act_sigma.0 / act_sigma.1 as f64
-                } else {
-                    f64::NAN
-                },
-            ),
+        let sigma_mean = if stats.act_sigma_count > 0 {
+            stats.act_sigma_sum / stats.act_sigma_count as f64
+        } else {
+            f64::NAN
+        };
+        let temperature = if self.terms().use_temperature {
+            self.nets.temperature()?
+        } else {
+            0.0
+        };
+        let values = [
+            ("sigma_mean", sigma_mean),
             ("sigma_lb", self.sigma_lb()),
-            (
-                "temperature",
-                if self.terms().use_temperature {
-                    self.nets.temperature()?
-                } else {
-                    0.0
-                },
-            ),
-            ("critic_loss", per(sums.critic_loss)),
-            ("actor_loss", per(sums.actor_loss)),
-            ("mean_q", per(sums.mean_q)),
-            ("entropy", per(sums.entropy)),
+            ("temperature", temperature),
+            ("critic_loss", per(stats.sums.critic_loss)),
+            ("actor_loss", per(stats.sums.actor_loss)),
+            ("mean_q", per(stats.sums.mean_q)),
+            ("entropy", per(stats.sums.entropy)),
             ("updates", updates as f64),
             (
                 "updates_per_second",
-                updates as f64 / update_seconds.max(1e-9),
+                updates as f64 / stats.update_seconds.max(1e-9),
             ),
         ];
-        let timing = Timing {
-            steps,
-            total_seconds: total,
-            collection_seconds: total - update_seconds,
-            update_seconds,
-        };
-        Ok(self.progress.metrics(
-            &self.info,
-            values
-                .into_iter()
-                .map(|(k, v)| (k.to_string(), v))
-                .collect(),
-            timing,
-        ))
+        Ok(values
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect())
     }
 
     /// tanh of the pre-tanh mean: the deterministic policy, in policy units.

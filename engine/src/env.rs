@@ -123,6 +123,11 @@ impl VecEnv {
         &self.obs
     }
 
+    /// What the last [`VecEnv::step`] produced, beside the observations it left.
+    pub fn last_step(&self) -> &StepOut {
+        &self.out
+    }
+
     /// Steps every copy with its row of `actions` (`[num_envs, action_dim]`, policy units).
     pub fn step(&mut self, actions: &[f32]) -> &StepOut {
         let (od, ad) = (self.info.obs_dim(), self.info.action_dim());

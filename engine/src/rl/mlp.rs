@@ -86,7 +86,8 @@ pub fn insert(varmap: &VarMap, name: String, var: Var) {
         .insert(name, var);
 }
 
-/// All variables sorted by name: `VarMap::all_vars` has no stable order (FACTS).
+/// All variables sorted by name: `VarMap::all_vars` has no stable order
+/// (it iterates a hash map).
 pub fn named_vars(varmap: &VarMap) -> Vec<(String, Var)> {
     let data = varmap
         .data()

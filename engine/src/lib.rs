@@ -1,0 +1,11 @@
+//! The GAGE engine: job specs, rapier3d tasks, PPO and SAC with GAGE, the training loop,
+//! checkpoints and policy export. It does no I/O: callers decide where metrics,
+//! checkpoints and policies go (a run directory, a database).
+
+pub mod env;
+pub mod export;
+pub mod rl;
+pub mod spec;
+pub mod tasks;
+pub mod train;
+mod validate;

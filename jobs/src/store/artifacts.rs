@@ -1,0 +1,126 @@
+//! What a job produces: its latest checkpoint (typed, decoded here once) and its
+//! compiled policy.
+
+use sqlx::sqlite::SqliteRow;
+use sqlx::Row;
+
+use engine::train::Checkpoint;
+
+use super::{now_ms, Result, Store, StoreError, LIVE_ATTEMPT};
+
+/// A compiled policy module with its sha256 and metadata (JSON).
+pub struct StoredPolicy {
+    pub sha256: String,
+    pub wasm: Vec<u8>,
+    pub metadata: String,
+    pub created_at: i64,
+}
+
+fn checkpoint_row(r: &SqliteRow) -> Result<Checkpoint> {
+    let weights: Vec<u8> = r.try_get("weights")?;
+    let state: String = r.try_get("state")?;
+    Checkpoint::decode(weights, &state).map_err(StoreError::BadCheckpoint)
+}
+
+impl Store {
+    /// Stores the checkpoint, fenced by `attempt`; `false` when the attempt is stale.
+    pub async fn save_checkpoint(&self, id: &str, attempt: i64, ck: &Checkpoint) -> Result<bool> {
+        let state = ck.state_json().map_err(StoreError::BadCheckpoint)?;
+        let done = sqlx::query(&format!(
+            "INSERT OR REPLACE INTO checkpoints (job_id, iteration, weights, state) \
+             SELECT id, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}",
+        ))
+        .bind(ck.iteration() as i64)
+        .bind(&ck.weights)
+        .bind(state)
+        .bind(id)
+        .bind(attempt)
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// The tenant's job's latest checkpoint, read only.
+    pub async fn checkpoint(&self, tenant: &str, id: &str) -> Result<Option<Checkpoint>> {
+        let row = sqlx::query(
+            "SELECT c.weights, c.state FROM checkpoints c \
+             JOIN jobs j ON j.id = c.job_id WHERE c.job_id = ? AND j.tenant = ?",
+        )
+        .bind(id)
+        .bind(tenant)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.as_ref().map(checkpoint_row).transpose()
+    }
+
+    /// The job's checkpoint; metric rows past it (written by a dead attempt) are dropped,
+    /// so the history the resumed attempt extends has no gaps or repeats.
+    pub async fn resume_point(&self, id: &str, attempt: i64) -> Result<Option<Checkpoint>> {
+        let row = sqlx::query("SELECT iteration, weights, state FROM checkpoints WHERE job_id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        let keep: i64 = match &row {
+            Some(r) => r.try_get("iteration")?,
+            None => 0,
+        };
+        sqlx::query(&format!(
+            "DELETE FROM metrics WHERE job_id = ? AND iteration > ? \
+             AND EXISTS (SELECT 1 FROM jobs WHERE {LIVE_ATTEMPT})",
+        ))
+        .bind(id)
+        .bind(keep)
+        .bind(id)
+        .bind(attempt)
+        .execute(&self.pool)
+        .await?;
+        if row.is_some() {
+            self.event(
+                id,
+                "resumed",
+                serde_json::json!({"attempt": attempt, "iteration": keep}),
+            )
+            .await?;
+        }
+        row.as_ref().map(checkpoint_row).transpose()
+    }
+
+    /// Stores the job's compiled policy, fenced by `attempt`; `false` when the attempt is
+    /// stale. A later attempt's policy replaces an earlier one.
+    pub async fn save_policy(&self, id: &str, attempt: i64, p: &StoredPolicy) -> Result<bool> {
+        let done = sqlx::query(&format!(
+            "INSERT OR REPLACE INTO policies (job_id, sha256, wasm, metadata, created_at) \
+             SELECT id, ?, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}",
+        ))
+        .bind(&p.sha256)
+        .bind(&p.wasm)
+        .bind(&p.metadata)
+        .bind(now_ms())
+        .bind(id)
+        .bind(attempt)
+        .execute(&self.pool)
+        .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// The tenant's job's compiled policy, if it has one.
+    pub async fn policy(&self, tenant: &str, id: &str) -> Result<Option<StoredPolicy>> {
+        let row = sqlx::query(
+            "SELECT p.sha256, p.wasm, p.metadata, p.created_at FROM policies p \
+             JOIN jobs j ON j.id = p.job_id WHERE p.job_id = ? AND j.tenant = ?",
+        )
+        .bind(id)
+        .bind(tenant)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(match row {
+            Some(r) => Some(StoredPolicy {
+                sha256: r.try_get("sha256")?,
+                wasm: r.try_get("wasm")?,
+                metadata: r.try_get("metadata")?,
+                created_at: r.try_get("created_at")?,
+            }),
+            None => None,
+        })
+    }
+}

@@ -1,0 +1,260 @@
+//! Jobs and their queue: submission, reading, listing, cancellation, and the claim that
+//! hands a queued job to a worker.
+
+use serde::{Deserialize, Serialize};
+use sqlx::Row;
+
+use engine::spec::JobSpec;
+
+use super::{now_ms, Result, Store};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Status {
+    Queued,
+    Running,
+    Cancelling,
+    Succeeded,
+    Failed,
+    Cancelled,
+}
+
+impl Status {
+    pub const ALL: [Status; 6] = [
+        Status::Queued,
+        Status::Running,
+        Status::Cancelling,
+        Status::Succeeded,
+        Status::Failed,
+        Status::Cancelled,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Queued => "queued",
+            Status::Running => "running",
+            Status::Cancelling => "cancelling",
+            Status::Succeeded => "succeeded",
+            Status::Failed => "failed",
+            Status::Cancelled => "cancelled",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|st| st.as_str() == s)
+    }
+
+    pub fn is_final(self) -> bool {
+        matches!(self, Status::Succeeded | Status::Failed | Status::Cancelled)
+    }
+}
+
+/// Training progress as the API shows it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct JobProgress {
+    pub env_steps: u64,
+    pub total_steps: u64,
+    pub episode_return: Option<f64>,
+    pub goal_achievement: Option<f64>,
+    pub g: Option<f64>,
+    pub sigma: Option<f64>,
+    pub steps_per_second: Option<f64>,
+    pub eta_seconds: Option<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JobError {
+    pub code: String,
+    pub message: String,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Job {
+    pub id: String,
+    #[serde(skip)]
+    pub seq: i64,
+    #[serde(skip)]
+    pub tenant: String,
+    pub status: Status,
+    pub task: String,
+    pub attempt: i64,
+    pub max_attempts: i64,
+    pub created_at: i64,
+    pub started_at: Option<i64>,
+    pub finished_at: Option<i64>,
+    /// The stored spec, validated when it was submitted, passed through as it is stored:
+    /// reading a job does not parse it (`JobSpec` for the engine comes with a [`Claim`]).
+    pub spec: Box<serde_json::value::RawValue>,
+    pub progress: Option<JobProgress>,
+    pub error: Option<JobError>,
+}
+
+impl Job {
+    /// The stored spec, for the engine.
+    pub fn job_spec(&self) -> Result<JobSpec> {
+        Ok(serde_json::from_str(self.spec.get())?)
+    }
+}
+
+/// A job a worker now holds, with the attempt number that fences its writes.
+#[derive(Clone, Debug)]
+pub struct Claim {
+    pub id: String,
+    pub attempt: i64,
+    pub spec: JobSpec,
+}
+
+const JOB_COLUMNS: &str =
+    "seq, id, tenant, status, task, spec, attempt, max_attempts, created_at, \
+     started_at, finished_at, progress, error_code, error_message";
+
+fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<Job> {
+    let status: String = r.try_get("status")?;
+    let progress: Option<String> = r.try_get("progress")?;
+    let code: Option<String> = r.try_get("error_code")?;
+    let message: Option<String> = r.try_get("error_message")?;
+    Ok(Job {
+        seq: r.try_get("seq")?,
+        id: r.try_get("id")?,
+        tenant: r.try_get("tenant")?,
+        status: Status::parse(&status).unwrap_or(Status::Failed),
+        task: r.try_get("task")?,
+        spec: serde_json::value::RawValue::from_string(r.try_get("spec")?)?,
+        attempt: r.try_get("attempt")?,
+        max_attempts: r.try_get("max_attempts")?,
+        created_at: r.try_get("created_at")?,
+        started_at: r.try_get("started_at")?,
+        finished_at: r.try_get("finished_at")?,
+        progress: progress.map(|p| serde_json::from_str(&p)).transpose()?,
+        error: code.map(|code| JobError {
+            code,
+            message: message.unwrap_or_default(),
+        }),
+    })
+}
+
+impl Store {
+    pub async fn create_job(
+        &self,
+        tenant: &str,
+        id: &str,
+        spec: &JobSpec,
+        max_attempts: i64,
+    ) -> Result<Job> {
+        let now = now_ms();
+        // The job and its first event commit together, so no worker can log `running` first.
+        let mut tx = self.pool.begin().await?;
+        let row = sqlx::query(&format!(
+            "INSERT INTO jobs (id, tenant, status, task, spec, max_attempts, created_at) \
+             VALUES (?, ?, 'queued', ?, ?, ?, ?) RETURNING {JOB_COLUMNS}"
+        ))
+        .bind(id)
+        .bind(tenant)
+        .bind(&spec.task)
+        .bind(serde_json::to_string(spec)?)
+        .bind(max_attempts)
+        .bind(now)
+        .fetch_one(&mut *tx)
+        .await?;
+        sqlx::query("INSERT INTO events (job_id, at, kind, detail) VALUES (?, ?, 'queued', '{}')")
+            .bind(id)
+            .bind(now)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        job_from_row(&row)
+    }
+
+    /// A tenant's job; another tenant's job is `None`, as a missing one.
+    pub async fn get_job(&self, tenant: &str, id: &str) -> Result<Option<Job>> {
+        let row = sqlx::query(&format!(
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE id = ? AND tenant = ?"
+        ))
+        .bind(id)
+        .bind(tenant)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.as_ref().map(job_from_row).transpose()
+    }
+
+    /// Newest first; `before` is the `seq` of the last job of the previous page.
+    pub async fn list_jobs(
+        &self,
+        tenant: &str,
+        before: Option<i64>,
+        limit: i64,
+        status: Option<Status>,
+        task: Option<&str>,
+    ) -> Result<Vec<Job>> {
+        let rows = sqlx::query(&format!(
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE tenant = ? AND seq < ? \
+             AND (? IS NULL OR status = ?) AND (? IS NULL OR task = ?) ORDER BY seq DESC LIMIT ?"
+        ))
+        .bind(tenant)
+        .bind(before.unwrap_or(i64::MAX))
+        .bind(status.map(Status::as_str))
+        .bind(status.map(Status::as_str))
+        .bind(task)
+        .bind(task)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(job_from_row).collect()
+    }
+
+    /// Requests cancellation. A queued job is cancelled at once; a running one is marked
+    /// `cancelling` for its worker to honour. Returns the job as it now is, or `None`.
+    pub async fn request_cancel(&self, tenant: &str, id: &str) -> Result<Option<Job>> {
+        let now = now_ms();
+        sqlx::query(
+            "UPDATE jobs SET status = CASE status WHEN 'queued' THEN 'cancelled' ELSE 'cancelling' END, \
+             finished_at = CASE status WHEN 'queued' THEN ? ELSE finished_at END \
+             WHERE id = ? AND tenant = ? AND status IN ('queued', 'running')",
+        )
+        .bind(now)
+        .bind(id)
+        .bind(tenant)
+        .execute(&self.pool)
+        .await?;
+        let job = self.get_job(tenant, id).await?;
+        if let Some(j) = &job {
+            if matches!(j.status, Status::Cancelling | Status::Cancelled) {
+                self.event(id, "cancel_requested", serde_json::json!({}))
+                    .await?;
+            }
+        }
+        Ok(job)
+    }
+
+    /// Takes the oldest runnable queued job with a lease (one statement: atomic).
+    pub async fn claim(&self, worker: &str, lease_ms: i64) -> Result<Option<Claim>> {
+        let now = now_ms();
+        let row = sqlx::query(
+            "UPDATE jobs SET status = 'running', attempt = attempt + 1, worker = ?, lease_until = ?, \
+             started_at = COALESCE(started_at, ?) \
+             WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' AND not_before <= ? ORDER BY seq LIMIT 1) \
+             RETURNING id, attempt, spec",
+        )
+        .bind(worker)
+        .bind(now + lease_ms)
+        .bind(now)
+        .bind(now)
+        .fetch_optional(&self.pool)
+        .await?;
+        let Some(row) = row else {
+            return Ok(None);
+        };
+        let claim = Claim {
+            id: row.try_get("id")?,
+            attempt: row.try_get("attempt")?,
+            spec: serde_json::from_str(&row.try_get::<String, _>("spec")?)?,
+        };
+        self.event(
+            &claim.id,
+            "running",
+            serde_json::json!({"attempt": claim.attempt, "worker": worker}),
+        )
+        .await?;
+        Ok(Some(claim))
+    }
+}

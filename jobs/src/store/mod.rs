@@ -1,0 +1,218 @@
+//! The job store on SQLite: it owns every table and every fenced write. One file per
+//! concern: jobs and their queue, leases, metrics and events, artifacts (checkpoints and
+//! policies), keys, idempotency, and the queue figures for monitoring.
+//!
+//! Many processes share one database file: WAL, a busy timeout, short write transactions,
+//! and every write a worker makes is fenced by its attempt number ([`LIVE_ATTEMPT`]), so
+//! a worker whose lease was taken over changes nothing.
+
+mod artifacts;
+mod history;
+mod idempotency;
+mod jobs;
+mod keys;
+mod leases;
+mod stats;
+
+use std::str::FromStr;
+use std::time::Duration;
+
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::SqlitePool;
+
+pub use artifacts::StoredPolicy;
+pub use history::Event;
+pub use idempotency::Reservation;
+pub use jobs::{Claim, Job, JobError, JobProgress, Status};
+pub use leases::Beat;
+pub use stats::QueueStats;
+
+/// Attempts a job gets when its leases keep expiring, unless the server is told otherwise.
+pub const DEFAULT_MAX_ATTEMPTS: i64 = 3;
+
+/// The fence of every write a worker makes: the job is still this attempt's and live.
+/// Binds the job id, then the attempt.
+const LIVE_ATTEMPT: &str = "id = ? AND attempt = ? AND status IN ('running', 'cancelling')";
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("database error: {0}")]
+    Db(#[from] sqlx::Error),
+    #[error("migration failed: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    #[error("stored JSON is invalid: {0}")]
+    Json(#[from] serde_json::Error),
+    /// A stored checkpoint that does not decode: retrying will not mend it.
+    #[error("the stored checkpoint is unusable: {0}")]
+    BadCheckpoint(engine::train::TrainError),
+}
+
+pub type Result<T> = std::result::Result<T, StoreError>;
+
+/// Milliseconds since the Unix epoch.
+pub fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis() as i64)
+        .unwrap_or(0)
+}
+
+pub fn sha256_hex(data: &[u8]) -> String {
+    use sha2::Digest;
+    hex::encode(sha2::Sha256::digest(data))
+}
+
+#[derive(Clone)]
+pub struct Store {
+    pool: SqlitePool,
+}
+
+impl Store {
+    /// Opens (creating if needed) the database and brings its schema up to date.
+    pub async fn open(url: &str) -> Result<Self> {
+        let options = SqliteConnectOptions::from_str(url)?
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Normal)
+            .busy_timeout(Duration::from_secs(10))
+            .foreign_keys(true);
+        let pool = SqlitePoolOptions::new()
+            .max_connections(8)
+            .connect_with(options)
+            .await?;
+        sqlx::migrate!("../migrations").run(&pool).await?;
+        Ok(Self { pool })
+    }
+
+    pub async fn ping(&self) -> Result<()> {
+        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use engine::spec::JobSpec;
+    use engine::train::{Checkpoint, Metrics, MetricsRow, Trainer};
+
+    fn metrics(iteration: u64) -> Metrics {
+        Metrics {
+            iteration,
+            env_steps: 10 * iteration,
+            episode_return: f64::NAN,
+            goal_achievement: 0.5,
+            episodes: 0,
+            g: 0.1,
+            values: vec![],
+            task_metrics: vec![],
+            steps_per_second: 1.0,
+            collection_seconds: 1.0,
+            update_seconds: 1.0,
+        }
+    }
+
+    async fn temp_store(dir: &std::path::Path) -> Store {
+        Store::open(&format!("sqlite://{}", dir.join("t.db").display()))
+            .await
+            .unwrap()
+    }
+
+    #[tokio::test]
+    async fn a_concurrent_duplicate_is_in_flight_until_completed() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = temp_store(dir.path()).await;
+        let reserve = |t: &'static str, h: &'static str| store.reserve_idempotency(t, "k", h);
+        assert_eq!(reserve("t", "h1").await.unwrap(), Reservation::New);
+        assert_eq!(reserve("t", "h1").await.unwrap(), Reservation::InFlight);
+        assert_eq!(reserve("t", "h2").await.unwrap(), Reservation::OtherRequest);
+        // Another tenant's key of the same name is its own.
+        assert_eq!(reserve("u", "h2").await.unwrap(), Reservation::New);
+        let spec = JobSpec::from_json(r#"{"task": "pendulum", "total_steps": 10}"#).unwrap();
+        store
+            .create_job("t", "j1", &spec, DEFAULT_MAX_ATTEMPTS)
+            .await
+            .unwrap();
+        store.complete_idempotency("t", "k", "j1").await.unwrap();
+        assert_eq!(
+            store.reserve_idempotency("t", "k", "h1").await.unwrap(),
+            Reservation::Done("j1".into())
+        );
+    }
+
+    fn tiny_checkpoint() -> (JobSpec, Checkpoint) {
+        let spec = JobSpec::from_json(
+            r#"{"task": "pendulum", "total_steps": 10, "num_envs": 2,
+                "ppo": {"actor_hidden": [4], "critic_hidden": [4]}}"#,
+        )
+        .unwrap();
+        let ck = Trainer::new(&spec).unwrap().checkpoint().unwrap();
+        (spec, ck)
+    }
+
+    #[tokio::test]
+    async fn a_checkpoint_comes_back_typed_and_a_corrupt_one_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = temp_store(dir.path()).await;
+        let (spec, ck) = tiny_checkpoint();
+        store
+            .create_job("t", "j", &spec, DEFAULT_MAX_ATTEMPTS)
+            .await
+            .unwrap();
+        let claim = store.claim("w", 60_000).await.unwrap().unwrap();
+        assert!(store
+            .save_checkpoint("j", claim.attempt, &ck)
+            .await
+            .unwrap());
+        assert_eq!(store.checkpoint("t", "j").await.unwrap(), Some(ck));
+        assert_eq!(
+            store.checkpoint("u", "j").await.unwrap(),
+            None,
+            "another tenant's"
+        );
+        sqlx::query("UPDATE checkpoints SET state = '{' WHERE job_id = 'j'")
+            .execute(&store.pool)
+            .await
+            .unwrap();
+        assert!(matches!(
+            store.resume_point("j", claim.attempt).await,
+            Err(StoreError::BadCheckpoint(_))
+        ));
+    }
+
+    #[tokio::test]
+    async fn stale_attempts_write_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = temp_store(dir.path()).await;
+        let (spec, ck) = tiny_checkpoint();
+        store
+            .create_job("t", "j", &spec, DEFAULT_MAX_ATTEMPTS)
+            .await
+            .unwrap();
+        let first = store.claim("w1", -1).await.unwrap().unwrap(); // lease already expired
+        assert_eq!(store.reap(0).await.unwrap(), 1);
+        let second = store.claim("w2", 60_000).await.unwrap().unwrap();
+        assert_eq!((first.attempt, second.attempt), (1, 2));
+        let p = JobProgress::default();
+        assert_eq!(
+            store.heartbeat("j", 1, 1000, Some(&p)).await.unwrap(),
+            Beat::Lost
+        );
+        assert!(!store.write_metrics("j", 1, &[metrics(1)]).await.unwrap());
+        assert!(store.write_metrics("j", 2, &[metrics(1)]).await.unwrap());
+        let rows = store.metrics("j", -1, 10).await.unwrap();
+        assert_eq!(rows, vec![MetricsRow::from(&metrics(1))]);
+        assert_eq!(
+            rows[0].get("episode_return"),
+            None,
+            "NaN is stored as missing"
+        );
+        assert!(!store.save_checkpoint("j", 1, &ck).await.unwrap());
+        assert!(!store.finish("j", 1, Status::Succeeded, None).await.unwrap());
+        assert_eq!(
+            store.heartbeat("j", 2, 1000, Some(&p)).await.unwrap(),
+            Beat::Continue
+        );
+        assert!(store.finish("j", 2, Status::Succeeded, None).await.unwrap());
+    }
+}

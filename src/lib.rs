@@ -1,0 +1,9 @@
+//! The `gage` command's library: local training runs, reports, the policy tools, the
+//! benchmarks, and the wiring of the service and its workers. `main.rs` parses the
+//! command line and dispatches here.
+
+pub mod bench;
+pub mod local;
+pub mod policy;
+pub mod report;
+pub mod service;
