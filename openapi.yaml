@@ -37,7 +37,18 @@ paths:
               schema: { $ref: "#/components/schemas/Job" }
         "409": { $ref: "#/components/responses/Problem" }
         "413": { $ref: "#/components/responses/Problem" }
-        "422": { $ref: "#/components/responses/Problem" }
+        "422":
+          description: "The spec is invalid, or its estimated memory or work exceeds this server's limits (GET /v1/limits); `errors` names each field"
+          content:
+            application/problem+json:
+              schema: { $ref: "#/components/schemas/Problem" }
+        "429":
+          description: The tenant has as many queued and running jobs as the server allows
+          headers:
+            Retry-After: { schema: { type: integer }, description: Seconds to wait }
+          content:
+            application/problem+json:
+              schema: { $ref: "#/components/schemas/Problem" }
     get:
       operationId: listJobs
       summary: List jobs, newest first
@@ -192,6 +203,16 @@ paths:
         "404": { $ref: "#/components/responses/Problem" }
         "409": { $ref: "#/components/responses/Problem" }
         "422": { $ref: "#/components/responses/Problem" }
+  /v1/limits:
+    get:
+      operationId: getLimits
+      summary: What this server admits, and the tenant's active jobs
+      responses:
+        "200":
+          description: The limits
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Limits" }
   /v1/tasks:
     get:
       operationId: listTasks
@@ -316,15 +337,21 @@ components:
         num_envs: { type: integer, minimum: 1, maximum: 65536, default: 1024 }
         ppo: { type: object, description: "PPO hyper-parameters (paper table 4 defaults); see the README" }
         sac: { type: object, description: "SAC hyper-parameters (paper table 5 defaults); see the README" }
+        max_attempts:
+          type: integer
+          minimum: 1
+          maximum: 100
+          description: "Attempts in a row that may die (lease expired) before storing a checkpoint, after which the job fails; an attempt that stores one does not count. The server's default (--max-attempts, 3) when absent."
     Job:
       type: object
-      required: [id, status, task, attempt, max_attempts, created_at, spec]
+      required: [id, status, task, attempt, max_attempts, stalled_attempts, created_at, spec]
       properties:
         id: { type: string }
         status: { $ref: "#/components/schemas/Status" }
         task: { type: string }
         attempt: { type: integer }
-        max_attempts: { type: integer }
+        max_attempts: { type: integer, description: "Attempts in a row that may end without storing a checkpoint" }
+        stalled_attempts: { type: integer, description: "Attempts in a row that have ended so; reset by every stored checkpoint" }
         created_at: { type: integer, description: "Unix milliseconds" }
         started_at: { type: integer, nullable: true }
         finished_at: { type: integer, nullable: true }
@@ -377,6 +404,17 @@ components:
         control_dt: { type: number }
         physics_substeps: { type: integer }
         reward_scale: { type: number }
+        memory_per_env_bytes: { type: integer, description: "An upper estimate of one environment copy's memory, used by admission control" }
+    Limits:
+      type: object
+      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, max_active_jobs_per_tenant, default_max_attempts, active_jobs]
+      properties:
+        max_job_memory_bytes: { type: integer, description: "A job's estimated peak memory" }
+        max_job_env_steps: { type: integer, description: "A job's environment steps (PPO counts whole rollouts)" }
+        max_job_update_flops: { type: number, description: "A job's floating-point operations in network updates" }
+        max_active_jobs_per_tenant: { type: integer, description: "Queued plus running jobs per tenant; more is a 429" }
+        default_max_attempts: { type: integer, description: "Attempts in a row that may die before storing a checkpoint, unless the spec sets max_attempts" }
+        active_jobs: { type: integer, description: "The calling tenant's queued and running jobs" }
     PolicyInfo:
       type: object
       required: [job_id, sha256, size_bytes, created_at, metadata]

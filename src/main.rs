@@ -1,11 +1,13 @@
 //! The `gage` command: train locally, list tasks, benchmark.
 
-use gage::{bench, local, policy, report, service};
-
 use std::net::SocketAddr;
 use std::process::ExitCode;
+use std::time::Duration;
 
 use clap::{Parser, Subcommand};
+use gage::{bench, local, policy, report, service};
+use jobs::limits::Limits;
+use worker::RunnerConfig;
 
 #[derive(Parser)]
 #[command(
@@ -45,6 +47,8 @@ enum Command {
         /// Embedded worker tasks (0: the API alone).
         #[arg(long, default_value_t = 1)]
         workers: usize,
+        #[command(flatten)]
+        limits: LimitsArgs,
         #[command(flatten)]
         runner: RunnerArgs,
     },
@@ -92,6 +96,40 @@ enum KeysCommand {
     },
 }
 
+/// What the server admits (`GET /v1/limits` shows it).
+#[derive(clap::Args)]
+struct LimitsArgs {
+    /// Attempts in a row that may die before storing a checkpoint before a job fails
+    /// (a job's spec may set its own `max_attempts`).
+    #[arg(long, default_value_t = Limits::default().default_max_attempts,
+          value_parser = clap::value_parser!(i64).range(1..=100))]
+    max_attempts: i64,
+    /// A job's estimated peak memory, in MiB.
+    #[arg(long, default_value_t = Limits::default().max_job_memory_bytes >> 20)]
+    max_job_memory_mb: u64,
+    /// A job's environment steps.
+    #[arg(long, default_value_t = Limits::default().max_job_env_steps)]
+    max_job_env_steps: u64,
+    /// A job's floating-point operations in network updates.
+    #[arg(long, default_value_t = Limits::default().max_job_update_flops)]
+    max_job_update_flops: f64,
+    /// Queued plus running jobs per tenant; more is a 429.
+    #[arg(long, default_value_t = Limits::default().max_active_jobs_per_tenant)]
+    max_active_jobs_per_tenant: i64,
+}
+
+impl LimitsArgs {
+    fn limits(&self) -> Limits {
+        Limits {
+            max_job_memory_bytes: self.max_job_memory_mb << 20,
+            max_job_env_steps: self.max_job_env_steps,
+            max_job_update_flops: self.max_job_update_flops,
+            max_active_jobs_per_tenant: self.max_active_jobs_per_tenant,
+            default_max_attempts: self.max_attempts,
+        }
+    }
+}
+
 #[derive(clap::Args)]
 struct RunnerArgs {
     /// Seconds a job's lease lasts without a heartbeat.
@@ -100,6 +138,21 @@ struct RunnerArgs {
     /// Iterations between checkpoints written to the database.
     #[arg(long, default_value_t = 5)]
     checkpoint_every: u64,
+    /// Memory one job may use on this worker, in MiB: a job estimated above it fails
+    /// with `resource_limit` instead of running the machine out of memory.
+    #[arg(long, default_value_t = Limits::default().max_job_memory_bytes >> 20)]
+    memory_budget_mb: u64,
+}
+
+impl RunnerArgs {
+    fn config(&self) -> RunnerConfig {
+        RunnerConfig {
+            lease: Duration::from_secs_f64(self.lease_seconds.max(0.1)),
+            checkpoint_every: self.checkpoint_every,
+            memory_budget_bytes: self.memory_budget_mb << 20,
+            ..RunnerConfig::default()
+        }
+    }
 }
 
 fn block_on(f: impl std::future::Future<Output = anyhow::Result<()>>) -> anyhow::Result<()> {
@@ -141,22 +194,20 @@ fn main() -> ExitCode {
             listen,
             database,
             workers,
+            limits,
             runner,
         } => block_on(service::serve(service::ServeArgs {
             listen,
             database,
             workers,
-            runner: service::runner_config(runner.lease_seconds, runner.checkpoint_every),
+            limits: limits.limits(),
+            runner: runner.config(),
         })),
         Command::Worker {
             database,
             concurrency,
             runner,
-        } => block_on(service::worker(
-            &database,
-            concurrency,
-            service::runner_config(runner.lease_seconds, runner.checkpoint_every),
-        )),
+        } => block_on(service::worker(&database, concurrency, runner.config())),
         Command::Keys {
             command: KeysCommand::Create { tenant, database },
         } => block_on(service::create_key(&database, &tenant)),

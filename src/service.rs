@@ -1,9 +1,9 @@
 //! `gage serve` and `gage worker`: the API with embedded workers, and worker processes.
 
 use std::net::SocketAddr;
-use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
+use jobs::limits::Limits;
 use jobs::store::Store;
 use tokio::sync::watch;
 use worker::{self as runner, RunnerConfig};
@@ -12,6 +12,7 @@ pub struct ServeArgs {
     pub listen: SocketAddr,
     pub database: String,
     pub workers: usize,
+    pub limits: Limits,
     pub runner: RunnerConfig,
 }
 
@@ -85,10 +86,7 @@ pub async fn serve(args: ServeArgs) -> Result<()> {
     println!("listening on http://{addr}");
     let stop = shutdown_signal();
     let workers = spawn_workers(&store, &args.runner, args.workers, &stop);
-    let app = server::router(server::AppState::new(
-        store,
-        jobs::store::DEFAULT_MAX_ATTEMPTS,
-    )?);
+    let app = server::router(server::AppState::new(store, args.limits)?);
     let mut stop_http = stop.clone();
     axum::serve(listener, app)
         .with_graceful_shutdown(async move {
@@ -121,12 +119,4 @@ pub async fn create_key(database: &str, tenant: &str) -> Result<()> {
         .with_context(|| format!("opening {database}"))?;
     println!("{}", store.create_key(tenant).await?);
     Ok(())
-}
-
-pub fn runner_config(lease_seconds: f64, checkpoint_every: u64) -> RunnerConfig {
-    RunnerConfig {
-        lease: Duration::from_secs_f64(lease_seconds.max(0.1)),
-        checkpoint_every,
-        ..RunnerConfig::default()
-    }
 }

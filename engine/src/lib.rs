@@ -2,6 +2,7 @@
 //! checkpoints and policy export. It does no I/O: callers decide where metrics,
 //! checkpoints and policies go (a run directory, a database).
 
+pub mod cost;
 pub mod env;
 pub mod export;
 pub mod rl;

@@ -40,7 +40,15 @@ pub struct JobSpec {
     /// SAC hyper-parameters (used when `algorithm` is `sac`).
     #[serde(default)]
     pub sac: SacConfig,
+    /// For the job system: attempts in a row that may die (a lease expired) before
+    /// storing a checkpoint, after which the job fails. An attempt that stores one does
+    /// not count. The server's default when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_attempts: Option<u32>,
 }
+
+/// The most attempts in a row without progress a spec may allow.
+pub const MAX_ATTEMPTS_LIMIT: u32 = 100;
 
 fn default_num_envs() -> usize {
     1024
@@ -320,6 +328,14 @@ impl JobSpec {
         }
         if self.num_envs > 65_536 {
             bad("num_envs", "must be <= 65536".into());
+        }
+        if let Some(n) = self.max_attempts {
+            if !(1..=MAX_ATTEMPTS_LIMIT).contains(&n) {
+                bad(
+                    "max_attempts",
+                    format!("must be in 1..={MAX_ATTEMPTS_LIMIT}"),
+                );
+            }
         }
         match self.algorithm {
             Algorithm::Ppo => {

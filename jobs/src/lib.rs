@@ -1,5 +1,6 @@
 //! The job system around the engine: the store that owns every table and every fenced
 //! write, and the job-level calls that the server and the worker share.
 
+pub mod limits;
 pub mod policy;
 pub mod store;

@@ -17,6 +17,7 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use engine::spec::JobSpec;
 use engine::train::MetricsRow;
+use jobs::limits::Limits;
 use jobs::store::{sha256_hex, Job, Reservation, Status, Store};
 use serde::Deserialize;
 use serde_json::json;
@@ -35,17 +36,17 @@ pub const BODY_LIMIT: usize = 1 << 20;
 #[derive(Clone)]
 pub struct AppState {
     pub store: Store,
-    pub max_attempts: i64,
+    pub limits: Limits,
     pub requests: prometheus::RequestCounts,
     pub sandbox: policy::Sandbox,
     pub keys: auth::KeyCheck,
 }
 
 impl AppState {
-    pub fn new(store: Store, max_attempts: i64) -> Result<Self, wasm_policy::HostError> {
+    pub fn new(store: Store, limits: Limits) -> Result<Self, wasm_policy::HostError> {
         Ok(Self {
             store,
-            max_attempts,
+            limits,
             requests: prometheus::RequestCounts::default(),
             sandbox: policy::Sandbox::new()?,
             keys: auth::KeyCheck::default(),
@@ -63,6 +64,7 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/jobs/{id}/policy.wasm", get(policy::download))
         .route("/v1/jobs/{id}/policy", get(policy::describe))
         .route("/v1/jobs/{id}/act", post(policy::act))
+        .route("/v1/limits", get(limits))
         .route("/v1/tasks", get(list_tasks))
         .route("/v1/tasks/{name}", get(get_task))
         .route("/healthz", get(|| async { Json(json!({"status": "ok"})) }))
@@ -138,6 +140,9 @@ async fn create_job(
     let text = std::str::from_utf8(&body)
         .map_err(|_| Problem::invalid("the body is not UTF-8", vec![]))?;
     let spec = JobSpec::from_json(text).map_err(|e| Problem::invalid(e.to_string(), e.problems))?;
+    s.limits
+        .admit(&spec)
+        .map_err(|problems| Problem::invalid(field_list(&problems), problems))?;
     let key = idempotency_key(&headers)?;
     if let Some(key) = &key {
         match s
@@ -166,12 +171,28 @@ async fn create_job(
             }
         }
     }
+    let active = s.store.active_jobs(&tenant).await?;
+    if active >= s.limits.max_active_jobs_per_tenant {
+        if let Some(key) = &key {
+            s.store.abandon_idempotency(&tenant, key).await?;
+        }
+        return Err(Problem::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "too-many-jobs",
+            "Too many active jobs",
+            format!(
+                "this tenant has {active} queued or running jobs, the limit is {}; \
+                 retry when some have finished",
+                s.limits.max_active_jobs_per_tenant
+            ),
+        )
+        .retry_after(ACTIVE_JOBS_RETRY_SECONDS));
+    }
     let id = uuid::Uuid::new_v4().to_string();
-    let job = match s
-        .store
-        .create_job(&tenant, &id, &spec, s.max_attempts)
-        .await
-    {
+    let max_attempts = spec
+        .max_attempts
+        .map_or(s.limits.default_max_attempts, i64::from);
+    let job = match s.store.create_job(&tenant, &id, &spec, max_attempts).await {
         Ok(job) => job,
         Err(e) => {
             if let Some(key) = &key {
@@ -185,6 +206,28 @@ async fn create_job(
         s.store.complete_idempotency(&tenant, key, &id).await?;
     }
     Ok(created(&job))
+}
+
+/// Seconds a client over its active-job cap is told to wait.
+const ACTIVE_JOBS_RETRY_SECONDS: u64 = 30;
+
+/// `field: message; ...`, the detail of a problem with several fields.
+fn field_list(problems: &[engine::spec::Problem]) -> String {
+    problems
+        .iter()
+        .map(|p| format!("{}: {}", p.field, p.message))
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+/// `GET /v1/limits`: what this server admits, and how many active jobs the tenant has.
+async fn limits(
+    State(s): State<AppState>,
+    Tenant(tenant): Tenant,
+) -> Result<Json<serde_json::Value>, Problem> {
+    let mut body = json!(s.limits);
+    body["active_jobs"] = json!(s.store.active_jobs(&tenant).await?);
+    Ok(Json(body))
 }
 
 fn created(job: &Job) -> Response {

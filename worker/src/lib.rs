@@ -22,8 +22,13 @@ pub struct RunnerConfig {
     pub poll: Duration,
     /// Iterations between checkpoints written to the database.
     pub checkpoint_every: u64,
-    /// Base delay before an expired job runs again (times its attempt number).
+    /// Base delay before an expired job runs again (times its attempts in a row without
+    /// a checkpoint).
     pub backoff: Duration,
+    /// Memory one job may use here: a job estimated above it fails with
+    /// `resource_limit` rather than running the machine out of memory (and being retried
+    /// on the next worker after the kernel kills this one).
+    pub memory_budget_bytes: u64,
 }
 
 impl Default for RunnerConfig {
@@ -34,6 +39,7 @@ impl Default for RunnerConfig {
             poll: Duration::from_millis(250),
             checkpoint_every: 5,
             backoff: Duration::from_secs(1),
+            memory_budget_bytes: jobs::limits::Limits::default().max_job_memory_bytes,
         }
     }
 }
@@ -212,6 +218,19 @@ fn train_job(
             .block_on(store.finish(id, attempt, Status::Failed, Some(&e)))
             .map(|_| ())
     };
+    match engine::cost::estimate(&claim.spec) {
+        Some(cost) if cost.memory_bytes > cfg.memory_budget_bytes => {
+            return fail(error(
+                "resource_limit",
+                format!(
+                    "the job needs about {} MiB, above this worker's budget of {} MiB",
+                    cost.memory_bytes >> 20,
+                    cfg.memory_budget_bytes >> 20
+                ),
+            ))
+        }
+        _ => {}
+    }
     let trainer = match handle.block_on(store.resume_point(id, attempt)) {
         Ok(Some(ck)) => Trainer::resume(&claim.spec, &ck).map_err(|e| error("bad_checkpoint", e)),
         // Retrying cannot fix a spec the engine refuses: fail at once with the reason.

@@ -149,6 +149,7 @@ impl CartPole {
                 control_dt: Self::DT,
                 physics_substeps: Self::SUBSTEPS,
                 reward_scale: 1.0,
+                memory_per_env_bytes: 64 << 10,
             },
             rig: Rig::new(Self::DT, Self::SUBSTEPS),
         }
@@ -247,6 +248,7 @@ impl CartPoleSwingup {
                 control_dt: Self::DT,
                 physics_substeps: 1,
                 reward_scale: Self::DT,
+                memory_per_env_bytes: 64 << 10,
             },
             rig: Rig::new(Self::DT, 1),
         }

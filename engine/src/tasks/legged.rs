@@ -653,6 +653,7 @@ impl<S: Scenario> Legged<S> {
             control_dt: CONTROL_DT,
             physics_substeps: SUBSTEPS,
             reward_scale: CONTROL_DT,
+            memory_per_env_bytes: 256 << 10,
         };
         let n = spec.limbs.len();
         let n_act = act.len();

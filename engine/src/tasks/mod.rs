@@ -80,6 +80,10 @@ pub struct TaskInfo {
     /// tuned, multiplies each term by the control dt; its absolute value-clip of 0.2 then
     /// fits the value scale. Tasks with a gym return to keep (CartPole-v1) use 1.
     pub reward_scale: f32,
+    /// An upper estimate of one environment copy's memory, for admission control: peak
+    /// resident memory grew by 51-54 KB per copy of the classic tasks and by 118-218 KB
+    /// per locomotion copy (1024 copies against one, here).
+    pub memory_per_env_bytes: u64,
 }
 
 impl TaskInfo {

@@ -131,6 +131,7 @@ fn info() -> TaskInfo {
         control_dt: DT,
         physics_substeps: SUBSTEPS,
         reward_scale: DT,
+        memory_per_env_bytes: 64 << 10,
     }
 }
 

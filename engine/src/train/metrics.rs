@@ -158,7 +158,7 @@ mod tests {
         let json = serde_json::to_string(&row).unwrap();
         assert_eq!(
             json,
-            r#"{"iteration":3.0,"episode_return":null,"a_late_name":1e-5,"b":-0.25}"#
+            r#"{"iteration":3.0,"episode_return":null,"a_late_name":0.00001,"b":-0.25}"#
         );
         let back: MetricsRow = serde_json::from_str(&json).unwrap();
         assert_eq!(back, row);

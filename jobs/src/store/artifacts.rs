@@ -37,7 +37,18 @@ impl Store {
         .bind(attempt)
         .execute(&self.pool)
         .await?;
-        Ok(done.rows_affected() == 1)
+        if done.rows_affected() == 0 {
+            return Ok(false);
+        }
+        // This attempt made progress: it does not count towards `max_attempts`.
+        sqlx::query(&format!(
+            "UPDATE jobs SET stalled_attempts = 0 WHERE {LIVE_ATTEMPT}"
+        ))
+        .bind(id)
+        .bind(attempt)
+        .execute(&self.pool)
+        .await?;
+        Ok(true)
     }
 
     /// The tenant's job's latest checkpoint, read only.

@@ -78,7 +78,10 @@ pub struct Job {
     pub status: Status,
     pub task: String,
     pub attempt: i64,
+    /// Attempts in a row that may end without storing a checkpoint before the job fails.
     pub max_attempts: i64,
+    /// Attempts in a row that ended so (a lease expired before a new checkpoint).
+    pub stalled_attempts: i64,
     pub created_at: i64,
     pub started_at: Option<i64>,
     pub finished_at: Option<i64>,
@@ -105,7 +108,7 @@ pub struct Claim {
 }
 
 const JOB_COLUMNS: &str =
-    "seq, id, tenant, status, task, spec, attempt, max_attempts, created_at, \
+    "seq, id, tenant, status, task, spec, attempt, max_attempts, stalled_attempts, created_at, \
      started_at, finished_at, progress, error_code, error_message";
 
 fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<Job> {
@@ -122,6 +125,7 @@ fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<Job> {
         spec: serde_json::value::RawValue::from_string(r.try_get("spec")?)?,
         attempt: r.try_get("attempt")?,
         max_attempts: r.try_get("max_attempts")?,
+        stalled_attempts: r.try_get("stalled_attempts")?,
         created_at: r.try_get("created_at")?,
         started_at: r.try_get("started_at")?,
         finished_at: r.try_get("finished_at")?,
@@ -200,6 +204,18 @@ impl Store {
         .fetch_all(&self.pool)
         .await?;
         rows.iter().map(job_from_row).collect()
+    }
+
+    /// The tenant's queued and running jobs.
+    pub async fn active_jobs(&self, tenant: &str) -> Result<i64> {
+        let row = sqlx::query(
+            "SELECT COUNT(*) AS n FROM jobs WHERE tenant = ? \
+             AND status IN ('queued', 'running', 'cancelling')",
+        )
+        .bind(tenant)
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(row.try_get("n")?)
     }
 
     /// Requests cancellation. A queued job is cancelled at once; a running one is marked

@@ -97,12 +97,13 @@ impl Store {
         Ok(ok)
     }
 
-    /// Requeues jobs whose lease expired (with backoff), or fails them after
-    /// `max_attempts`, keeping the reason. Returns how many jobs it touched.
+    /// Requeues jobs whose lease expired (with a backoff that grows with the attempts in
+    /// a row that stored no checkpoint), or fails them once `max_attempts` attempts in a
+    /// row died that way, keeping the reason. Returns how many jobs it touched.
     pub async fn reap(&self, backoff_ms: i64) -> Result<u64> {
         let now = now_ms();
         let expired = sqlx::query(
-            "SELECT id, attempt, max_attempts, status FROM jobs \
+            "SELECT id, attempt, max_attempts, stalled_attempts, status FROM jobs \
              WHERE status IN ('running', 'cancelling') AND lease_until < ?",
         )
         .bind(now)
@@ -113,23 +114,32 @@ impl Store {
             let id: String = r.try_get("id")?;
             let attempt: i64 = r.try_get("attempt")?;
             let max: i64 = r.try_get("max_attempts")?;
+            let stalled = r.try_get::<i64, _>("stalled_attempts")? + 1;
             let status: String = r.try_get("status")?;
             let (next, code) = if status == "cancelling" {
                 ("cancelled", None)
-            } else if attempt >= max {
+            } else if stalled >= max {
                 ("failed", Some("lease_expired"))
             } else {
                 ("queued", None)
             };
+            let message = code.map(|_| {
+                format!(
+                    "{stalled} attempts in a row ended without storing a checkpoint \
+                     (the worker stopped renewing its lease each time)"
+                )
+            });
             let done = sqlx::query(&format!(
                 "UPDATE jobs SET status = ?, lease_until = NULL, worker = NULL, not_before = ?, \
-                 error_code = ?, error_message = ?, finished_at = CASE WHEN ? = 'queued' THEN NULL ELSE ? END \
+                 stalled_attempts = ?, error_code = ?, error_message = ?, \
+                 finished_at = CASE WHEN ? = 'queued' THEN NULL ELSE ? END \
                  WHERE {LIVE_ATTEMPT} AND lease_until < ?",
             ))
             .bind(next)
-            .bind(now + backoff_ms * attempt)
+            .bind(now + backoff_ms * stalled)
+            .bind(stalled)
             .bind(code)
-            .bind(code.map(|_| format!("the worker stopped renewing its lease {max} times")))
+            .bind(message)
             .bind(next)
             .bind(now)
             .bind(&id)
@@ -143,7 +153,7 @@ impl Store {
                 self.event(
                     &id,
                     kind,
-                    serde_json::json!({"attempt": attempt, "reason": "lease_expired"}),
+                    serde_json::json!({"attempt": attempt, "reason": "lease_expired", "stalled_attempts": stalled}),
                 )
                 .await?;
             }

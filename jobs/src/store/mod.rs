@@ -180,6 +180,42 @@ mod tests {
         ));
     }
 
+    /// Every attempt dies with its lease expired (`claim` with a lease already over).
+    #[tokio::test]
+    async fn only_attempts_in_a_row_without_a_checkpoint_use_up_max_attempts() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = temp_store(dir.path()).await;
+        let (spec, ck) = tiny_checkpoint();
+        store.create_job("t", "j", &spec, 3).await.unwrap();
+        // Preempted ten times, each attempt after storing a checkpoint: still queued.
+        for attempt in 1..=10 {
+            let claim = store.claim("w", -1).await.unwrap().unwrap();
+            assert_eq!(claim.attempt, attempt);
+            assert!(store.save_checkpoint("j", attempt, &ck).await.unwrap());
+            assert_eq!(store.reap(0).await.unwrap(), 1);
+            let job = store.get_job("t", "j").await.unwrap().unwrap();
+            assert_eq!((job.status, job.stalled_attempts), (Status::Queued, 1));
+        }
+        // Then a crash loop: three attempts in a row die before their first checkpoint.
+        for stalled in 2..=3 {
+            store.claim("w", -1).await.unwrap().unwrap();
+            store.reap(0).await.unwrap();
+            let job = store.get_job("t", "j").await.unwrap().unwrap();
+            assert_eq!(job.stalled_attempts, stalled);
+        }
+        let job = store.get_job("t", "j").await.unwrap().unwrap();
+        assert_eq!(job.status, Status::Failed);
+        let error = job.error.unwrap();
+        assert_eq!(error.code, "lease_expired");
+        assert!(
+            error
+                .message
+                .starts_with("3 attempts in a row ended without storing a checkpoint"),
+            "{}",
+            error.message
+        );
+    }
+
     #[tokio::test]
     async fn stale_attempts_write_nothing() {
         let dir = tempfile::tempdir().unwrap();
