@@ -156,9 +156,12 @@ mod tests {
             ("b".into(), Some(-0.25)),
         ]);
         let json = serde_json::to_string(&row).unwrap();
+        // How 1e-5 is spelt is serde_json's choice (it changed between releases); the
+        // order of the names and the null are ours.
+        let small = serde_json::to_string(&1e-5).unwrap();
         assert_eq!(
             json,
-            r#"{"iteration":3.0,"episode_return":null,"a_late_name":1e-5,"b":-0.25}"#
+            format!(r#"{{"iteration":3.0,"episode_return":null,"a_late_name":{small},"b":-0.25}}"#)
         );
         let back: MetricsRow = serde_json::from_str(&json).unwrap();
         assert_eq!(back, row);
