@@ -317,6 +317,13 @@ async fn cancel_job(
     Ok((StatusCode::ACCEPTED, Json(job)).into_response())
 }
 
+/// `GET /v1/jobs/{id}/metrics` as JSON. A struct, not `json!`: a `serde_json::Value`
+/// would sort each row's columns by name.
+#[derive(serde::Serialize)]
+struct MetricsPage {
+    metrics: Vec<MetricsRow>,
+}
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct MetricsQuery {
@@ -342,7 +349,7 @@ async fn job_metrics(
         .metrics(&id, q.after_step.unwrap_or(-1), limit)
         .await?;
     match q.format.as_deref() {
-        None | Some("json") => Ok(Json(json!({ "metrics": rows })).into_response()),
+        None | Some("json") => Ok(Json(MetricsPage { metrics: rows }).into_response()),
         Some("csv") => Ok((
             [(header::CONTENT_TYPE, "text/csv")],
             MetricsRow::to_csv(&rows),
