@@ -5,11 +5,10 @@
 
 use std::path::Path;
 
-use engine::train::Metrics;
 use serde_json::{json, Value};
 
 mod common;
-use common::gage;
+use common::{gage, without_wall_clock};
 
 fn train(spec: &Value, dir: &Path) -> Value {
     let spec_path = dir.join("spec-in.json");
@@ -47,20 +46,9 @@ fn small(task: &str, total_steps: u64, num_envs: usize, steps_per_env: usize) ->
     })
 }
 
-/// Rows of metrics.csv without the wall-clock columns.
+/// metrics.csv without the wall-clock columns, header first.
 fn metric_rows(dir: &Path) -> Vec<Vec<String>> {
-    let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let keep: Vec<usize> = (0..header.len())
-        .filter(|&i| !Metrics::WALL_CLOCK.contains(&header[i]))
-        .collect();
-    lines
-        .map(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            keep.iter().map(|&i| cells[i].to_string()).collect()
-        })
-        .collect()
+    without_wall_clock(&std::fs::read_to_string(dir.join("metrics.csv")).unwrap())
 }
 
 fn column(dir: &Path, name: &str) -> Vec<f64> {
@@ -193,7 +181,7 @@ fn same_spec_seed_and_threads_give_identical_metrics() {
         train(&spec, a.path());
         train(&spec, b.path());
         let (ra, rb) = (metric_rows(a.path()), metric_rows(b.path()));
-        assert_eq!(ra.len(), 4);
+        assert_eq!(ra.len(), 1 + 4, "a header and four iterations");
         assert_eq!(ra, rb, "{task}: metrics differ between identical runs");
     }
     let mut sac = small_sac("pendulum", 1600);
@@ -201,7 +189,7 @@ fn same_spec_seed_and_threads_give_identical_metrics() {
     sac["sac"]["log_every"] = json!(400);
     train(&sac, a.path());
     train(&sac, b.path());
-    assert_eq!(metric_rows(a.path()).len(), 4);
+    assert_eq!(metric_rows(a.path()).len(), 1 + 4);
     assert_eq!(
         metric_rows(a.path()),
         metric_rows(b.path()),

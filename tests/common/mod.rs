@@ -1,8 +1,9 @@
-//! Helpers shared by the end-to-end tests. Each test crate uses some of them.
+//! Helpers shared by the test crates. Each test crate uses some of them.
 #![allow(dead_code)]
 
 use std::process::{Command, Output};
 
+use engine::train::Metrics;
 use serde_json::Value;
 
 /// Runs the real `gage` binary on two environment threads.
@@ -12,6 +13,19 @@ pub fn gage(args: &[&str]) -> Output {
         .args(args)
         .output()
         .expect("the gage binary runs")
+}
+
+/// Fails the test when a tool that `scripts/test` provisions is missing: a test that
+/// passed without running would hide that nothing was checked.
+pub fn require(program: &str) {
+    let found = Command::new(program)
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    assert!(
+        found,
+        "`{program}` is not installed: run scripts/test, which provisions it"
+    );
 }
 
 /// The f32 bit patterns of a JSON array of action rows, for exact comparisons.
@@ -26,6 +40,23 @@ pub fn action_bits(actions: &Value) -> Vec<Vec<u32>> {
                 .iter()
                 .map(|a| (a.as_f64().expect("a number") as f32).to_bits())
                 .collect()
+        })
+        .collect()
+}
+
+/// The lines of a metrics CSV (header first) as cells, without the wall-clock columns:
+/// what two runs of the same spec and seed must agree on.
+pub fn without_wall_clock(csv: &str) -> Vec<Vec<String>> {
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|&i| !Metrics::WALL_CLOCK.contains(&header[i]))
+        .collect();
+    std::iter::once(header.join(","))
+        .chain(lines.map(str::to_string))
+        .map(|line| {
+            let cells: Vec<&str> = line.split(',').collect();
+            keep.iter().map(|&i| cells[i].to_string()).collect()
         })
         .collect()
 }

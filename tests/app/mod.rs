@@ -1,0 +1,233 @@
+//! The service inside the test process: the router on a temporary SQLite store, embedded
+//! workers on the same store, requests without a socket, and waits on a job's state.
+// Each test crate that includes this module uses a part of it.
+#![allow(dead_code)]
+
+use std::future::IntoFuture;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use axum::body::Body;
+use axum::http::{HeaderMap, Request};
+use axum::Router;
+use engine::train::MetricsRow;
+use jobs::store::{Event, Job, Store, DEFAULT_MAX_ATTEMPTS};
+use serde_json::{json, Value};
+use tokio::sync::watch;
+use tower::ServiceExt;
+use worker::RunnerConfig;
+
+/// The lease of every worker in the tests, embedded or a process: short, so that a lost
+/// worker's job is taken over within seconds.
+pub const LEASE: Duration = Duration::from_secs(2);
+/// Iterations between checkpoints, so that a job of a few iterations has several.
+pub const CHECKPOINT_EVERY: u64 = 2;
+
+pub struct App {
+    pub store: Store,
+    router: Router,
+    stop: watch::Sender<bool>,
+    dir: tempfile::TempDir,
+}
+
+impl App {
+    /// A new store with the router on it and `workers` embedded workers.
+    pub async fn start(workers: usize) -> App {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&database_url(dir.path())).await.unwrap();
+        let state = server::AppState::new(store.clone(), DEFAULT_MAX_ATTEMPTS).unwrap();
+        let (stop, shutdown) = watch::channel(false);
+        for i in 0..workers {
+            let cfg = RunnerConfig {
+                name: format!("embedded-{i}"),
+                lease: LEASE,
+                checkpoint_every: CHECKPOINT_EVERY,
+                ..RunnerConfig::default()
+            };
+            tokio::spawn(worker::run(store.clone(), cfg, shutdown.clone()));
+        }
+        App {
+            store,
+            router: server::router(state),
+            stop,
+            dir,
+        }
+    }
+
+    /// The directory that holds the database.
+    pub fn dir(&self) -> &Path {
+        self.dir.path()
+    }
+
+    /// The database URL, for `gage` processes on the same store.
+    pub fn database(&self) -> String {
+        database_url(self.dir.path())
+    }
+
+    pub async fn send(&self, req: Request<Body>) -> Reply {
+        let resp = self.router.clone().oneshot(req).await.unwrap();
+        let status = resp.status().as_u16();
+        let headers = resp.headers().clone();
+        let body = axum::body::to_bytes(resp.into_body(), usize::MAX)
+            .await
+            .unwrap();
+        Reply {
+            status,
+            headers,
+            body: body.to_vec(),
+        }
+    }
+
+    pub async fn get(&self, path: &str) -> Reply {
+        self.send(request("GET", path, &[], None)).await
+    }
+
+    pub async fn post(&self, path: &str, body: &Value) -> Reply {
+        self.send(request("POST", path, &[], Some(&body.to_string())))
+            .await
+    }
+
+    pub async fn cancel(&self, id: &str) -> Reply {
+        let path = format!("/v1/jobs/{id}/cancel");
+        self.send(request("POST", &path, &[], None)).await
+    }
+
+    /// Serves the router on an ephemeral loopback port, for a client in another process;
+    /// returns the base URL.
+    pub async fn listen(&self) -> String {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let url = format!("http://{}", listener.local_addr().unwrap());
+        tokio::spawn(axum::serve(listener, self.router.clone()).into_future());
+        url
+    }
+
+    /// Submits a job through the API; returns its id.
+    pub async fn submit(&self, spec: &Value) -> String {
+        let reply = self.post("/v1/jobs", spec).await;
+        assert_eq!(reply.status, 201, "{}", reply.text());
+        reply.json()["id"].as_str().unwrap().to_string()
+    }
+
+    /// The job as the store has it (the tests run without keys: one open tenant).
+    pub async fn job(&self, id: &str) -> Job {
+        self.store
+            .get_job(server::OPEN_TENANT, id)
+            .await
+            .unwrap()
+            .unwrap_or_else(|| panic!("no job {id}"))
+    }
+
+    /// Polls the job until `done` holds of it, failing after `secs` seconds.
+    pub async fn wait_for(&self, id: &str, done: impl Fn(&Job) -> bool, secs: u64) -> Job {
+        let deadline = Instant::now() + Duration::from_secs(secs);
+        loop {
+            let job = self.job(id).await;
+            if done(&job) {
+                return job;
+            }
+            assert!(Instant::now() < deadline, "timed out; job: {job:?}");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+
+    /// Polls until the job has logged at least `n` metric rows.
+    pub async fn wait_for_rows(&self, id: &str, n: usize, secs: u64) {
+        let deadline = Instant::now() + Duration::from_secs(secs);
+        while self.metric_rows(id).await.len() < n {
+            assert!(
+                Instant::now() < deadline,
+                "no progress: {:?}",
+                self.job(id).await
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+
+    pub async fn metric_rows(&self, id: &str) -> Vec<MetricsRow> {
+        self.store.metrics(id, -1, 10_000).await.unwrap()
+    }
+
+    /// The `iteration` column of the job's metric rows.
+    pub async fn iterations(&self, id: &str) -> Vec<u64> {
+        self.metric_rows(id)
+            .await
+            .iter()
+            .map(|r| r.get("iteration").unwrap() as u64)
+            .collect()
+    }
+
+    pub async fn events(&self, id: &str) -> Vec<Event> {
+        self.store.events(id, 0, 1000).await.unwrap()
+    }
+
+    pub async fn event_kinds(&self, id: &str) -> Vec<String> {
+        self.events(id).await.into_iter().map(|e| e.kind).collect()
+    }
+}
+
+impl Drop for App {
+    /// Embedded workers pause their jobs and stop.
+    fn drop(&mut self) {
+        let _ = self.stop.send(true);
+    }
+}
+
+fn database_url(dir: &Path) -> String {
+    format!("sqlite://{}", dir.join("gage.db").display())
+}
+
+/// A response, read whole.
+pub struct Reply {
+    pub status: u16,
+    pub headers: HeaderMap,
+    pub body: Vec<u8>,
+}
+
+impl Reply {
+    pub fn text(&self) -> &str {
+        std::str::from_utf8(&self.body).unwrap()
+    }
+
+    pub fn json(&self) -> Value {
+        serde_json::from_slice(&self.body)
+            .unwrap_or_else(|e| panic!("{e}: {} {}", self.status, self.text()))
+    }
+
+    /// A header's value, empty when absent.
+    pub fn header(&self, name: &str) -> &str {
+        self.headers.get(name).map_or("", |v| v.to_str().unwrap())
+    }
+
+    pub fn content_type(&self) -> &str {
+        self.header("content-type")
+    }
+}
+
+/// A request; a body is sent as JSON.
+pub fn request(
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: Option<&str>,
+) -> Request<Body> {
+    let mut r = Request::builder().method(method).uri(path);
+    if body.is_some() {
+        r = r.header("content-type", "application/json");
+    }
+    for (k, v) in headers {
+        r = r.header(*k, *v);
+    }
+    r.body(body.map_or_else(Body::empty, |b| Body::from(b.to_string())))
+        .unwrap()
+}
+
+/// A pendulum job of 1024 env steps per iteration.
+pub fn small_job(total_steps: u64) -> Value {
+    json!({
+        "task": "pendulum",
+        "total_steps": total_steps,
+        "seed": 4,
+        "num_envs": 8,
+        "ppo": {"num_steps_per_env": 128, "actor_hidden": [32, 32], "critic_hidden": [32, 32]}
+    })
+}

@@ -1,0 +1,76 @@
+//! The parts of the committed openapi.yaml that the tests hold the code to: its
+//! operations with their documented statuses, and the properties of its schemas.
+
+use std::collections::BTreeMap;
+
+use serde::de::IgnoredAny;
+use serde::Deserialize;
+
+pub const COMMITTED: &str = include_str!("../../openapi.yaml");
+
+#[derive(Deserialize)]
+pub struct Document {
+    paths: BTreeMap<String, PathItem>,
+    components: Components,
+}
+
+/// The API has GET and POST operations only; another method, or anything else at the
+/// level of a path, fails parsing rather than escaping the routing check.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PathItem {
+    get: Option<Operation>,
+    post: Option<Operation>,
+}
+
+#[derive(Deserialize)]
+pub struct Operation {
+    /// Documented status codes, as the keys of `responses`.
+    responses: BTreeMap<String, IgnoredAny>,
+}
+
+impl Operation {
+    pub fn documents(&self, status: u16) -> bool {
+        self.responses.contains_key(&status.to_string())
+    }
+}
+
+#[derive(Deserialize)]
+struct Components {
+    schemas: BTreeMap<String, Schema>,
+}
+
+#[derive(Deserialize)]
+struct Schema {
+    #[serde(default)]
+    properties: BTreeMap<String, IgnoredAny>,
+}
+
+impl Document {
+    pub fn committed() -> Document {
+        serde_norway::from_str(COMMITTED).expect("openapi.yaml parses")
+    }
+
+    /// (method, path template, operation) of every documented operation.
+    pub fn operations(&self) -> Vec<(&'static str, &str, &Operation)> {
+        let mut ops = Vec::new();
+        for (path, item) in &self.paths {
+            for (method, op) in [("GET", &item.get), ("POST", &item.post)] {
+                if let Some(op) = op {
+                    ops.push((method, path.as_str(), op));
+                }
+            }
+        }
+        ops
+    }
+
+    /// The property names of a schema under `components/schemas`, sorted.
+    pub fn properties(&self, schema: &str) -> Vec<String> {
+        let schema = self
+            .components
+            .schemas
+            .get(schema)
+            .unwrap_or_else(|| panic!("no schema {schema}"));
+        schema.properties.keys().cloned().collect()
+    }
+}

@@ -1,0 +1,274 @@
+//! What needs real processes: `gage worker` processes killed, stopped and sharing one
+//! SQLite file with the API in the test process; `gage serve` stopped with SIGTERM and
+//! asked to listen on a public address; a database locked by another process; the
+//! Python client generated from openapi.yaml.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+
+use jobs::store::{Job, Status};
+use serde_json::json;
+
+mod app;
+mod common;
+
+use app::{small_job, App, CHECKPOINT_EVERY, LEASE};
+use common::{gage, require};
+
+/// A child process, killed when the test ends however it ends.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `gage <command> --database <the app's> <runner flags>`, without output.
+fn spawn_gage(command: &[&str], app: &App) -> Proc {
+    let child = Command::new(env!("CARGO_BIN_EXE_gage"))
+        .args(["--threads", "2"])
+        .args(command)
+        .args(["--database", &app.database()])
+        .args(["--lease-seconds", &LEASE.as_secs().to_string()])
+        .args(["--checkpoint-every", &CHECKPOINT_EVERY.to_string()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("gage starts");
+    Proc(child)
+}
+
+fn worker_process(app: &App) -> Proc {
+    spawn_gage(&["worker"], app)
+}
+
+fn signal(p: &Proc, sig: &str) {
+    let ok = Command::new("kill")
+        .args([sig, &p.0.id().to_string()])
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok, "kill {sig}");
+}
+
+/// Runs a command off the async runtime, which goes on serving while it runs.
+async fn output(mut command: Command) -> Output {
+    tokio::task::spawn_blocking(move || command.output().expect("the command runs"))
+        .await
+        .unwrap()
+}
+
+fn succeeded(job: &Job) -> bool {
+    job.status == Status::Succeeded
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_killed_worker_loses_only_the_work_since_its_checkpoint() {
+    let app = App::start(0).await;
+    // 12 iterations of 1024 steps; checkpoints every 2.
+    let id = app.submit(&small_job(12 * 1024)).await;
+    let mut first = worker_process(&app);
+    app.wait_for_rows(&id, 5, 120).await;
+    first.0.kill().unwrap(); // SIGKILL
+    first.0.wait().unwrap();
+    let _second = worker_process(&app);
+    let job = app.wait_for(&id, succeeded, 180).await;
+    assert_eq!(job.attempt, 2);
+    assert_eq!(
+        app.iterations(&id).await,
+        (1..=12).collect::<Vec<u64>>(),
+        "gap-free, duplicate-free"
+    );
+    let kinds = app.event_kinds(&id).await;
+    assert!(
+        kinds.iter().any(|k| k == "requeued") && kinds.iter().any(|k| k == "resumed"),
+        "{kinds:?}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_stopped_worker_past_its_lease_writes_nothing_more() {
+    let app = App::start(0).await;
+    let id = app.submit(&small_job(16 * 1024)).await;
+    let first = worker_process(&app);
+    app.wait_for_rows(&id, 3, 120).await;
+    signal(&first, "-STOP");
+    let _second = worker_process(&app);
+    app.wait_for(&id, |j| j.attempt == 2, 60).await;
+    signal(&first, "-CONT");
+    let job = app.wait_for(&id, succeeded, 180).await;
+    assert_eq!(job.attempt, 2);
+    assert_eq!(app.iterations(&id).await, (1..=16).collect::<Vec<u64>>());
+    // Only the second attempt finished the job.
+    let finishes: Vec<_> = app
+        .events(&id)
+        .await
+        .into_iter()
+        .filter(|e| e.kind == "succeeded")
+        .map(|e| e.detail["attempt"].clone())
+        .collect();
+    assert_eq!(finishes, [json!(2)]);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn several_workers_run_a_burst_of_jobs_exactly_once() {
+    let app = App::start(0).await;
+    let _workers: Vec<Proc> = (0..3).map(|_| worker_process(&app)).collect();
+    // Four clients submit four jobs each, at once.
+    let app = &app;
+    let burst = move || async move {
+        let mut ids = Vec::new();
+        for _ in 0..4 {
+            ids.push(app.submit(&small_job(1024)).await);
+        }
+        ids
+    };
+    let (a, b, c, d) = tokio::join!(burst(), burst(), burst(), burst());
+    let ids = [a, b, c, d].concat();
+    assert_eq!(ids.len(), 16);
+    for id in &ids {
+        let job = app.wait_for(id, succeeded, 180).await;
+        assert_eq!(job.attempt, 1, "{job:?}");
+        let kinds = app.event_kinds(id).await;
+        let runs = kinds.iter().filter(|k| *k == "running").count();
+        assert_eq!(runs, 1, "job {id} ran {runs} times");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn sigterm_checkpoints_running_jobs_and_requeues_them() {
+    let app = App::start(0).await;
+    let id = app.submit(&small_job(10_000_000)).await;
+    let mut server = spawn_gage(
+        &["serve", "--listen", "127.0.0.1:0", "--workers", "1"],
+        &app,
+    );
+    app.wait_for_rows(&id, 3, 120).await;
+    signal(&server, "-TERM");
+    let exit = server.0.wait().unwrap();
+    assert!(exit.success(), "{exit:?}");
+    let job = app.job(&id).await;
+    assert_eq!(job.status, Status::Queued, "{job:?}");
+    let events = app.events(&id).await;
+    let last = events.last().unwrap();
+    assert_eq!(
+        (last.kind.as_str(), &last.detail["reason"]),
+        ("requeued", &json!("shutdown"))
+    );
+}
+
+#[test]
+fn a_server_without_keys_refuses_a_public_address() {
+    let dir = tempfile::tempdir().unwrap();
+    let database = format!("sqlite://{}", dir.path().join("gage.db").display());
+    let serve = [
+        "serve",
+        "--listen",
+        "0.0.0.0:0",
+        "--workers",
+        "0",
+        "--database",
+        &database,
+    ];
+    let refused = gage(&serve);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("without API keys"));
+    // With a key, made by `gage keys create`, it listens there.
+    let created = gage(&["keys", "create", "--tenant", "a", "--database", &database]);
+    assert!(
+        created.status.success(),
+        "{}",
+        String::from_utf8_lossy(&created.stderr)
+    );
+    let key = String::from_utf8(created.stdout).unwrap();
+    assert!(key.trim().starts_with("gage_"), "{key}");
+    let mut server = Proc(
+        Command::new(env!("CARGO_BIN_EXE_gage"))
+            .args(serve)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let mut line = String::new();
+    BufReader::new(server.0.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert!(line.starts_with("listening on http://0.0.0.0:"), "{line:?}");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_database_locked_past_the_busy_timeout_does_not_stop_a_worker() {
+    require("python3");
+    let app = App::start(0).await;
+    let mut worker = worker_process(&app);
+    // The worker is up once it has run a job.
+    let id = app.submit(&small_job(1024)).await;
+    app.wait_for(&id, succeeded, 60).await;
+    // Another process holds the write lock for longer than the 10 s busy timeout: the
+    // worker's next writes fail with "database is locked".
+    let lock = "import sqlite3, sys, time\n\
+                c = sqlite3.connect(sys.argv[1], isolation_level=None)\n\
+                c.execute('BEGIN EXCLUSIVE')\n\
+                time.sleep(12)\n\
+                c.execute('COMMIT')\n";
+    let mut python = Command::new("python3");
+    python.args(["-c", lock]).arg(app.dir().join("gage.db"));
+    let locked = output(python).await;
+    assert!(
+        locked.status.success(),
+        "{}",
+        String::from_utf8_lossy(&locked.stderr)
+    );
+    assert!(worker.0.try_wait().unwrap().is_none(), "the worker exited");
+    let id = app.submit(&small_job(1024)).await;
+    app.wait_for(&id, succeeded, 60).await;
+}
+
+/// The virtual environment with openapi-python-client that scripts/test makes.
+fn python_venv() -> PathBuf {
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/py-venv");
+    assert!(
+        venv.join("bin/openapi-python-client").exists(),
+        "{} has no openapi-python-client: run scripts/test, which makes it",
+        venv.display()
+    );
+    venv
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_client_generated_from_openapi_yaml_submits_and_reads_a_job() {
+    let venv = python_venv();
+    let app = App::start(0).await;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let generated = app.dir().join("client");
+    let mut generate = Command::new(venv.join("bin/openapi-python-client"));
+    generate
+        .args(["generate", "--path"])
+        .arg(root.join("openapi.yaml"))
+        .arg("--output-path")
+        .arg(&generated);
+    let out = output(generate).await;
+    assert!(
+        out.status.success(),
+        "generation failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let url = app.listen().await;
+    let mut client = Command::new(venv.join("bin/python"));
+    client
+        .arg(root.join("tests/python/client_roundtrip.py"))
+        .arg(&url)
+        .env("PYTHONPATH", &generated);
+    let out = output(client).await;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.starts_with("ok "), "{stdout}");
+}
