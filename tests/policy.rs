@@ -7,7 +7,7 @@ use std::process::{Command, Output};
 use serde_json::{json, Value};
 
 mod common;
-use common::{action_bits, gage};
+use common::{action_bits, gage, require};
 
 fn succeeded(out: Output) -> Output {
     assert!(
@@ -69,15 +69,7 @@ fn observations(rows: usize, dim: usize) -> String {
 
 #[test]
 fn node_runs_the_module_unchanged_with_bit_identical_actions() {
-    let node = Command::new("node").arg("--version").output();
-    if node.is_err() {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must have Node.js for this test"
-        );
-        eprintln!("SKIPPED: Node.js is not installed here");
-        return;
-    }
+    require("node");
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/node/run-policy.mjs");
     for discrete in [false, true] {
         let dir = tempfile::tempdir().unwrap();
@@ -113,24 +105,32 @@ fn node_runs_the_module_unchanged_with_bit_identical_actions() {
 #[test]
 fn policy_eval_runs_a_module_and_refuses_the_wrong_task() {
     let dir = tempfile::tempdir().unwrap();
-    let module = trained_module(dir.path(), pendulum(false));
+    let spec = pendulum(false);
+    let module = trained_module(dir.path(), spec.clone());
     let eval = |extra: &[&str]| {
-        let mut args = vec![
-            "policy",
-            "eval",
-            &module,
-            "--task",
-            "pendulum",
-            "--episodes",
-            "4",
-        ];
+        let mut args = vec!["policy", "eval", &module, "--task", "pendulum"];
         args.extend_from_slice(extra);
         ok_json(gage(&args))
     };
-    let det = eval(&[]);
-    let g = det["mean_goal_achievement"].as_f64().unwrap();
-    assert!((0.0..=1.0).contains(&g), "{det}");
-    let run = |seed: &str| eval(&["--stochastic", "--seed", seed]);
+    // The module scores what the run's deterministic evaluation of its network scored
+    // (10 episodes seeded with the spec's seed), up to f32 rounding.
+    let summary: Value = serde_json::from_str(
+        &std::fs::read_to_string(Path::new(&module).with_file_name("summary.json")).unwrap(),
+    )
+    .unwrap();
+    let seed = spec["seed"].to_string();
+    let det = eval(&["--episodes", "10", "--seed", &seed]);
+    for (ours, run) in [
+        ("mean_goal_achievement", "deterministic_goal_achievement"),
+        ("mean_return", "deterministic_return"),
+    ] {
+        let (ours, run) = (det[ours].as_f64().unwrap(), summary[run].as_f64().unwrap());
+        assert!(
+            (ours - run).abs() < 1e-4,
+            "{ours} != {run}: {det} {summary}"
+        );
+    }
+    let run = |seed: &str| eval(&["--episodes", "4", "--stochastic", "--seed", seed]);
     assert_eq!(run("3"), run("3"), "the same seed, the same episodes");
     assert_ne!(run("3")["mean_return"], det["mean_return"]);
     let wrong = gage(&["policy", "eval", &module, "--task", "cartpole"]);
