@@ -366,7 +366,14 @@ fn report_summarizes_runs_into_a_table_and_plots() {
             let mut spec = small("cheetah_flip", 4 * 16 * 3, 4, 16);
             spec["seed"] = json!(seed);
             spec["exploration"] = exploration.clone();
-            spec["task_params"] = json!({"episode_length": 8});
+            // No penalty terms: the auxiliary return is alive plus orientation, at least
+            // the 0.16 that alive pays over 8 steps, more than half of what standing still
+            // earns (0.24); and 8 steps are far too few to spin the cheetah up. So the
+            // vanilla runs show the trap whatever their actions.
+            spec["task_params"] = json!({
+                "episode_length": 8,
+                "weights": {"action_l2": 0, "energy": 0, "joint_limits": 0}
+            });
             train(&spec, &dir);
         }
     }
@@ -392,11 +399,7 @@ fn report_summarizes_runs_into_a_table_and_plots() {
     // Standing still for 8 steps, as the trap's yardstick: (alive 1 + orientation 0.5) x dt.
     assert!(rows[0].contains("(0.24)"), "{}", rows[0]);
     // The trap is judged on the vanilla row only.
-    assert!(
-        rows[0].ends_with("| shown |") || rows[0].ends_with("| not shown |"),
-        "{}",
-        rows[0]
-    );
+    assert!(rows[0].ends_with("| shown |"), "{}", rows[0]);
     assert!(rows[1].ends_with("|  |"), "{}", rows[1]);
     let svg = std::fs::read_to_string(out_dir.join("cheetah_flip.svg")).unwrap();
     for label in [
