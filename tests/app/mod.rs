@@ -5,6 +5,7 @@
 
 use std::future::IntoFuture;
 use std::path::Path;
+use std::sync::Once;
 use std::time::{Duration, Instant};
 
 use axum::body::Body;
@@ -33,6 +34,7 @@ pub struct App {
 impl App {
     /// A new store with the router on it and `workers` embedded workers.
     pub async fn start(workers: usize) -> App {
+        size_thread_pools();
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(&database_url(dir.path())).await.unwrap();
         let state = server::AppState::new(store.clone(), DEFAULT_MAX_ATTEMPTS).unwrap();
@@ -170,6 +172,23 @@ impl Drop for App {
     fn drop(&mut self) {
         let _ = self.stop.send(true);
     }
+}
+
+/// Sizes the thread pools of this process as `gage --threads 2` does, before anything in it
+/// trains: one thread for tensor math (candle's per-op hand-off costs more than it saves on
+/// these small networks: the SAC test trains in half the time), two that step the
+/// environments.
+fn size_thread_pools() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // candle reads these at its first op and at every matrix product.
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build_global()
+            .expect("nothing used rayon before the first App");
+    });
 }
 
 fn database_url(dir: &Path) -> String {
