@@ -174,6 +174,12 @@ impl Drop for App {
     }
 }
 
+// Embedded workers train in this process: the allocator `gage` trains with, for the
+// same reason (candle allocates a fresh buffer for every op, and glibc's malloc hands
+// large ones back to the kernel each time).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Sizes the thread pools of this process as `gage --threads 2` does, before anything in it
 /// trains: one thread for tensor math (candle's per-op hand-off costs more than it saves on
 /// these small networks: the SAC test trains in half the time), two that step the
