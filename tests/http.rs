@@ -553,18 +553,18 @@ async fn a_succeeded_job_serves_its_policy_module_and_acts_in_the_sandbox() {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn an_iteration_longer_than_the_lease_keeps_it() {
-    // SAC logs once per 2000 env steps here: each iteration takes several 2 s leases. A
-    // second worker reaps expired leases, so a lease renewed only between iterations
-    // would be taken over.
+    // SAC logs once per 2000 env steps here: the job's one iteration (1744 updates)
+    // takes several 2 s leases. A second worker reaps expired leases, so a lease renewed
+    // only between iterations would be taken over.
     let app = App::start(2).await;
     let spec = json!({
         "task": "pendulum",
         "algorithm": "sac",
-        "total_steps": 4000,
+        "total_steps": 2000,
         "seed": 3,
         "num_envs": 1,
         "sac": {"actor_hidden": [64, 64], "critic_hidden": [64, 64],
-                "learning_starts": 1000, "log_every": 2000}
+                "learning_starts": 256, "log_every": 2000}
     });
     let id = app.submit(&spec).await;
     let job = app.wait_for(&id, succeeded, 180).await;
