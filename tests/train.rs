@@ -5,11 +5,10 @@
 
 use std::path::Path;
 
-use engine::train::Metrics;
 use serde_json::{json, Value};
 
 mod common;
-use common::gage;
+use common::{gage, without_wall_clock};
 
 fn train(spec: &Value, dir: &Path) -> Value {
     let spec_path = dir.join("spec-in.json");
@@ -47,20 +46,9 @@ fn small(task: &str, total_steps: u64, num_envs: usize, steps_per_env: usize) ->
     })
 }
 
-/// Rows of metrics.csv without the wall-clock columns.
+/// metrics.csv without the wall-clock columns, header first.
 fn metric_rows(dir: &Path) -> Vec<Vec<String>> {
-    let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let keep: Vec<usize> = (0..header.len())
-        .filter(|&i| !Metrics::WALL_CLOCK.contains(&header[i]))
-        .collect();
-    lines
-        .map(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            keep.iter().map(|&i| cells[i].to_string()).collect()
-        })
-        .collect()
+    without_wall_clock(&std::fs::read_to_string(dir.join("metrics.csv")).unwrap())
 }
 
 fn column(dir: &Path, name: &str) -> Vec<f64> {
@@ -193,7 +181,7 @@ fn same_spec_seed_and_threads_give_identical_metrics() {
         train(&spec, a.path());
         train(&spec, b.path());
         let (ra, rb) = (metric_rows(a.path()), metric_rows(b.path()));
-        assert_eq!(ra.len(), 4);
+        assert_eq!(ra.len(), 1 + 4, "a header and four iterations");
         assert_eq!(ra, rb, "{task}: metrics differ between identical runs");
     }
     let mut sac = small_sac("pendulum", 1600);
@@ -201,7 +189,7 @@ fn same_spec_seed_and_threads_give_identical_metrics() {
     sac["sac"]["log_every"] = json!(400);
     train(&sac, a.path());
     train(&sac, b.path());
-    assert_eq!(metric_rows(a.path()).len(), 4);
+    assert_eq!(metric_rows(a.path()).len(), 1 + 4);
     assert_eq!(
         metric_rows(a.path()),
         metric_rows(b.path()),
@@ -378,7 +366,14 @@ fn report_summarizes_runs_into_a_table_and_plots() {
             let mut spec = small("cheetah_flip", 4 * 16 * 3, 4, 16);
             spec["seed"] = json!(seed);
             spec["exploration"] = exploration.clone();
-            spec["task_params"] = json!({"episode_length": 8});
+            // No penalty terms: the auxiliary return is alive plus orientation, at least
+            // the 0.16 that alive pays over 8 steps, more than half of what standing still
+            // earns (0.24); and 8 steps are far too few to spin the cheetah up. So the
+            // vanilla runs show the trap whatever their actions.
+            spec["task_params"] = json!({
+                "episode_length": 8,
+                "weights": {"action_l2": 0, "energy": 0, "joint_limits": 0}
+            });
             train(&spec, &dir);
         }
     }
@@ -404,11 +399,7 @@ fn report_summarizes_runs_into_a_table_and_plots() {
     // Standing still for 8 steps, as the trap's yardstick: (alive 1 + orientation 0.5) x dt.
     assert!(rows[0].contains("(0.24)"), "{}", rows[0]);
     // The trap is judged on the vanilla row only.
-    assert!(
-        rows[0].ends_with("| shown |") || rows[0].ends_with("| not shown |"),
-        "{}",
-        rows[0]
-    );
+    assert!(rows[0].ends_with("| shown |"), "{}", rows[0]);
     assert!(rows[1].ends_with("|  |"), "{}", rows[1]);
     let svg = std::fs::read_to_string(out_dir.join("cheetah_flip.svg")).unwrap();
     for label in [
