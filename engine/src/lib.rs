@@ -4,6 +4,7 @@
 
 pub mod env;
 pub mod export;
+pub mod nn;
 pub mod rl;
 pub mod spec;
 pub mod tasks;

@@ -3,24 +3,14 @@
 use candle_core::{Device, Result, Tensor, Var};
 use candle_nn::{Linear, Module, VarMap};
 use rand::Rng;
-use serde::{Deserialize, Serialize};
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Activation {
-    #[default]
-    Elu,
-    Relu,
-    Tanh,
-}
+pub use crate::nn::Activation;
 
-impl Activation {
-    fn apply(self, x: &Tensor) -> Result<Tensor> {
-        match self {
-            Activation::Elu => x.elu(1.0),
-            Activation::Relu => x.relu(),
-            Activation::Tanh => x.tanh(),
-        }
+fn activate(activation: Activation, x: &Tensor) -> Result<Tensor> {
+    match activation {
+        Activation::Elu => x.elu(1.0),
+        Activation::Relu => x.relu(),
+        Activation::Tanh => x.tanh(),
     }
 }
 
@@ -70,7 +60,7 @@ impl Mlp {
         for (i, layer) in self.layers.iter().enumerate() {
             h = layer.forward(&h)?;
             if i < last {
-                h = self.activation.apply(&h)?;
+                h = activate(self.activation, &h)?;
             }
         }
         Ok(h)
