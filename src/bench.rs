@@ -1,14 +1,23 @@
 //! `gage bench`: throughput of the simulation, of PPO end to end, and of one network
 //! training step. Each figure is the median of repeated timed runs in this process; ratios
 //! are against a reference measured in the same run, or against the figures the project's
-//! issue quotes for PyTorch and Stable-Baselines3 on this machine kind (labelled so).
+//! issue quotes for Stable-Baselines3 on this machine kind (labelled so).
+//!
+//! With `--json`, each figure is also printed as one JSON object on its own line (the
+//! table's lines never start with `{`): a stable `name`, `value` and `unit`, and where
+//! the figure has one, `reference` (the name of the figure it is compared with) and
+//! `ratio` (value / the reference's value).
 
+use std::path::Path;
+use std::process::Command;
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
 use engine::env::VecEnv;
+use engine::nn::matmul::{matmul, Matrix};
+use engine::nn::{self, NamedTensor, CHUNK_ROWS};
 use engine::rl::adam::Adam;
 use engine::rl::mlp::{named_vars, Activation, Mlp};
 use engine::spec::JobSpec;
@@ -16,6 +25,32 @@ use engine::tasks::{self, TaskParams};
 use engine::train::Trainer;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
+use rayon::prelude::*;
+use serde_json::{json, Value};
+
+/// Where the figures go besides the table.
+pub struct Figures {
+    json: bool,
+}
+
+impl Figures {
+    /// A figure without a reference.
+    fn plain(&self, name: &str, value: f64, unit: &str) {
+        if self.json {
+            println!("{}", json!({"name": name, "value": value, "unit": unit}));
+        }
+    }
+
+    /// A figure compared with `reference`, another figure's name and value.
+    fn compared(&self, name: &str, value: f64, unit: &str, reference: (&str, f64)) {
+        if self.json {
+            let (reference, of) = reference;
+            let line = json!({"name": name, "value": value, "unit": unit,
+                              "reference": reference, "ratio": value / of});
+            println!("{line}");
+        }
+    }
+}
 
 /// Runs `f` repeatedly for about `seconds`, in `rounds` timed rounds; returns the median
 /// rate (work units per second) of the rounds.
@@ -36,7 +71,8 @@ fn median_rate(seconds: f64, rounds: usize, mut f: impl FnMut() -> u64) -> f64 {
 /// The benchmark groups, in the order they run.
 pub const GROUPS: &[&str] = &["simulation", "ppo", "sac", "step", "policy"];
 
-pub fn run(seconds: f64, only: Option<&str>) -> Result<()> {
+pub fn run(seconds: f64, only: Option<&str>, json: bool) -> Result<()> {
+    let out = Figures { json };
     let threads = rayon::current_num_threads();
     println!("gage bench: {threads} threads, {seconds} s per figure, medians of 5 rounds\n");
     let wanted = |g: &str| only.is_none_or(|o| o == g);
@@ -44,24 +80,24 @@ pub fn run(seconds: f64, only: Option<&str>) -> Result<()> {
         anyhow::bail!("unknown group `{o}`; the groups are {}", GROUPS.join(", "));
     }
     if wanted("simulation") {
-        simulation(seconds, threads)?;
+        simulation(seconds, threads, &out)?;
     }
     if wanted("ppo") {
-        ppo_end_to_end(seconds.max(4.0))?;
+        ppo_end_to_end(seconds.max(4.0), &out)?;
     }
     if wanted("sac") {
-        sac_end_to_end(seconds.max(4.0))?;
+        sac_end_to_end(seconds.max(4.0), &out)?;
     }
     if wanted("step") {
-        training_step(seconds)?;
+        training_step(seconds, &out)?;
     }
     if wanted("policy") {
-        policy_module(seconds)?;
+        policy_module(seconds, &out)?;
     }
     Ok(())
 }
 
-fn simulation(seconds: f64, threads: usize) -> Result<()> {
+fn simulation(seconds: f64, threads: usize, out: &Figures) -> Result<()> {
     println!("simulation (random actions, auto-reset)");
     println!(
         "  {:<18} {:>14} {:>16} {:>14} {:>9}",
@@ -96,12 +132,25 @@ fn simulation(seconds: f64, threads: usize) -> Result<()> {
             all,
             all / single
         );
+        let one_core = format!("simulation.{name}.ctrl_steps_per_s.1_core");
+        out.plain(&one_core, single, "steps/s");
+        out.plain(
+            &format!("simulation.{name}.physics_steps_per_s.1_core"),
+            single * info.physics_substeps as f64,
+            "steps/s",
+        );
+        out.compared(
+            &format!("simulation.{name}.ctrl_steps_per_s.all_cores"),
+            all,
+            "steps/s",
+            (&one_core, single),
+        );
     }
     println!();
     Ok(())
 }
 
-fn ppo_end_to_end(seconds: f64) -> Result<()> {
+fn ppo_end_to_end(seconds: f64, out: &Figures) -> Result<()> {
     let spec = JobSpec::from_json(
         r#"{"task": "pendulum", "total_steps": 100000000, "num_envs": 32, "seed": 1,
             "ppo": {"num_steps_per_env": 64, "actor_hidden": [64, 64], "critic_hidden": [64, 64]}}"#,
@@ -128,12 +177,16 @@ fn ppo_end_to_end(seconds: f64) -> Result<()> {
         "  vs Stable-Baselines3 PPO on Pendulum-v1, ~1,400 steps/s here (quoted): {:.1}x\n",
         rate / 1400.0
     );
+    let name = "ppo.pendulum.env_steps_per_s";
+    out.compared(name, rate, "steps/s", ("quoted.sb3_ppo.pendulum", 1400.0));
+    out.plain("ppo.pendulum.rollout_share", 100.0 * sim / wall, "%");
+    out.plain("ppo.pendulum.update_share", 100.0 * upd / wall, "%");
     Ok(())
 }
 
 /// SAC with one environment and one update per step after a short warm-up, the setting of
 /// the Stable-Baselines3 reference (190 steps/s on Pendulum-v1 here, [64, 64], batch 256).
-fn sac_end_to_end(seconds: f64) -> Result<()> {
+fn sac_end_to_end(seconds: f64, out: &Figures) -> Result<()> {
     println!("SAC-GAGE end to end, 1 env, batch 256, 1 update per env step");
     println!(
         "  {:<18} {:>10} {:>14} {:>14} {:>10}",
@@ -162,75 +215,279 @@ fn sac_end_to_end(seconds: f64) -> Result<()> {
             update_seconds += m.update_seconds;
         }
         let rate = steps as f64 / start.elapsed().as_secs_f64();
+        let updates_per_s = updates / update_seconds.max(1e-9);
         println!(
             "  {:<18} {:>10} {:>14.0} {:>14.0} {:>9.1}x",
             task,
             format!("[{hidden}, {hidden}]"),
             rate,
-            updates / update_seconds.max(1e-9),
+            updates_per_s,
             rate / 190.0
         );
+        let name = format!("sac.{task}.{hidden}x{hidden}");
+        let quoted = ("quoted.sb3_sac.pendulum", 190.0);
+        out.compared(&format!("{name}.env_steps_per_s"), rate, "steps/s", quoted);
+        out.plain(&format!("{name}.updates_per_s"), updates_per_s, "updates/s");
     }
     println!();
     Ok(())
 }
 
-fn training_step(seconds: f64) -> Result<()> {
+/// The network and batch of the training-step figures: MLP 60-256-256-16 ELU, batch 4096,
+/// MSE loss, Adam (lr 1e-3) with the gradients clipped to norm 1.
+const STEP_SIZES: [usize; 4] = [60, 256, 256, 16];
+const STEP_BATCH: usize = 4096;
+
+/// The median time of `step` over about `seconds`, in ms, after one untimed step.
+fn median_ms(seconds: f64, mut step: impl FnMut() -> Result<()>) -> Result<f64> {
+    step()?;
+    let mut failed = None;
+    let rate = median_rate(seconds, 5, || {
+        if let Err(e) = step() {
+            failed.get_or_insert(e);
+        }
+        1
+    });
+    match failed {
+        Some(e) => Err(e),
+        None => Ok(1000.0 / rate),
+    }
+}
+
+fn thread_pool(threads: usize) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .with_context(|| format!("a pool of {threads} threads"))
+}
+
+/// One training step: candle as the PPO and SAC code uses it today, `engine::nn` on one and
+/// two threads, the matrix products of the `engine::nn` step alone, and PyTorch when
+/// `bench/torch-venv.sh` has installed it. All start from the same weights and data.
+fn training_step(seconds: f64, out: &Figures) -> Result<()> {
     let dev = Device::Cpu;
     let mut rng = Pcg64::seed_from_u64(2);
-    let batch = 4096;
-    let x: Vec<f32> = (0..batch * 60)
+    let (inputs, outputs) = (STEP_SIZES[0], STEP_SIZES[3]);
+    let x: Vec<f32> = (0..STEP_BATCH * inputs)
         .map(|_| rng.random_range(-1.0..1.0))
         .collect();
-    let y: Vec<f32> = (0..batch * 16)
+    let y: Vec<f32> = (0..STEP_BATCH * outputs)
         .map(|_| rng.random_range(-1.0..1.0))
         .collect();
-    let x = Tensor::from_vec(x, (batch, 60), &dev)?;
-    let y = Tensor::from_vec(y, (batch, 16), &dev)?;
-    println!("one training step: MLP 60-256-256-16, batch 4096, MSE, Adam");
-    let mut elu_ms = 0.0;
-    for act in [Activation::Elu, Activation::Relu] {
-        let varmap = VarMap::new();
-        let mlp = Mlp::new(&varmap, "net", &[60, 256, 256, 16], act, &mut rng, &dev)?;
-        let mut opt = Adam::new("adam", named_vars(&varmap), 1e-3)?;
-        let mut step = || -> Result<u64> {
-            let loss = (mlp.forward(&x)? - &y)?.sqr()?.mean_all()?;
-            opt.step_clipped(&loss.backward()?, Some(1.0))?;
-            Ok(1)
-        };
-        step()?;
-        let mut failed = None;
-        let rate = median_rate(seconds, 5, || match step() {
-            Ok(n) => n,
-            Err(e) => {
-                failed = Some(e);
-                1
-            }
-        });
-        if let Some(e) = failed {
-            return Err(e);
-        }
-        let ms = 1000.0 / rate;
-        if act == Activation::Elu {
-            elu_ms = ms;
-            println!(
-                "  ELU:  {ms:.1} ms  (PyTorch 2.15 here, quoted: ~13 ms on 2 cores; ratio {:.2}x)",
-                ms / 13.0
-            );
-        } else {
-            println!(
-                "  ReLU: {ms:.1} ms  (ELU / ReLU in this run: {:.2}x)",
-                elu_ms / ms
-            );
-        }
+    let varmap = VarMap::new();
+    let mlp = Mlp::new(&varmap, "net", &STEP_SIZES, Activation::Elu, &mut rng, &dev)?;
+    let initial = named_vars(&varmap)
+        .into_iter()
+        .map(|(name, var)| {
+            Ok(NamedTensor {
+                shape: var.dims().to_vec(),
+                data: var.flatten_all()?.to_vec1()?,
+                name,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+
+    let kernels = |threads| thread_pool(threads)?.install(|| nn_step_ms(seconds, &initial, &x, &y));
+    let (nn_1, nn_2) = (kernels(1)?, kernels(2)?);
+    let products = |threads| thread_pool(threads)?.install(|| matmul_only_ms(seconds, &x));
+    let (mm_1, mm_2) = (products(1)?, products(2)?);
+
+    let xt = Tensor::from_slice(&x, (STEP_BATCH, inputs), &dev)?;
+    let yt = Tensor::from_slice(&y, (STEP_BATCH, outputs), &dev)?;
+    let mut opt = Adam::new("adam", named_vars(&varmap), 1e-3)?;
+    let candle = median_ms(seconds, || {
+        let loss = (mlp.forward(&xt)? - &yt)?.sqr()?.mean_all()?;
+        opt.step_clipped(&loss.backward()?, Some(1.0))?;
+        Ok(())
+    })?;
+    let candle_threads = candle_core::utils::get_num_threads();
+
+    println!("one training step: MLP 60-256-256-16 ELU, batch 4096, MSE loss, Adam with clipping");
+    println!("  {:<38} {:>10} {:>10}", "", "1 thread", "2 threads");
+    let row = |label: &str, one: f64, two: f64| {
+        println!("  {label:<38} {one:>7.2} ms {two:>7.2} ms");
+    };
+    row("engine::nn", nn_1, nn_2);
+    row("its matrix products alone (gemm)", mm_1, mm_2);
+    println!(
+        "  {:<38} {:>9.2}x {:>9.2}x  (target: <= 1.5x, and <= 15 ms, on 2 threads)",
+        "engine::nn / matrix products",
+        nn_1 / mm_1,
+        nn_2 / mm_2
+    );
+    println!(
+        "  candle ({candle_threads} tensor thread{}): {candle:.1} ms -> engine::nn on 2 threads / candle {:.2}x",
+        if candle_threads == 1 { "" } else { "s" },
+        nn_2 / candle
+    );
+    let name = |threads: usize| match threads {
+        1 => "1_thread".to_string(),
+        n => format!("{n}_threads"),
+    };
+    for (threads, nn_ms, mm_ms) in [(1, nn_1, mm_1), (2, nn_2, mm_2)] {
+        let reference = format!("step.matmul_only.{}", name(threads));
+        out.plain(&reference, mm_ms, "ms");
+        out.compared(
+            &format!("step.nn.{}", name(threads)),
+            nn_ms,
+            "ms",
+            (&reference, mm_ms),
+        );
     }
+    out.compared("step.candle", candle, "ms", ("step.nn.2_threads", nn_2));
+
+    match torch_step_ms(seconds)? {
+        Some((version, torch_1, torch_2)) => {
+            row(&format!("PyTorch {version} (CPU)"), torch_1, torch_2);
+            println!(
+                "  {:<38} {:>9.2}x {:>9.2}x",
+                "engine::nn / PyTorch",
+                nn_1 / torch_1,
+                nn_2 / torch_2
+            );
+            for (threads, nn_ms, torch_ms) in [(1, nn_1, torch_1), (2, nn_2, torch_2)] {
+                let nn_name = format!("step.nn.{}", name(threads));
+                let torch_name = format!("step.torch.{}", name(threads));
+                out.compared(&torch_name, torch_ms, "ms", (&nn_name, nn_ms));
+            }
+        }
+        None => println!(
+            "  PyTorch: not installed; bench/torch-venv.sh makes target/torch-venv (PyPI's wheel \
+             with its CUDA packages, about 5 GB)"
+        ),
+    }
+    println!();
     Ok(())
+}
+
+/// The step with `engine::nn` on the current rayon pool, from the candle network's weights.
+fn nn_step_ms(seconds: f64, initial: &[NamedTensor], x: &[f32], y: &[f32]) -> Result<f64> {
+    let mut net = nn::Mlp::new(&STEP_SIZES, Activation::Elu)?;
+    let mut params = vec![0.0; net.param_count()];
+    net.load_named("net", initial, &mut params)?;
+    let mut adam = nn::Adam::new(params.len(), 1e-3);
+    let mut out = vec![0.0; y.len()];
+    let mut dy = vec![0.0; y.len()];
+    let mut grads = vec![0.0; params.len()];
+    median_ms(seconds, || {
+        net.forward(&params, x, &mut out)?;
+        // L = mean((out - y)^2), dL/d(out) = 2 (out - y) / n
+        let n = out.len() as f32;
+        for ((d, o), t) in dy.iter_mut().zip(&out).zip(y) {
+            *d = 2.0 * (o - t) / n;
+        }
+        net.backward(&params, &dy, Some(&mut grads), None)?;
+        adam.step_clipped(&mut params, &grads, Some(1.0))?;
+        Ok(())
+    })
+}
+
+/// The matrix products of `engine::nn`'s step alone, as plain gemm calls with its shapes
+/// and its split of the batch over the current pool: per chunk, forward x W^T for each
+/// layer; backward dL/dz^T x for each layer and dL/dz W for all but the first.
+fn matmul_only_ms(seconds: f64, x: &[f32]) -> Result<f64> {
+    let layers: Vec<(usize, usize)> = STEP_SIZES.windows(2).map(|w| (w[0], w[1])).collect();
+    let weights: Vec<Vec<f32>> = layers.iter().map(|&(i, o)| vec![0.01; i * o]).collect();
+    let buffers = |widths: &[usize], value: f32| -> Vec<Vec<f32>> {
+        widths.iter().map(|w| vec![value; CHUNK_ROWS * w]).collect()
+    };
+    struct Chunk {
+        /// Each layer's output, and dL/d(output).
+        outs: Vec<Vec<f32>>,
+        deltas: Vec<Vec<f32>>,
+        grads: Vec<Vec<f32>>,
+    }
+    let mut chunks: Vec<Chunk> = (0..STEP_BATCH.div_ceil(CHUNK_ROWS))
+        .map(|_| Chunk {
+            outs: buffers(&STEP_SIZES[1..], 0.0),
+            deltas: buffers(&STEP_SIZES[1..], 1e-3),
+            grads: layers.iter().map(|&(i, o)| vec![0.0; i * o]).collect(),
+        })
+        .collect();
+    let rows_of = |x: &[f32]| x.len() / STEP_SIZES[0];
+    median_ms(seconds, || {
+        chunks
+            .par_iter_mut()
+            .zip(x.par_chunks(CHUNK_ROWS * STEP_SIZES[0]))
+            .for_each(|(c, x)| {
+                let rows = rows_of(x);
+                for (l, &(i, o)) in layers.iter().enumerate() {
+                    let (done, rest) = c.outs.split_at_mut(l);
+                    let input = if l == 0 { x } else { &done[l - 1][..rows * i] };
+                    let w = Matrix::new(&weights[l], o, i).t();
+                    matmul(&mut rest[0][..rows * o], Matrix::new(input, rows, i), w);
+                }
+            });
+        chunks
+            .par_iter_mut()
+            .zip(x.par_chunks(CHUNK_ROWS * STEP_SIZES[0]))
+            .for_each(|(c, x)| {
+                let rows = rows_of(x);
+                for (l, &(i, o)) in layers.iter().enumerate().rev() {
+                    let input = if l == 0 {
+                        x
+                    } else {
+                        &c.outs[l - 1][..rows * i]
+                    };
+                    let (below, from_here) = c.deltas.split_at_mut(l);
+                    let dz = Matrix::new(&from_here[0][..rows * o], rows, o);
+                    matmul(&mut c.grads[l], dz.t(), Matrix::new(input, rows, i));
+                    if let Some(dx) = below.last_mut() {
+                        matmul(&mut dx[..rows * i], dz, Matrix::new(&weights[l], o, i));
+                    }
+                }
+            });
+        Ok(())
+    })
+}
+
+/// PyTorch's time for the same step on 1 and 2 threads, from `bench/torch_step.py` run by
+/// `target/torch-venv/bin/python`; `None` when that is not installed.
+fn torch_step_ms(seconds: f64) -> Result<Option<(String, f64, f64)>> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let python = root.join("target/torch-venv/bin/python");
+    if !python.exists() {
+        return Ok(None);
+    }
+    let run = Command::new(&python)
+        .arg(root.join("bench/torch_step.py"))
+        .args(["--seconds", &seconds.to_string()])
+        .output()
+        .with_context(|| format!("running {}", python.display()))?;
+    if !run.status.success() {
+        anyhow::bail!(
+            "bench/torch_step.py failed: {}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+    }
+    let lines: Vec<Value> = String::from_utf8_lossy(&run.stdout)
+        .lines()
+        .map(serde_json::from_str)
+        .collect::<Result<_, _>>()
+        .context("bench/torch_step.py's output")?;
+    let ms = |name: &str| {
+        lines
+            .iter()
+            .find(|l| l["name"] == name)
+            .and_then(|l| l["value"].as_f64())
+            .with_context(|| format!("{name} missing from bench/torch_step.py's output"))
+    };
+    let version = lines
+        .first()
+        .and_then(|l| l["torch"].as_str())
+        .unwrap_or("?")
+        .to_string();
+    Ok(Some((
+        version,
+        ms("step.torch.1_thread")?,
+        ms("step.torch.2_threads")?,
+    )))
 }
 
 /// The policy module of a 60-64-64-8 ELU actor with normalization (a PPO policy's shape):
 /// its size, the time to generate, compile and instantiate it, and the latency of `act`
 /// under wasmtime with fuel against the same network natively, in this process.
-fn policy_module(seconds: f64) -> Result<()> {
+fn policy_module(seconds: f64, out: &Figures) -> Result<()> {
     use std::hint::black_box;
     use wasm_policy::abi::Metadata;
     use wasm_policy::native::NativeNetwork;
@@ -292,12 +549,12 @@ fn policy_module(seconds: f64) -> Result<()> {
     let instantiate = t.elapsed().as_secs_f64();
 
     let obs: Vec<f32> = (0..60).map(|_| rng.random_range(-2.0..2.0)).collect();
-    let mut out = vec![0.0; 8];
+    let mut action = vec![0.0; 8];
     let mut per_call = |mode| {
         1.0 / median_rate(seconds, 5, || {
             for _ in 0..1000 {
                 session
-                    .act_into(black_box(&obs), mode, &mut out)
+                    .act_into(black_box(&obs), mode, &mut action)
                     .expect("the benchmark module acts");
             }
             1000
@@ -345,5 +602,14 @@ fn policy_module(seconds: f64) -> Result<()> {
         candle_call * us,
         wasm_det / candle_call
     );
+    out.plain("policy.module_size", wasm.len() as f64 / 1024.0, "KB");
+    out.plain("policy.generate", generate * 1e3, "ms");
+    out.plain("policy.compile_and_check", load * 1e3, "ms");
+    out.plain("policy.instantiate", instantiate * 1e3, "ms");
+    let native = ("policy.native_forward", native_call * us);
+    out.compared("policy.act_deterministic", wasm_det * us, "us", native);
+    out.plain("policy.act_stochastic", wasm_sto * us, "us");
+    out.plain(native.0, native.1, "us");
+    out.plain("policy.candle_forward", candle_call * us, "us");
     Ok(())
 }

@@ -78,6 +78,10 @@ enum Command {
         /// Run one group: simulation, ppo, sac, step or policy.
         #[arg(long)]
         only: Option<String>,
+        /// Also print each figure as a JSON object on a line of its own (`name`, `value`,
+        /// `unit`, and `reference` and `ratio` where the figure has a reference).
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -161,7 +165,11 @@ fn main() -> ExitCode {
             command: KeysCommand::Create { tenant, database },
         } => block_on(service::create_key(&database, &tenant)),
         Command::Policy { command } => policy::run(command),
-        Command::Bench { seconds, only } => bench::run(seconds, only.as_deref()),
+        Command::Bench {
+            seconds,
+            only,
+            json,
+        } => bench::run(seconds, only.as_deref(), json),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
