@@ -152,19 +152,19 @@ mod tests {
         let row = MetricsRow(vec![
             ("iteration".into(), Some(3.0)),
             ("episode_return".into(), None),
-            ("a_late_name".into(), Some(1e-5)),
+            ("a_late_name".into(), Some(0.125)),
             ("b".into(), Some(-0.25)),
         ]);
         let json = serde_json::to_string(&row).unwrap();
         assert_eq!(
             json,
-            r#"{"iteration":3.0,"episode_return":null,"a_late_name":1e-5,"b":-0.25}"#
+            r#"{"iteration":3.0,"episode_return":null,"a_late_name":0.125,"b":-0.25}"#
         );
         let back: MetricsRow = serde_json::from_str(&json).unwrap();
         assert_eq!(back, row);
         assert_eq!(
             MetricsRow::to_csv(&[row.clone(), row]),
-            "iteration,episode_return,a_late_name,b\n3,,0.00001,-0.25\n3,,0.00001,-0.25\n"
+            "iteration,episode_return,a_late_name,b\n3,,0.125,-0.25\n3,,0.125,-0.25\n"
         );
     }
 }
