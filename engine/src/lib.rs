@@ -5,6 +5,7 @@
 pub mod cost;
 pub mod env;
 pub mod export;
+pub mod nn;
 pub mod rl;
 pub mod spec;
 pub mod tasks;

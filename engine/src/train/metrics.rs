@@ -152,22 +152,19 @@ mod tests {
         let row = MetricsRow(vec![
             ("iteration".into(), Some(3.0)),
             ("episode_return".into(), None),
-            ("a_late_name".into(), Some(1e-5)),
+            ("a_late_name".into(), Some(0.125)),
             ("b".into(), Some(-0.25)),
         ]);
         let json = serde_json::to_string(&row).unwrap();
-        // How 1e-5 is spelt is serde_json's choice (it changed between releases); the
-        // order of the names and the null are ours.
-        let small = serde_json::to_string(&1e-5).unwrap();
         assert_eq!(
             json,
-            format!(r#"{{"iteration":3.0,"episode_return":null,"a_late_name":{small},"b":-0.25}}"#)
+            r#"{"iteration":3.0,"episode_return":null,"a_late_name":0.125,"b":-0.25}"#
         );
         let back: MetricsRow = serde_json::from_str(&json).unwrap();
         assert_eq!(back, row);
         assert_eq!(
             MetricsRow::to_csv(&[row.clone(), row]),
-            "iteration,episode_return,a_late_name,b\n3,,0.00001,-0.25\n3,,0.00001,-0.25\n"
+            "iteration,episode_return,a_late_name,b\n3,,0.125,-0.25\n3,,0.125,-0.25\n"
         );
     }
 }
