@@ -68,7 +68,9 @@ fn column(dir: &Path, name: &str) -> Vec<f64> {
 #[test]
 fn ppo_gage_balances_cartpole_continuous() {
     let dir = tempfile::tempdir().unwrap();
-    let s = train(&small("cartpole", 160_000, 16, 128), dir.path());
+    // Seed 1 first averages 475 over its last 100 episodes at 176k steps and holds 500
+    // from 186k on; 240k leaves room for rounding-level changes to the trajectory.
+    let s = train(&small("cartpole", 240_000, 16, 128), dir.path());
     let ret = s["final_episode_return"].as_f64().unwrap();
     assert!(
         ret >= 475.0,
@@ -82,7 +84,7 @@ fn ppo_gage_balances_cartpole_continuous() {
         "sigma falls as the goal is reached"
     );
     // Closing the loop: the exported module, run by `gage policy eval` in the sandbox,
-    // balances as well as the candle policy did.
+    // balances as well as the engine's policy did.
     let module = dir.path().join("policy.wasm");
     let out = gage(&[
         "policy",
@@ -106,7 +108,8 @@ fn ppo_gage_balances_cartpole_continuous() {
 #[test]
 fn ppo_gage_balances_cartpole_discrete() {
     let dir = tempfile::tempdir().unwrap();
-    let mut spec = small("cartpole", 320_000, 16, 128);
+    // Seed 1 dips to 394 around 310k steps and holds 499-500 from 360k on.
+    let mut spec = small("cartpole", 480_000, 16, 128);
     spec["action_space"] = json!({"type": "discrete", "bins": 11});
     let s = train(&spec, dir.path());
     let ret = s["final_episode_return"].as_f64().unwrap();

@@ -3,20 +3,17 @@
 //! Works from the checkpoint's tensors rather than live networks, so the same code
 //! exports a finished job, any stored checkpoint, or a local run directory.
 
-use std::collections::HashMap;
-
-use candle_core::{Device, Tensor};
 use thiserror::Error;
 use wasm_policy::abi::{self, Component, Floor, Metadata};
 use wasm_policy::{Dense, Head, Normalization, PolicyModel, Smoothing};
 
+use crate::nn::Activation;
 use crate::rl::gage;
-use crate::rl::mlp::Activation;
 use crate::rl::normalizer;
-use crate::rl::sac::{LOG_STD_MAX, LOG_STD_MIN};
+use crate::rl::squashed::{LOG_STD_MAX, LOG_STD_MIN};
 use crate::spec::{ActionSpace, Algorithm, Exploration, JobSpec};
 use crate::tasks::{self, TaskInfo};
-use crate::train::Checkpoint;
+use crate::train::{Checkpoint, Tensors, TrainError};
 
 #[derive(Debug, Error)]
 pub enum ExportError {
@@ -25,7 +22,7 @@ pub enum ExportError {
     #[error("the checkpoint lacks `{0}`")]
     Missing(String),
     #[error("checkpoint: {0}")]
-    Tensor(#[from] candle_core::Error),
+    Checkpoint(#[from] TrainError),
     #[error(transparent)]
     Compile(#[from] wasm_policy::CompileError),
     #[error("spec: {0}")]
@@ -46,7 +43,7 @@ pub fn compile_checkpoint(
 ) -> Result<Exported, ExportError> {
     let info =
         tasks::info(&spec.task).ok_or_else(|| ExportError::UnknownTask(spec.task.clone()))?;
-    let tensors = candle_core::safetensors::load_buffer(&ck.weights, &Device::Cpu)?;
+    let tensors = Tensors::decode(&ck.weights)?;
     let g = ck.state.progress.tracker.g;
     let model = policy_model(spec, &info, &tensors, g)?;
     let metadata = metadata(spec, &info, g, job_id)?;
@@ -54,25 +51,35 @@ pub fn compile_checkpoint(
     Ok(Exported { wasm, metadata })
 }
 
-fn values(tensors: &HashMap<String, Tensor>, name: &str) -> Result<Tensor, ExportError> {
+fn values(tensors: &Tensors, name: &str) -> Result<Vec<f32>, ExportError> {
     tensors
         .get(name)
-        .cloned()
+        .map(|t| t.data.clone())
+        .ok_or_else(|| ExportError::Missing(name.into()))
+}
+
+fn values_f64(tensors: &Tensors, name: &str) -> Result<Vec<f64>, ExportError> {
+    tensors
+        .get_f64(name)
+        .map(<[f64]>::to_vec)
         .ok_or_else(|| ExportError::Missing(name.into()))
 }
 
 /// The actor network `actor.0 .. actor.n` as dense layers.
-fn actor_layers(tensors: &HashMap<String, Tensor>) -> Result<Vec<Dense>, ExportError> {
+fn actor_layers(tensors: &Tensors) -> Result<Vec<Dense>, ExportError> {
     let mut layers = Vec::new();
-    while tensors.contains_key(&format!("actor.{}.weight", layers.len())) {
+    while let Some(w) = tensors.get(&format!("actor.{}.weight", layers.len())) {
         let i = layers.len();
-        let w = values(tensors, &format!("actor.{i}.weight"))?;
-        let (outputs, inputs) = w.dims2()?;
+        let &[outputs, inputs] = w.shape.as_slice() else {
+            return Err(ExportError::Missing(format!(
+                "actor.{i}.weight as a matrix"
+            )));
+        };
         layers.push(Dense {
             inputs,
             outputs,
-            weight: w.flatten_all()?.to_vec1::<f32>()?,
-            bias: values(tensors, &format!("actor.{i}.bias"))?.to_vec1::<f32>()?,
+            weight: w.data.clone(),
+            bias: values(tensors, &format!("actor.{i}.bias"))?,
         });
     }
     if layers.is_empty() {
@@ -92,14 +99,14 @@ fn sigma0(spec: &JobSpec) -> f32 {
 pub fn policy_model(
     spec: &JobSpec,
     info: &TaskInfo,
-    tensors: &HashMap<String, Tensor>,
+    tensors: &Tensors,
     g: f64,
 ) -> Result<PolicyModel, ExportError> {
     let (activation, head, normalization) = match spec.algorithm {
         Algorithm::Ppo => {
             let head = match spec.action_space {
                 ActionSpace::Continuous => Head::Gaussian {
-                    sigma: values(tensors, "std")?.to_vec1::<f32>()?,
+                    sigma: values(tensors, "std")?,
                     sigma0: sigma0(spec),
                 },
                 ActionSpace::Discrete { bins } => Head::Categorical {
@@ -114,8 +121,8 @@ pub fn policy_model(
                 },
             };
             let normalization = if spec.ppo.empirical_normalization {
-                let mean = values(tensors, "obs_norm.mean")?.to_vec1::<f64>()?;
-                let var = values(tensors, "obs_norm.var")?.to_vec1::<f64>()?;
+                let mean = values_f64(tensors, "obs_norm.mean")?;
+                let var = values_f64(tensors, "obs_norm.var")?;
                 Some(Normalization {
                     mean,
                     // as in Normalizer::apply
@@ -130,8 +137,8 @@ pub fn policy_model(
             spec.sac.activation,
             Head::Squashed {
                 sigma0: sigma0(spec),
-                log_std_min: LOG_STD_MIN as f32,
-                log_std_max: LOG_STD_MAX as f32,
+                log_std_min: LOG_STD_MIN,
+                log_std_max: LOG_STD_MAX,
             },
             None,
         ),
@@ -212,8 +219,8 @@ mod tests {
         Trainer::new(&JobSpec::from_json(spec).expect("valid spec")).expect("trainer")
     }
 
-    /// Module actions against the candle policy's, on random observations.
-    fn assert_module_matches_candle(mut t: Trainer, iterations: usize) {
+    /// Module actions against the engine policy's, on random observations.
+    fn assert_module_matches_engine(mut t: Trainer, iterations: usize) {
         for _ in 0..iterations {
             t.iterate().expect("iteration");
         }
@@ -242,16 +249,16 @@ mod tests {
     }
 
     #[test]
-    fn continuous_ppo_module_matches_the_candle_policy() {
-        assert_module_matches_candle(
+    fn continuous_ppo_module_matches_the_engine_policy() {
+        assert_module_matches_engine(
             trainer(r#"{"task": "pendulum", "num_envs": 8, "total_steps": 1000, "seed": 1}"#),
             2,
         );
     }
 
     #[test]
-    fn discrete_ppo_module_matches_the_candle_policy() {
-        assert_module_matches_candle(
+    fn discrete_ppo_module_matches_the_engine_policy() {
+        assert_module_matches_engine(
             trainer(
                 r#"{"task": "cartpole", "num_envs": 8, "total_steps": 1000, "seed": 2,
                     "action_space": {"type": "discrete", "bins": 11}}"#,
@@ -261,8 +268,8 @@ mod tests {
     }
 
     #[test]
-    fn sac_module_matches_the_candle_policy() {
-        assert_module_matches_candle(
+    fn sac_module_matches_the_engine_policy() {
+        assert_module_matches_engine(
             trainer(
                 r#"{"task": "pendulum", "algorithm": "sac", "num_envs": 2, "total_steps": 1000,
                     "seed": 3, "sac": {"actor_hidden": [64, 64], "critic_hidden": [64, 64]}}"#,

@@ -9,5 +9,7 @@ pub mod nn;
 pub mod rl;
 pub mod spec;
 pub mod tasks;
+#[cfg(test)]
+mod testing;
 pub mod train;
 mod validate;

@@ -31,6 +31,15 @@ impl Adam {
         }
     }
 
+    /// The first and second moments, laid out like the parameters (for checkpoints).
+    pub fn moments(&self) -> (&[f32], &[f32]) {
+        (&self.m, &self.v)
+    }
+
+    pub fn moments_mut(&mut self) -> (&mut [f32], &mut [f32]) {
+        (&mut self.m, &mut self.v)
+    }
+
     /// One Adam step of `params` along `grads` after scaling the gradients so that their
     /// global norm is at most `max_norm` (torch's `clip_grad_norm_`: by max / (norm + 1e-6)
     /// when norm > max). Returns the norm before clipping.

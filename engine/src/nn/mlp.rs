@@ -8,6 +8,7 @@
 
 use std::ops::Range;
 
+use rand::Rng;
 use rayon::prelude::*;
 
 use super::activation::Activation;
@@ -69,11 +70,41 @@ impl Mlp {
         self.param_count
     }
 
-    fn inputs(&self) -> usize {
+    /// Draws the parameters as torch's `nn.Linear` does by default, which rsl_rl keeps:
+    /// each layer's weight (row-major) and then its bias from U(-1/sqrt(fan_in),
+    /// 1/sqrt(fan_in)), layer by layer, so a seeded `rng` fixes the network.
+    pub fn init(&self, params: &mut [f32], rng: &mut impl Rng) -> Result<(), NnError> {
+        check_len("parameters", self.param_count, params.len())?;
+        for layer in &self.layers {
+            let bound = 1.0 / (layer.inputs as f32).sqrt();
+            for p in &mut params[layer.range()] {
+                *p = rng.random_range(-bound..bound);
+            }
+        }
+        Ok(())
+    }
+
+    /// [`Mlp::forward`] for callers that hold the network shared: a fresh workspace per
+    /// call, so no backward pass can follow. For evaluation and export checks, not for
+    /// the training loop.
+    pub fn predict(&self, params: &[f32], input: &[f32]) -> Result<Vec<f32>, NnError> {
+        let mut net = Self {
+            sizes: self.sizes.clone(),
+            layers: self.layers.clone(),
+            param_count: self.param_count,
+            workspace: Workspace::default(),
+        };
+        let rows = input.len() / self.inputs();
+        let mut output = vec![0.0; rows * self.outputs()];
+        net.forward(params, input, &mut output)?;
+        Ok(output)
+    }
+
+    pub fn inputs(&self) -> usize {
         self.sizes[0]
     }
 
-    fn outputs(&self) -> usize {
+    pub fn outputs(&self) -> usize {
         self.sizes[self.sizes.len() - 1]
     }
 
@@ -275,28 +306,11 @@ mod tests {
     use super::*;
     use crate::nn::Adam;
     use crate::rl::mlp as reference;
+    use crate::testing::{assert_close, central_difference, random as uniform};
     use candle_core::{Device, Tensor, Var};
     use candle_nn::VarMap;
-    use rand::{Rng, SeedableRng};
+    use rand::SeedableRng;
     use rand_pcg::Pcg64;
-
-    fn uniform(rng: &mut Pcg64, n: usize, bound: f32) -> Vec<f32> {
-        (0..n).map(|_| rng.random_range(-bound..bound)).collect()
-    }
-
-    /// max |got - want| <= tol max |want|: relative to the tensor's scale.
-    fn assert_close(what: &str, got: &[f32], want: &[f32], tol: f32) {
-        assert_eq!(got.len(), want.len(), "{what}: lengths");
-        let scale = want.iter().fold(0.0f32, |m, x| m.max(x.abs()));
-        let err = got
-            .iter()
-            .zip(want)
-            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
-        assert!(
-            err <= tol * scale,
-            "{what}: max error {err:e} against scale {scale:e}"
-        );
-    }
 
     /// A candle MLP drawn with the engine's initialization, and its parameters as named
     /// tensors.
@@ -384,16 +398,6 @@ mod tests {
         let mut out = vec![0.0; g.len()];
         net.forward(params, x, &mut out).expect("forward");
         out.iter().zip(g).map(|(&y, &g)| y as f64 * g as f64).sum()
-    }
-
-    /// (f(v + h e_i) - f(v - h e_i)) / 2h, with the steps as they are stored in f32.
-    fn central_difference(mut f: impl FnMut(&[f32]) -> f64, v: &[f32], i: usize, h: f32) -> f64 {
-        let mut moved = v.to_vec();
-        moved[i] = v[i] + h;
-        let (up, up_step) = (f(&moved), moved[i] - v[i]);
-        moved[i] = v[i] - h;
-        let (down, down_step) = (f(&moved), v[i] - moved[i]);
-        (up - down) / (up_step + down_step) as f64
     }
 
     /// The forward pass is f32, so the quotient carries ~1e-7 |L| / h of rounding: h = 3e-3

@@ -2,19 +2,12 @@
 //! state-independent sigma parameter, or one categorical per action dimension; an MLP
 //! critic; and the empirical observation normalizer, saved together.
 
-use std::collections::HashMap;
+use std::ops::Range;
 
-use candle_core::{DType, Device, Result, Tensor, Var, D};
-use candle_nn::VarMap;
 use rand::Rng;
-use rand_distr::{Distribution, StandardNormal};
 
-use super::gage;
-use super::mlp::{insert, named_vars, Activation, Mlp};
 use super::normalizer::Normalizer;
-
-/// ln(2 pi) / 2
-const HALF_LN_2PI: f32 = 0.918_938_5;
+use crate::nn::{Activation, Mlp, NamedTensor, NnError};
 
 /// What the actor's output parameterizes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -37,85 +30,65 @@ pub struct PolicyShape {
 
 pub struct ActorCritic {
     pub shape: PolicyShape,
-    pub varmap: VarMap,
     actor: Mlp,
     critic: Mlp,
-    /// The sigma parameter of a Gaussian head (rsl_rl v2.0.0 learns sigma, not log sigma).
-    pub std: Option<Var>,
+    /// The actor's parameters, then the critic's, then (Gaussian heads) sigma, one per
+    /// action dimension (rsl_rl v2.0.0 learns sigma, not log sigma): one buffer, one
+    /// optimizer, one gradient norm.
+    pub params: Vec<f32>,
     pub normalizer: Option<Normalizer>,
-    device: Device,
-}
-
-/// A batch evaluated under the current parameters, with gradients.
-pub struct Evaluation {
-    /// log pi(a|s), shape [B].
-    pub log_prob: Tensor,
-    /// Entropy of the (smoothed) distribution, shape [B].
-    pub entropy: Tensor,
-    /// V(s), shape [B].
-    pub value: Tensor,
-    /// Gaussian: the mean [B, A]; categorical: the smoothed probabilities [B, A, K].
-    pub dist: Tensor,
-    /// Categorical: the raw logits [B, A, K] (for the eq. 6 penalty).
-    pub logits: Option<Tensor>,
 }
 
 impl ActorCritic {
-    pub fn new(shape: PolicyShape, normalize: bool, rng: &mut impl Rng) -> Result<Self> {
-        let device = Device::Cpu;
-        let varmap = VarMap::new();
-        let out = match shape.head {
-            HeadKind::Gaussian => shape.action_dim,
-            HeadKind::Categorical { bins } => shape.action_dim * bins,
-        };
+    /// The actor, then the critic, drawn from `rng` layer by layer; sigma at its initial
+    /// value.
+    pub fn new(shape: PolicyShape, normalize: bool, rng: &mut impl Rng) -> Result<Self, NnError> {
         let sizes = |hidden: &[usize], last: usize| {
             let mut s = vec![shape.obs_dim];
             s.extend_from_slice(hidden);
             s.push(last);
             s
         };
-        let actor = Mlp::new(
-            &varmap,
-            "actor",
-            &sizes(&shape.actor_hidden, out),
-            shape.activation,
-            rng,
-            &device,
-        )?;
-        let critic = Mlp::new(
-            &varmap,
-            "critic",
-            &sizes(&shape.critic_hidden, 1),
-            shape.activation,
-            rng,
-            &device,
-        )?;
-        let std = match shape.head {
-            HeadKind::Gaussian => {
-                let v = Var::from_tensor(&Tensor::full(
-                    shape.init_noise_std,
-                    shape.action_dim,
-                    &device,
-                )?)?;
-                insert(&varmap, "std".into(), v.clone());
-                Some(v)
-            }
-            HeadKind::Categorical { .. } => None,
+        let out = match shape.head {
+            HeadKind::Gaussian => shape.action_dim,
+            HeadKind::Categorical { bins } => shape.action_dim * bins,
         };
-        let normalizer = normalize.then(|| Normalizer::new(shape.obs_dim));
-        Ok(Self {
+        let actor = Mlp::new(&sizes(&shape.actor_hidden, out), shape.activation)?;
+        let critic = Mlp::new(&sizes(&shape.critic_hidden, 1), shape.activation)?;
+        let sigma_len = match shape.head {
+            HeadKind::Gaussian => shape.action_dim,
+            HeadKind::Categorical { .. } => 0,
+        };
+        let mut params = vec![0.0; actor.param_count() + critic.param_count() + sigma_len];
+        let mut p = Self {
+            normalizer: normalize.then(|| Normalizer::new(shape.obs_dim)),
             shape,
-            varmap,
             actor,
             critic,
-            std,
-            normalizer,
-            device,
-        })
+            params: Vec::new(),
+        };
+        let (a, c, s) = p.ranges();
+        p.actor.init(&mut params[a], rng)?;
+        p.critic.init(&mut params[c], rng)?;
+        params[s].fill(p.shape.init_noise_std);
+        p.params = params;
+        Ok(p)
     }
 
-    pub fn device(&self) -> &Device {
-        &self.device
+    /// Where the actor's, the critic's and sigma's parameters sit in [`ActorCritic::params`].
+    fn ranges(&self) -> (Range<usize>, Range<usize>, Range<usize>) {
+        let a = self.actor.param_count();
+        let c = a + self.critic.param_count();
+        let s = match self.shape.head {
+            HeadKind::Gaussian => c + self.shape.action_dim,
+            HeadKind::Categorical { .. } => c,
+        };
+        (0..a, a..c, c..s)
+    }
+
+    /// Width of the actor's output: the mean, or the logits of every dimension.
+    pub fn output_width(&self) -> usize {
+        self.actor.outputs()
     }
 
     /// Observations as the networks see them (normalized when normalization is on).
@@ -130,229 +103,116 @@ impl ActorCritic {
         }
     }
 
-    pub fn batch(&self, rows: &[f32]) -> Result<Tensor> {
-        let b = rows.len() / self.shape.obs_dim;
-        Tensor::from_slice(rows, (b, self.shape.obs_dim), &self.device)
+    /// The actor's output (Gaussian mean or logits, `[rows, output_width]`) and V(s)
+    /// (`[rows]`) on rows of prepared observations; keeps what [`ActorCritic::backward`]
+    /// needs.
+    pub fn forward(
+        &mut self,
+        obs: &[f32],
+        output: &mut [f32],
+        values: &mut [f32],
+    ) -> Result<(), NnError> {
+        let (a, c, _) = self.ranges();
+        self.actor.forward(&self.params[a], obs, output)?;
+        self.critic.forward(&self.params[c], obs, values)
     }
 
-    /// The actor's output: Gaussian mean [B, A] or logits [B, A*K].
-    pub fn actor_output(&self, obs: &Tensor) -> Result<Tensor> {
-        self.actor.forward(obs)
+    /// V(s) alone, for bootstrapping (invalidates the critic's half of a pending backward).
+    pub fn values(&mut self, obs: &[f32], values: &mut [f32]) -> Result<(), NnError> {
+        let (_, c, _) = self.ranges();
+        self.critic.forward(&self.params[c], obs, values)
     }
 
-    /// V(s), shape [B].
-    pub fn value(&self, obs: &Tensor) -> Result<Tensor> {
-        self.critic.forward(obs)?.squeeze(D::Minus1)
+    /// The actor's output from a shared reference (evaluation, export checks).
+    pub fn predict(&self, obs: &[f32]) -> Result<Vec<f32>, NnError> {
+        let (a, _, _) = self.ranges();
+        self.actor.predict(&self.params[a], obs)
     }
 
-    /// The current sigma, one per action dimension.
-    pub fn sigma(&self) -> Result<Vec<f32>> {
-        match &self.std {
-            Some(s) => s.as_tensor().to_vec1::<f32>(),
-            None => Ok(vec![]),
-        }
-    }
-
-    /// Raises sigma to at least `floor` in place (GAGE's clamp, algorithm 2 line 10).
-    pub fn clamp_sigma(&self, floor: f32) -> Result<()> {
-        if let Some(s) = &self.std {
-            s.set(&s.as_tensor().maximum(floor)?)?;
-        }
+    /// From dL/d(actor output), dL/dV and dL/dsigma of the last [`ActorCritic::forward`],
+    /// dL/d(parameters) into `grads` (laid out like the parameters).
+    pub fn backward(
+        &mut self,
+        output_grad: &[f32],
+        value_grad: &[f32],
+        sigma_grad: &[f32],
+        grads: &mut [f32],
+    ) -> Result<(), NnError> {
+        let (a, c, s) = self.ranges();
+        self.actor.backward(
+            &self.params[a.clone()],
+            output_grad,
+            Some(&mut grads[a]),
+            None,
+        )?;
+        self.critic.backward(
+            &self.params[c.clone()],
+            value_grad,
+            Some(&mut grads[c]),
+            None,
+        )?;
+        grads[s].copy_from_slice(sigma_grad);
         Ok(())
     }
 
-    /// log-probability, entropy and value of `actions` under the current parameters.
-    /// `actions` is [B, A]: raw Gaussian samples, or bin indices (as f32) per dimension.
-    /// `dz_lb` turns on action smoothing (algorithm 3) for categorical heads.
-    pub fn evaluate(
-        &self,
-        obs: &Tensor,
-        actions: &Tensor,
-        dz_lb: Option<f64>,
-    ) -> Result<Evaluation> {
-        let out = self.actor_output(obs)?;
-        let value = self.value(obs)?;
-        match self.shape.head {
-            HeadKind::Gaussian => {
-                let std = self
-                    .std
-                    .as_ref()
-                    .expect("a Gaussian head has a sigma parameter")
-                    .as_tensor();
-                let log_std = std.log()?;
-                // log N(a; mu, sigma) = -((a - mu) / sigma)^2 / 2 - ln sigma - ln(2 pi) / 2
-                let z = actions.sub(&out)?.broadcast_div(std)?;
-                let log_prob = ((z.sqr()? * -0.5)?.broadcast_sub(&log_std)? - HALF_LN_2PI as f64)?
-                    .sum(D::Minus1)?;
-                // H = sum(ln sigma + (1 + ln 2 pi) / 2), the same for every state.
-                let entropy = (log_std + (0.5 + HALF_LN_2PI as f64))?.sum_all()?;
-                let entropy = entropy.broadcast_as(log_prob.shape())?.contiguous()?;
-                Ok(Evaluation {
-                    log_prob,
-                    entropy,
-                    value,
-                    dist: out,
-                    logits: None,
-                })
-            }
-            HeadKind::Categorical { bins } => {
-                let b = out.dim(0)?;
-                let logits = out.reshape((b, self.shape.action_dim, bins))?;
-                let scaled = match dz_lb {
-                    Some(dz) => {
-                        // tau = max(1, delta_z) / |delta_z,LB| (alg. 3): see gage::smoothing_temperature.
-                        let range =
-                            (logits.max_keepdim(D::Minus1)? - logits.min_keepdim(D::Minus1)?)?;
-                        let tau = (range.maximum(1.0)? / dz.abs())?;
-                        logits.broadcast_div(&tau)?
-                    }
-                    None => logits.clone(),
-                };
-                let log_p = candle_nn::ops::log_softmax(&scaled, D::Minus1)?;
-                let p = log_p.exp()?;
-                let idx = actions.to_dtype(DType::U32)?.unsqueeze(D::Minus1)?;
-                let log_prob = log_p
-                    .gather(&idx, D::Minus1)?
-                    .squeeze(D::Minus1)?
-                    .sum(D::Minus1)?;
-                let entropy = (p.mul(&log_p)?.sum(D::Minus1)?.sum(D::Minus1)? * -1.0)?;
-                Ok(Evaluation {
-                    log_prob,
-                    entropy,
-                    value,
-                    dist: p,
-                    logits: Some(logits),
-                })
-            }
+    /// The current sigma, one per action dimension (empty for categorical heads).
+    pub fn sigma(&self) -> &[f32] {
+        &self.params[self.ranges().2]
+    }
+
+    /// Raises sigma to at least `floor` in place (GAGE's clamp, algorithm 2 line 10).
+    pub fn clamp_sigma(&mut self, floor: f32) {
+        let s = self.ranges().2;
+        for x in &mut self.params[s] {
+            *x = x.max(floor);
         }
     }
 
-    /// Everything to save: weights, sigma, normalizer statistics.
-    pub fn tensors(&self) -> Result<Vec<(String, Tensor)>> {
-        let mut out: Vec<(String, Tensor)> = named_vars(&self.varmap)
-            .into_iter()
-            .map(|(k, v)| (k, v.as_tensor().clone()))
-            .collect();
-        if let Some(n) = &self.normalizer {
-            out.push((
-                "obs_norm.mean".into(),
-                Tensor::new(n.mean.as_slice(), &self.device)?,
-            ));
-            out.push((
-                "obs_norm.var".into(),
-                Tensor::new(n.var.as_slice(), &self.device)?,
-            ));
-            out.push((
-                "obs_norm.count".into(),
-                Tensor::new(&[n.count as f64], &self.device)?,
-            ));
+    /// A buffer laid out like the parameters (the parameters, or an optimizer moment) as
+    /// named tensors: `{prefix}actor.{i}.weight` / `.bias`, `{prefix}critic.{i}...`, and
+    /// `{prefix}std` for sigma, the names of the candle policy's checkpoints.
+    pub fn named(&self, prefix: &str, buf: &[f32]) -> Result<Vec<NamedTensor>, NnError> {
+        let (a, c, s) = self.ranges();
+        let mut out = self.actor.to_named(&format!("{prefix}actor"), &buf[a])?;
+        out.extend(self.critic.to_named(&format!("{prefix}critic"), &buf[c])?);
+        if !s.is_empty() {
+            out.push(NamedTensor {
+                name: format!("{prefix}std"),
+                shape: vec![s.len()],
+                data: buf[s].to_vec(),
+            });
         }
         Ok(out)
     }
 
-    /// Loads what [`ActorCritic::tensors`] saved; every variable must be present.
-    pub fn load(&mut self, saved: &HashMap<String, Tensor>) -> Result<()> {
-        for (name, var) in named_vars(&self.varmap) {
-            let t = saved
-                .get(&name)
-                .ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks `{name}`")))?;
-            var.set(t)?;
-        }
-        if let Some(n) = &mut self.normalizer {
-            let get = |k: &str| -> Result<Vec<f64>> {
-                saved
-                    .get(k)
-                    .ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks `{k}`")))?
-                    .to_vec1::<f64>()
-            };
-            n.mean = get("obs_norm.mean")?;
-            n.var = get("obs_norm.var")?;
-            n.count = get("obs_norm.count")?.first().copied().unwrap_or(0.0) as u64;
+    /// Fills `buf` from the tensors [`ActorCritic::named`] names.
+    pub fn load_named(
+        &self,
+        prefix: &str,
+        tensors: &[NamedTensor],
+        buf: &mut [f32],
+    ) -> Result<(), NnError> {
+        let (a, c, s) = self.ranges();
+        self.actor
+            .load_named(&format!("{prefix}actor"), tensors, &mut buf[a])?;
+        self.critic
+            .load_named(&format!("{prefix}critic"), tensors, &mut buf[c])?;
+        if !s.is_empty() {
+            let name = format!("{prefix}std");
+            let t = tensors
+                .iter()
+                .find(|t| t.name == name)
+                .ok_or_else(|| NnError::MissingTensor(name.clone()))?;
+            if t.data.len() != s.len() {
+                return Err(NnError::TensorShape {
+                    name,
+                    expected: vec![s.len()],
+                    got: t.shape.clone(),
+                    len: t.data.len(),
+                });
+            }
+            buf[s].copy_from_slice(&t.data);
         }
         Ok(())
     }
-}
-
-/// Draws a ~ N(mu, sigma) per row; returns the actions and their log-probabilities.
-pub fn sample_gaussian(
-    mean: &[f32],
-    sigma: &[f32],
-    rng: &mut impl Rng,
-    actions: &mut [f32],
-    log_probs: &mut [f32],
-) {
-    let a = sigma.len();
-    let log_sigma_sum: f32 = sigma.iter().map(|s| s.ln()).sum();
-    for (row, (act, lp)) in actions.chunks_mut(a).zip(log_probs.iter_mut()).enumerate() {
-        let mut sq = 0.0;
-        for j in 0..a {
-            let eps: f32 = StandardNormal.sample(rng);
-            act[j] = mean[row * a + j] + sigma[j] * eps;
-            sq += eps * eps;
-        }
-        *lp = -0.5 * sq - log_sigma_sum - a as f32 * HALF_LN_2PI;
-    }
-}
-
-/// Per row and action dimension, smooths the logits (when `dz_lb` is set) and draws a bin.
-/// Writes the bin indices, the log-probabilities, and the probabilities used.
-pub fn sample_categorical(
-    logits: &[f32],
-    bins: usize,
-    dz_lb: Option<f64>,
-    rng: &mut impl Rng,
-    actions: &mut [f32],
-    log_probs: &mut [f32],
-    probs: &mut [f32],
-) {
-    let dims = actions.len() / log_probs.len();
-    let mut z = vec![0.0f64; bins];
-    let mut p = vec![0.0f64; bins];
-    for (row, lp) in log_probs.iter_mut().enumerate() {
-        let mut total = 0.0f64;
-        for d in 0..dims {
-            let off = (row * dims + d) * bins;
-            for (zi, &l) in z.iter_mut().zip(&logits[off..off + bins]) {
-                *zi = l as f64;
-            }
-            match dz_lb {
-                Some(dz) => gage::smoothed_probabilities(&z, dz, &mut p),
-                None => gage::softmax(&z, &mut p),
-            }
-            let u: f64 = rng.random();
-            let mut acc = 0.0;
-            let mut k = bins - 1;
-            for (i, &pi) in p.iter().enumerate() {
-                acc += pi;
-                if u < acc {
-                    k = i;
-                    break;
-                }
-            }
-            actions[row * dims + d] = k as f32;
-            total += p[k].ln();
-            for (dst, &pi) in probs[off..off + bins].iter_mut().zip(&p) {
-                *dst = pi as f32;
-            }
-        }
-        *lp = total as f32;
-    }
-}
-
-/// The most probable bin per action dimension (the deterministic policy).
-pub fn argmax_bins(logits: &[f32], bins: usize, out: &mut [f32]) {
-    for (o, chunk) in out.iter_mut().zip(logits.chunks(bins)) {
-        let mut best = 0;
-        for (i, &v) in chunk.iter().enumerate() {
-            if v > chunk[best] {
-                best = i;
-            }
-        }
-        *o = best as f32;
-    }
-}
-
-/// Bin index to the policy's normalized action in [-1, 1] (evenly spaced bins).
-pub fn bin_value(k: f32, bins: usize) -> f32 {
-    -1.0 + 2.0 * k / (bins as f32 - 1.0)
 }

@@ -7,14 +7,13 @@
 //!   episode; v2.0.0 uses V of the observation before the last step;
 //! - minibatch indices are drawn afresh each epoch; v2.0.0 reuses one permutation.
 
-use candle_core::{Result, Tensor};
 use rand::seq::SliceRandom;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::adam::Adam;
-use super::mlp::Activation;
 use super::policy::{ActorCritic, HeadKind};
+use super::{categorical, gaussian};
+use crate::nn::{Activation, Adam, NnError};
 use crate::validate::Checks;
 
 /// PPO hyper-parameters; defaults are the paper's table 4 (rsl_rl PPO).
@@ -149,37 +148,65 @@ pub fn normalize_advantages(adv: &mut [f32]) {
     }
 }
 
-/// Clipped surrogate (PPO eq. 7), as a loss: mean(max(-A r, -A clip(r, 1-eps, 1+eps))),
-/// r = exp(log pi - log pi_old).
+/// Clipped surrogate (PPO eq. 7), as a loss: L = mean_b max(-A_b r_b, -A_b clip(r_b, 1 - eps,
+/// 1 + eps)), r_b = exp(log pi_b - log pi_old,b). Writes dL/d(log pi_b) into `dlog_prob`:
+/// -A_b r_b / B where the unclipped term is the larger or r_b is inside the clip range
+/// (there both terms are A_b r_b), 0 where the clipped constant wins.
 pub fn surrogate_loss(
-    log_prob: &Tensor,
-    old_log_prob: &Tensor,
-    adv: &Tensor,
+    log_prob: &[f32],
+    old_log_prob: &[f32],
+    adv: &[f32],
     clip: f64,
-) -> Result<Tensor> {
-    let ratio = (log_prob - old_log_prob)?.exp()?;
-    let neg_adv = adv.neg()?;
-    let surrogate = (&neg_adv * &ratio)?;
-    let clipped = (&neg_adv * ratio.clamp(1.0 - clip, 1.0 + clip)?)?;
-    surrogate.maximum(&clipped)?.mean_all()
+    dlog_prob: &mut [f32],
+) -> f64 {
+    let n = log_prob.len() as f32;
+    let (lo, hi) = (1.0 - clip as f32, 1.0 + clip as f32);
+    let mut total = 0.0f64;
+    for (((d, &lp), &old), &a) in dlog_prob
+        .iter_mut()
+        .zip(log_prob)
+        .zip(old_log_prob)
+        .zip(adv)
+    {
+        let r = (lp - old).exp();
+        let (unclipped, clipped) = (-a * r, -a * r.clamp(lo, hi));
+        total += unclipped.max(clipped) as f64;
+        let active = (lo..=hi).contains(&r) || unclipped > clipped;
+        *d = if active { -a * r / n } else { 0.0 };
+    }
+    total / n as f64
 }
 
-/// Value loss; clipped: mean(max((V - R)^2, (V_old + clip(V - V_old, -eps, eps) - R)^2)).
+/// Value loss, clipped as rsl_rl's: L = mean_b max((V_b - R_b)^2, (V_old,b + clip(V_b -
+/// V_old,b, -eps, eps) - R_b)^2); unclipped: mean_b (V_b - R_b)^2. Writes dL/dV_b into
+/// `dvalue`: 2 (V_b - R_b) / B where the unclipped term counts (the clipped one is a
+/// constant outside the clip range and equals it inside), else 0.
 pub fn value_loss(
-    value: &Tensor,
-    old_value: &Tensor,
-    returns: &Tensor,
+    value: &[f32],
+    old_value: &[f32],
+    returns: &[f32],
     clip: Option<f64>,
-) -> Result<Tensor> {
-    let unclipped = (value - returns)?.sqr()?;
-    match clip {
-        Some(eps) => {
-            let v_clipped = (old_value + (value - old_value)?.clamp(-eps, eps)?)?;
-            let clipped = (v_clipped - returns)?.sqr()?;
-            unclipped.maximum(&clipped)?.mean_all()
-        }
-        None => unclipped.mean_all(),
+    dvalue: &mut [f32],
+) -> f64 {
+    let n = value.len() as f32;
+    let mut total = 0.0f64;
+    for (((d, &v), &old), &ret) in dvalue.iter_mut().zip(value).zip(old_value).zip(returns) {
+        let unclipped = (v - ret) * (v - ret);
+        let counts = match clip {
+            Some(eps) => {
+                let eps = eps as f32;
+                let clipped = old + (v - old).clamp(-eps, eps) - ret;
+                total += unclipped.max(clipped * clipped) as f64;
+                (v - old).abs() <= eps || unclipped > clipped * clipped
+            }
+            None => {
+                total += unclipped as f64;
+                true
+            }
+        };
+        *d = if counts { 2.0 * (v - ret) / n } else { 0.0 };
     }
+    total / n as f64
 }
 
 /// rsl_rl's adaptive schedule: shrink lr by 1.5 when KL > 2 KL*, grow it when KL < KL*/2.
@@ -289,11 +316,84 @@ pub struct UpdateStats {
     pub sigma_clamp_fraction: f64,
 }
 
+/// One minibatch's rows and everything its step computes, allocated once per update.
+struct Minibatch {
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    old_log_prob: Vec<f32>,
+    old_value: Vec<f32>,
+    advantages: Vec<f32>,
+    returns: Vec<f32>,
+    old_dist: Vec<f32>,
+    old_sigma: Vec<f32>,
+    /// The actor's output: Gaussian mean or logits.
+    output: Vec<f32>,
+    value: Vec<f32>,
+    /// Categorical: every dimension's smoothed log-probabilities.
+    log_p: Vec<f32>,
+    probs: Vec<f32>,
+    log_prob: Vec<f32>,
+    entropy: Vec<f32>,
+    dlog_prob: Vec<f32>,
+    dvalue: Vec<f32>,
+    doutput: Vec<f32>,
+    dsigma: Vec<f32>,
+}
+
+impl Minibatch {
+    fn new(rows: usize, policy: &ActorCritic) -> Self {
+        let s = &policy.shape;
+        let out = policy.output_width();
+        Self {
+            obs: Vec::with_capacity(rows * s.obs_dim),
+            actions: Vec::with_capacity(rows * s.action_dim),
+            old_log_prob: Vec::with_capacity(rows),
+            old_value: Vec::with_capacity(rows),
+            advantages: Vec::with_capacity(rows),
+            returns: Vec::with_capacity(rows),
+            old_dist: Vec::with_capacity(rows * out),
+            old_sigma: Vec::with_capacity(rows * s.action_dim),
+            output: vec![0.0; rows * out],
+            value: vec![0.0; rows],
+            log_p: vec![0.0; rows * out],
+            probs: vec![0.0; rows * out],
+            log_prob: vec![0.0; rows],
+            entropy: vec![0.0; rows],
+            dlog_prob: vec![0.0; rows],
+            dvalue: vec![0.0; rows],
+            doutput: vec![0.0; rows * out],
+            dsigma: vec![0.0; policy.sigma().len()],
+        }
+    }
+
+    /// Copies rows `idx` of the rollout in.
+    fn gather(&mut self, r: &Rollout, advantages: &[f32], returns: &[f32], idx: &[usize]) {
+        let rows = r.log_probs.len();
+        let copy = |dst: &mut Vec<f32>, src: &[f32]| {
+            let width = src.len() / rows;
+            dst.clear();
+            for &i in idx {
+                dst.extend_from_slice(&src[i * width..(i + 1) * width]);
+            }
+        };
+        copy(&mut self.obs, &r.obs);
+        copy(&mut self.actions, &r.actions);
+        copy(&mut self.old_log_prob, &r.log_probs);
+        copy(&mut self.old_value, &r.values);
+        copy(&mut self.advantages, advantages);
+        copy(&mut self.returns, returns);
+        copy(&mut self.old_dist, &r.dist);
+        if !r.sigma.is_empty() {
+            copy(&mut self.old_sigma, &r.sigma);
+        }
+    }
+}
+
 /// Epochs x minibatches of PPO on `rollout`; returns mean losses. `advantages` and
 /// `returns` are from [`gae`] (advantages already normalized).
 #[allow(clippy::too_many_arguments)]
 pub fn update(
-    policy: &ActorCritic,
+    policy: &mut ActorCritic,
     opt: &mut Adam,
     cfg: &PpoConfig,
     rollout: &Rollout,
@@ -301,93 +401,27 @@ pub fn update(
     returns: &[f32],
     terms: UpdateTerms,
     rng: &mut impl Rng,
-) -> Result<UpdateStats> {
+) -> Result<UpdateStats, NnError> {
     let rows = rollout.log_probs.len();
-    let obs_dim = policy.shape.obs_dim;
-    let act_dim = policy.shape.action_dim;
-    let dist_width = rollout.dist.len() / rows;
     let mb_size = rows / cfg.num_mini_batches;
-    let dev = policy.device().clone();
+    let mut mb = Minibatch::new(mb_size, policy);
+    let mut grads = vec![0.0; policy.params.len()];
     let mut stats = UpdateStats::default();
     let mut count = 0.0;
     let mut indices: Vec<usize> = (0..rows).collect();
-    let gather = |src: &[f32], width: usize, idx: &[usize]| -> Vec<f32> {
-        let mut out = Vec::with_capacity(idx.len() * width);
-        for &i in idx {
-            out.extend_from_slice(&src[i * width..(i + 1) * width]);
-        }
-        out
-    };
     for _ in 0..cfg.num_learning_epochs {
         indices.shuffle(rng);
-        for mb in indices.chunks(mb_size).take(cfg.num_mini_batches) {
-            let b = mb.len();
-            let obs = Tensor::from_vec(gather(&rollout.obs, obs_dim, mb), (b, obs_dim), &dev)?;
-            let actions =
-                Tensor::from_vec(gather(&rollout.actions, act_dim, mb), (b, act_dim), &dev)?;
-            let old_lp = Tensor::from_vec(gather(&rollout.log_probs, 1, mb), b, &dev)?;
-            let old_v = Tensor::from_vec(gather(&rollout.values, 1, mb), b, &dev)?;
-            let adv = Tensor::from_vec(gather(advantages, 1, mb), b, &dev)?;
-            let ret = Tensor::from_vec(gather(returns, 1, mb), b, &dev)?;
-
-            let ev = policy.evaluate(&obs, &actions, terms.dz_lb)?;
-
-            // KL to the rollout policy drives the adaptive learning rate (before the step).
-            let old_dist = gather(&rollout.dist, dist_width, mb);
-            let kl = match policy.shape.head {
-                HeadKind::Gaussian => {
-                    let mu = ev.dist.flatten_all()?.to_vec1::<f32>()?;
-                    let old_sigma = gather(&rollout.sigma, act_dim, mb);
-                    gaussian_kl(&old_dist, &old_sigma, &mu, &policy.sigma()?)
-                }
-                HeadKind::Categorical { .. } => {
-                    categorical_kl(&old_dist, &ev.dist.flatten_all()?.to_vec1::<f32>()?, b)
-                }
-            };
-            if cfg.schedule == Schedule::Adaptive {
-                opt.lr = adapt_learning_rate(opt.lr, kl, cfg.desired_kl);
-            }
-
-            let surrogate = surrogate_loss(&ev.log_prob, &old_lp, &adv, cfg.clip_param)?;
-            let v_loss = value_loss(
-                &ev.value,
-                &old_v,
-                &ret,
-                cfg.use_clipped_value_loss.then_some(cfg.clip_param),
-            )?;
-            let entropy = ev.entropy.mean_all()?;
-            // L = L_surr + c_v L_V - beta H (+ alpha E||z||^2, eq. 6)
-            let mut loss = ((&surrogate + (&v_loss * cfg.value_loss_coef)?)?
-                - (&entropy * terms.entropy_coef)?)?;
-            let mut logit_loss = 0.0;
-            if let (Some(z), true) = (&ev.logits, terms.logit_l2 > 0.0) {
-                let l = (z
-                    .sqr()?
-                    .sum(candle_core::D::Minus1)?
-                    .sum(candle_core::D::Minus1)?
-                    .mean_all()?
-                    * terms.logit_l2)?;
-                logit_loss = l.to_scalar::<f32>()? as f64;
-                loss = (loss + l)?;
-            }
-            let grads = loss.backward()?;
-            let norm = opt.step_clipped(&grads, Some(cfg.max_grad_norm))?;
-            let raw = policy.sigma()?;
-            stats.sigma_raw += raw.iter().map(|&s| s as f64).sum::<f64>() / raw.len().max(1) as f64;
-            // GAGE keeps sigma >= sigma_LB after every step; a tiny floor keeps the
-            // baselines' sigma positive (rsl_rl would fail on a negative sigma).
-            let floor = terms.sigma_lb.unwrap_or(0.0).max(1e-6) as f32;
-            if raw.iter().any(|&s| s < floor) {
-                stats.sigma_clamp_fraction += 1.0;
-            }
-            policy.clamp_sigma(floor)?;
-
-            stats.surrogate_loss += surrogate.to_scalar::<f32>()? as f64;
-            stats.value_loss += v_loss.to_scalar::<f32>()? as f64;
-            stats.entropy += entropy.to_scalar::<f32>()? as f64;
-            stats.logit_loss += logit_loss;
-            stats.kl += kl;
-            stats.grad_norm += norm;
+        for idx in indices.chunks(mb_size).take(cfg.num_mini_batches) {
+            mb.gather(rollout, advantages, returns, idx);
+            let s = step(policy, opt, cfg, &terms, &mut mb, &mut grads)?;
+            stats.surrogate_loss += s.surrogate_loss;
+            stats.value_loss += s.value_loss;
+            stats.entropy += s.entropy;
+            stats.logit_loss += s.logit_loss;
+            stats.kl += s.kl;
+            stats.grad_norm += s.grad_norm;
+            stats.sigma_raw += s.sigma_raw;
+            stats.sigma_clamp_fraction += s.sigma_clamp_fraction;
             count += 1.0;
         }
     }
@@ -400,6 +434,121 @@ pub fn update(
     stats.sigma_raw /= count;
     stats.sigma_clamp_fraction /= count;
     Ok(stats)
+}
+
+/// One optimizer step on one minibatch:
+/// L = L_surr + c_v L_V - beta mean H (+ alpha mean_b sum z^2, eq. 6),
+/// its gradient by hand from the heads back through the networks, Adam after clipping,
+/// then sigma's floor.
+fn step(
+    policy: &mut ActorCritic,
+    opt: &mut Adam,
+    cfg: &PpoConfig,
+    terms: &UpdateTerms,
+    mb: &mut Minibatch,
+    grads: &mut [f32],
+) -> Result<UpdateStats, NnError> {
+    let b = mb.value.len();
+    policy.forward(&mb.obs, &mut mb.output, &mut mb.value)?;
+    // dL/dH_b of -beta mean_b H_b
+    let dentropy = -(terms.entropy_coef as f32) / b as f32;
+    let (entropy, kl) = match policy.shape.head {
+        HeadKind::Gaussian => {
+            let sigma = policy.sigma();
+            gaussian::log_prob(&mb.output, sigma, &mb.actions, &mut mb.log_prob);
+            let kl = gaussian_kl(&mb.old_dist, &mb.old_sigma, &mb.output, sigma);
+            (gaussian::entropy(sigma) as f64, kl)
+        }
+        HeadKind::Categorical { bins } => {
+            categorical::evaluate(
+                &mb.output,
+                bins,
+                terms.dz_lb,
+                &mb.actions,
+                &mut mb.log_p,
+                &mut mb.log_prob,
+                &mut mb.entropy,
+            );
+            for (p, l) in mb.probs.iter_mut().zip(&mb.log_p) {
+                *p = l.exp();
+            }
+            let entropy = mb.entropy.iter().map(|&h| h as f64).sum::<f64>() / b as f64;
+            (entropy, categorical_kl(&mb.old_dist, &mb.probs, b))
+        }
+    };
+    // KL to the rollout policy drives the adaptive learning rate (before the step).
+    if cfg.schedule == Schedule::Adaptive {
+        opt.lr = adapt_learning_rate(opt.lr, kl, cfg.desired_kl);
+    }
+    let surrogate = surrogate_loss(
+        &mb.log_prob,
+        &mb.old_log_prob,
+        &mb.advantages,
+        cfg.clip_param,
+        &mut mb.dlog_prob,
+    );
+    let v_loss = value_loss(
+        &mb.value,
+        &mb.old_value,
+        &mb.returns,
+        cfg.use_clipped_value_loss.then_some(cfg.clip_param),
+        &mut mb.dvalue,
+    );
+    for d in &mut mb.dvalue {
+        *d *= cfg.value_loss_coef as f32;
+    }
+    let mut logit_loss = 0.0;
+    match policy.shape.head {
+        HeadKind::Gaussian => gaussian::backward(
+            &mb.output,
+            policy.sigma(),
+            &mb.actions,
+            &mb.dlog_prob,
+            dentropy,
+            &mut mb.doutput,
+            &mut mb.dsigma,
+        ),
+        HeadKind::Categorical { bins } => {
+            categorical::backward(
+                &mb.output,
+                bins,
+                terms.dz_lb,
+                &mb.actions,
+                &mb.log_p,
+                &mb.dlog_prob,
+                dentropy,
+                &mut mb.doutput,
+            );
+            if terms.logit_l2 > 0.0 {
+                // alpha mean_b sum_(d,k) z^2 (eq. 6), gradient 2 alpha z / B
+                let alpha = terms.logit_l2 as f32;
+                let sq: f64 = mb.output.iter().map(|&z| (z * z) as f64).sum();
+                logit_loss = terms.logit_l2 * sq / b as f64;
+                for (d, &z) in mb.doutput.iter_mut().zip(&mb.output) {
+                    *d += 2.0 * alpha * z / b as f32;
+                }
+            }
+        }
+    }
+    policy.backward(&mb.doutput, &mb.dvalue, &mb.dsigma, grads)?;
+    let grad_norm = opt.step_clipped(&mut policy.params, grads, Some(cfg.max_grad_norm))?;
+    let raw = policy.sigma();
+    let sigma_raw = raw.iter().map(|&s| s as f64).sum::<f64>() / raw.len().max(1) as f64;
+    // GAGE keeps sigma >= sigma_LB after every step; a tiny floor keeps the baselines'
+    // sigma positive (rsl_rl would fail on a negative sigma).
+    let floor = terms.sigma_lb.unwrap_or(0.0).max(1e-6) as f32;
+    let clamped = raw.iter().any(|&s| s < floor);
+    policy.clamp_sigma(floor);
+    Ok(UpdateStats {
+        surrogate_loss: surrogate,
+        value_loss: v_loss,
+        entropy,
+        logit_loss,
+        kl,
+        grad_norm,
+        sigma_raw,
+        sigma_clamp_fraction: if clamped { 1.0 } else { 0.0 },
+    })
 }
 
 #[cfg(test)]
@@ -432,48 +581,113 @@ mod tests {
 
     #[test]
     fn surrogate_loss_matches_hand_computation() {
-        let dev = Device::Cpu;
-        let t = |v: &[f32]| Tensor::from_slice(v, v.len(), &dev).unwrap();
         // ratios e^0.5 = 1.6487 (clipped to 1.2), e^-0.5 = 0.6065 (clipped to 0.8), 1.
-        let lp = t(&[0.5, -0.5, 0.0]);
-        let old = t(&[0.0, 0.0, 0.0]);
-        let adv = t(&[1.0, 1.0, -2.0]);
-        let loss = surrogate_loss(&lp, &old, &adv, 0.2)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let mut d = [0.0; 3];
+        let loss = surrogate_loss(&[0.5, -0.5, 0.0], &[0.0; 3], &[1.0, 1.0, -2.0], 0.2, &mut d);
         // -min(A r, A clip r): A=1,r=1.6487 -> -1.2; A=1,r=0.6065 -> -0.6065; A=-2,r=1 -> 2.
         let expected = (-1.2 - 0.606_530_7 + 2.0) / 3.0;
-        assert!((loss - expected).abs() < 1e-5, "{loss} vs {expected}");
+        assert!((loss - expected).abs() < 1e-6, "{loss} vs {expected}");
+        // The clipped constant wins in row 0 (no gradient); rows 1 and 2 are A r / 3.
+        assert_eq!(d[0], 0.0);
+        assert!((d[1] + 0.606_530_7 / 3.0).abs() < 1e-6 && (d[2] - 2.0 / 3.0).abs() < 1e-6);
     }
 
     #[test]
     fn value_loss_clips_like_rsl_rl() {
-        let dev = Device::Cpu;
-        let t = |v: &[f32]| Tensor::from_slice(v, v.len(), &dev).unwrap();
-        let value = t(&[1.0, 0.0]);
-        let old = t(&[0.0, 0.0]);
-        let ret = t(&[0.0, 1.0]);
+        let mut d = [0.0; 2];
         // Row 0: (1-0)^2 = 1 vs clipped (0.2 - 0)^2 = 0.04 -> 1.
         // Row 1: (0-1)^2 = 1 vs clipped (0 - 1)^2 = 1 -> 1.
-        let clipped = value_loss(&value, &old, &ret, Some(0.2))
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let clipped = value_loss(&[1.0, 0.0], &[0.0, 0.0], &[0.0, 1.0], Some(0.2), &mut d);
         assert!((clipped - 1.0).abs() < 1e-6);
-        let value = t(&[0.5, 0.0]);
-        let ret = t(&[1.0, 0.0]);
         // Row 0: (0.5-1)^2 = 0.25 vs clipped (0.2-1)^2 = 0.64 -> 0.64 (pessimistic).
-        let clipped = value_loss(&value, &old, &ret, Some(0.2))
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let clipped = value_loss(&[0.5, 0.0], &[0.0, 0.0], &[1.0, 0.0], Some(0.2), &mut d);
         assert!((clipped - 0.32).abs() < 1e-6, "{clipped}");
-        let plain = value_loss(&value, &old, &ret, None)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        assert_eq!(d[0], 0.0, "the clipped constant carries no gradient");
+        let plain = value_loss(&[0.5, 0.0], &[0.0, 0.0], &[1.0, 0.0], None, &mut d);
         assert!((plain - 0.125).abs() < 1e-6);
+        assert!((d[0] + 0.5).abs() < 1e-6);
+    }
+
+    /// The candle losses the candle PPO trained with: each loss's gradient with respect to
+    /// log pi and V, through autograd, against the hand-written ones, on rows that cover
+    /// every branch (inside and outside the clip range, either sign of A).
+    #[test]
+    fn loss_gradients_match_candle_autograd_and_finite_differences() -> candle_core::Result<()> {
+        use crate::testing::{assert_close, central_difference, random};
+        use candle_core::{Tensor, Var};
+        use rand::SeedableRng;
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(8);
+        let n = 64;
+        let (lp, old, adv) = (
+            random(&mut rng, n, 0.5),
+            random(&mut rng, n, 0.5),
+            random(&mut rng, n, 2.0),
+        );
+        let (v, old_v, ret) = (
+            random(&mut rng, n, 1.0),
+            random(&mut rng, n, 1.0),
+            random(&mut rng, n, 1.0),
+        );
+        let dev = Device::Cpu;
+        let t = |x: &[f32]| Tensor::from_slice(x, x.len(), &dev);
+
+        let lp_var = Var::from_slice(&lp, n, &dev)?;
+        let ratio = (lp_var.as_tensor() - t(&old)?)?.exp()?;
+        let neg_adv = t(&adv)?.neg()?;
+        let want_surrogate = (&neg_adv * &ratio)?
+            .maximum(&(&neg_adv * ratio.clamp(0.8, 1.2)?)?)?
+            .mean_all()?;
+        let want_dlp = want_surrogate
+            .backward()?
+            .get(&lp_var)
+            .expect("grad")
+            .to_vec1::<f32>()?;
+        let mut dlp = vec![0.0; n];
+        let surrogate = surrogate_loss(&lp, &old, &adv, 0.2, &mut dlp);
+        assert!((surrogate - want_surrogate.to_scalar::<f32>()? as f64).abs() < 1e-6);
+        assert_close("dL_surr/dlog pi", &dlp, &want_dlp, 1e-5);
+
+        let v_var = Var::from_slice(&v, n, &dev)?;
+        let value = v_var.as_tensor();
+        let clipped_v = (t(&old_v)? + (value - t(&old_v)?)?.clamp(-0.2, 0.2)?)?;
+        let want_value = (value - t(&ret)?)?
+            .sqr()?
+            .maximum(&(clipped_v - t(&ret)?)?.sqr()?)?
+            .mean_all()?;
+        let want_dv = want_value
+            .backward()?
+            .get(&v_var)
+            .expect("grad")
+            .to_vec1::<f32>()?;
+        let mut dv = vec![0.0; n];
+        let value_l = value_loss(&v, &old_v, &ret, Some(0.2), &mut dv);
+        assert!((value_l - want_value.to_scalar::<f32>()? as f64).abs() < 1e-6);
+        assert_close("dL_V/dV", &dv, &want_dv, 1e-5);
+
+        let mut scratch = vec![0.0; n];
+        for i in 0..n {
+            let fd = central_difference(
+                |x| surrogate_loss(x, &old, &adv, 0.2, &mut scratch.clone()),
+                &lp,
+                i,
+                1e-3,
+            );
+            assert!(
+                (dlp[i] as f64 - fd).abs() < 1e-3 * fd.abs().max(0.01),
+                "surrogate row {i}"
+            );
+            let fd = central_difference(
+                |x| value_loss(x, &old_v, &ret, Some(0.2), &mut scratch),
+                &v,
+                i,
+                1e-3,
+            );
+            assert!(
+                (dv[i] as f64 - fd).abs() < 1e-3 * fd.abs().max(0.01),
+                "value row {i}"
+            );
+        }
+        Ok(())
     }
 
     #[test]

@@ -4,24 +4,16 @@
 //! Polyak-averaged targets, and an automatically tuned temperature. Under GAGE the
 //! temperature is 0 everywhere, sigma is floored at sigma_LB in every forward pass, and an
 //! L2 penalty keeps the actor's pre-tanh mean small. Each update step is a plain function
-//! over a batch.
+//! over a batch; the gradients are written out by hand (see `squashed`) and run through
+//! `nn`'s kernels.
 
-use candle_core::{Device, Result, Tensor, Var, D};
-use candle_nn::VarMap;
 use rand::Rng;
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use super::adam::Adam;
-use super::mlp::{insert, named_vars, Activation, Mlp};
 use super::replay::Batch;
+use super::squashed::Sample;
+use crate::nn::{Activation, Adam, Mlp, NamedTensor, NnError};
 use crate::validate::Checks;
-
-/// ln(2 pi) / 2
-const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
-/// Bounds of the log-sigma head, as in SB3 and most SAC implementations.
-pub const LOG_STD_MIN: f64 = -20.0;
-pub const LOG_STD_MAX: f64 = 2.0;
 
 /// SAC hyper-parameters; defaults are the paper's table 5 where it gives them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -111,165 +103,196 @@ impl SacConfig {
     }
 }
 
-/// The networks of SAC. Targets live in their own VarMap so that nothing but
-/// [`soft_update`] writes them.
+/// The networks of SAC: the actor, the twin critics and their targets, each set in one
+/// flat buffer (one optimizer each), and log alpha.
 pub struct SacNets {
     pub obs_dim: usize,
     pub action_dim: usize,
-    pub actor_vars: VarMap,
-    pub critic_vars: VarMap,
-    pub target_vars: VarMap,
     actor: Mlp,
+    pub actor_params: Vec<f32>,
     q1: Mlp,
     q2: Mlp,
-    q1_target: Mlp,
-    q2_target: Mlp,
+    /// Q1's parameters, then Q2's.
+    pub critic_params: Vec<f32>,
+    /// The targets, laid out like `critic_params`; only [`soft_update`] writes them.
+    pub target_params: Vec<f32>,
     /// log alpha, tuned by gradient descent (SAC-v2).
-    pub log_alpha: Var,
-    device: Device,
-}
-
-/// What the actor does on a batch: pre-tanh mean and (floored) sigma, and a sample.
-pub struct ActorSample {
-    pub mean: Tensor,
-    pub sigma: Tensor,
-    /// a = tanh(mu + sigma eps)
-    pub action: Tensor,
-    /// log pi(a|s) with the tanh correction, shape [B].
-    pub log_prob: Tensor,
+    pub log_alpha: f32,
 }
 
 impl SacNets {
+    /// The actor, then Q1, then Q2, drawn from `rng`; the targets start as copies of the
+    /// critics (algorithm 1, line 1).
     pub fn new(
         obs_dim: usize,
         action_dim: usize,
         cfg: &SacConfig,
         rng: &mut impl Rng,
-    ) -> Result<Self> {
-        let device = Device::Cpu;
+    ) -> Result<Self, NnError> {
         let sizes = |input: usize, hidden: &[usize], out: usize| {
             let mut s = vec![input];
             s.extend_from_slice(hidden);
             s.push(out);
             s
         };
-        let actor_vars = VarMap::new();
         let actor = Mlp::new(
-            &actor_vars,
-            "actor",
             &sizes(obs_dim, &cfg.actor_hidden, 2 * action_dim),
             cfg.activation,
-            rng,
-            &device,
         )?;
-        let critic_vars = VarMap::new();
         let q_sizes = sizes(obs_dim + action_dim, &cfg.critic_hidden, 1);
-        let q1 = Mlp::new(&critic_vars, "q1", &q_sizes, cfg.activation, rng, &device)?;
-        let q2 = Mlp::new(&critic_vars, "q2", &q_sizes, cfg.activation, rng, &device)?;
-        // Targets start as copies of the critics (algorithm 1, line 1).
-        let target_vars = VarMap::new();
-        let q1_target = Mlp::new(&target_vars, "q1", &q_sizes, cfg.activation, rng, &device)?;
-        let q2_target = Mlp::new(&target_vars, "q2", &q_sizes, cfg.activation, rng, &device)?;
-        copy_vars(&critic_vars, &target_vars)?;
-        let log_alpha = Var::from_tensor(&Tensor::new(
-            &[cfg.initial_temperature.ln() as f32],
-            &device,
-        )?)?;
-        insert(&actor_vars, "log_alpha".into(), log_alpha.clone());
+        let q1 = Mlp::new(&q_sizes, cfg.activation)?;
+        let q2 = Mlp::new(&q_sizes, cfg.activation)?;
+        let mut actor_params = vec![0.0; actor.param_count()];
+        actor.init(&mut actor_params, rng)?;
+        let q = q1.param_count();
+        let mut critic_params = vec![0.0; 2 * q];
+        q1.init(&mut critic_params[..q], rng)?;
+        q2.init(&mut critic_params[q..], rng)?;
         Ok(Self {
             obs_dim,
             action_dim,
-            actor_vars,
-            critic_vars,
-            target_vars,
             actor,
+            actor_params,
             q1,
             q2,
-            q1_target,
-            q2_target,
-            log_alpha,
-            device,
+            target_params: critic_params.clone(),
+            critic_params,
+            log_alpha: cfg.initial_temperature.ln() as f32,
         })
     }
 
-    pub fn device(&self) -> &Device {
-        &self.device
+    pub fn temperature(&self) -> f64 {
+        (self.log_alpha as f64).exp()
     }
 
-    pub fn batch(&self, rows: &[f32], width: usize) -> Result<Tensor> {
-        Tensor::from_slice(rows, (rows.len() / width, width), &self.device)
+    /// The actor's reparameterized samples on rows of observations, at the sigma floor
+    /// `sigma_lb` (0: none); keeps what the actor's backward pass needs.
+    pub fn sample(
+        &mut self,
+        obs: &[f32],
+        sigma_lb: f64,
+        rng: &mut impl Rng,
+    ) -> Result<Sample, NnError> {
+        let rows = obs.len() / self.obs_dim;
+        let mut out = vec![0.0; rows * 2 * self.action_dim];
+        self.actor.forward(&self.actor_params, obs, &mut out)?;
+        Ok(Sample::draw(&out, self.action_dim, sigma_lb, rng))
     }
 
-    pub fn temperature(&self) -> Result<f64> {
-        Ok(self.log_alpha.as_tensor().exp()?.to_vec1::<f32>()?[0] as f64)
+    /// The actor's output (pre-tanh mean, then raw log sigma) from a shared reference.
+    pub fn predict(&self, obs: &[f32]) -> Result<Vec<f32>, NnError> {
+        self.actor.predict(&self.actor_params, obs)
     }
 
-    /// Pre-tanh mean and sigma, sigma = max(sigma_LB, sigma_phi(s)) (algorithm 1, lines 6,
-    /// 11, 16).
-    pub fn actor_dist(&self, obs: &Tensor, sigma_lb: f64) -> Result<(Tensor, Tensor)> {
-        let out = self.actor.forward(obs)?;
-        let a = self.action_dim;
-        let mean = out.narrow(D::Minus1, 0, a)?;
-        let log_std = out
-            .narrow(D::Minus1, a, a)?
-            .clamp(LOG_STD_MIN, LOG_STD_MAX)?;
-        let mut sigma = log_std.exp()?;
-        if sigma_lb > 0.0 {
-            sigma = sigma.maximum(sigma_lb)?;
+    /// Q1(s, a) and Q2(s, a) under `params` (the critics' or the targets'), each [B];
+    /// keeps what the critics' backward passes need.
+    fn q(
+        &mut self,
+        target: bool,
+        obs: &[f32],
+        action: &[f32],
+    ) -> Result<(Vec<f32>, Vec<f32>), NnError> {
+        let (od, ad) = (self.obs_dim, self.action_dim);
+        let rows = obs.len() / od;
+        let mut x = Vec::with_capacity(rows * (od + ad));
+        for (o, a) in obs.chunks(od).zip(action.chunks(ad)) {
+            x.extend_from_slice(o);
+            x.extend_from_slice(a);
         }
-        Ok((mean, sigma))
+        let params = if target {
+            &self.target_params
+        } else {
+            &self.critic_params
+        };
+        let (p1, p2) = params.split_at(self.q1.param_count());
+        let (mut q1, mut q2) = (vec![0.0; rows], vec![0.0; rows]);
+        self.q1.forward(p1, &x, &mut q1)?;
+        self.q2.forward(p2, &x, &mut q2)?;
+        Ok((q1, q2))
     }
 
-    /// Reparameterized sample a = tanh(mu + sigma eps) with its log-probability.
-    pub fn sample(&self, obs: &Tensor, sigma_lb: f64, rng: &mut impl Rng) -> Result<ActorSample> {
-        let (mean, sigma) = self.actor_dist(obs, sigma_lb)?;
-        let eps = normal_like(&mean, rng)?;
-        let u = (&mean + (&sigma * &eps)?)?;
-        let log_prob = squashed_log_prob(&u, &eps, &sigma)?;
-        Ok(ActorSample {
-            action: u.tanh()?,
-            mean,
-            sigma,
-            log_prob,
-        })
+    /// The online critics' Q1(s, a), Q2(s, a).
+    pub fn critics(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+    ) -> Result<(Vec<f32>, Vec<f32>), NnError> {
+        self.q(false, obs, action)
     }
 
-    fn q(&self, nets: (&Mlp, &Mlp), obs: &Tensor, action: &Tensor) -> Result<(Tensor, Tensor)> {
-        let x = Tensor::cat(&[obs, action], D::Minus1)?;
-        Ok((
-            nets.0.forward(&x)?.squeeze(D::Minus1)?,
-            nets.1.forward(&x)?.squeeze(D::Minus1)?,
-        ))
+    /// Backward through both critics' last forward pass (online parameters) from dL/dQ1
+    /// and dL/dQ2: their parameter gradients into `grads` (laid out like
+    /// `critic_params`) and/or dL/d(action) summed over both into `daction`.
+    fn critics_backward(
+        &mut self,
+        dq1: &[f32],
+        dq2: &[f32],
+        grads: Option<&mut [f32]>,
+        daction: Option<&mut [f32]>,
+    ) -> Result<(), NnError> {
+        let (od, ad) = (self.obs_dim, self.action_dim);
+        let q = self.q1.param_count();
+        let (p1, p2) = self.critic_params.split_at(q);
+        let (g1, g2) = match grads {
+            Some(g) => {
+                let (a, b) = g.split_at_mut(q);
+                (Some(a), Some(b))
+            }
+            None => (None, None),
+        };
+        let Some(daction) = daction else {
+            self.q1.backward(p1, dq1, g1, None)?;
+            return self.q2.backward(p2, dq2, g2, None);
+        };
+        let width = od + ad;
+        let (mut dx1, mut dx2) = (vec![0.0; dq1.len() * width], vec![0.0; dq1.len() * width]);
+        self.q1.backward(p1, dq1, g1, Some(&mut dx1))?;
+        self.q2.backward(p2, dq2, g2, Some(&mut dx2))?;
+        for ((d, x1), x2) in daction
+            .chunks_mut(ad)
+            .zip(dx1.chunks(width))
+            .zip(dx2.chunks(width))
+        {
+            for j in 0..ad {
+                d[j] = x1[od + j] + x2[od + j];
+            }
+        }
+        Ok(())
     }
 
-    /// The online critics' Q1(s, a), Q2(s, a), each [B].
-    pub fn critics(&self, obs: &Tensor, action: &Tensor) -> Result<(Tensor, Tensor)> {
-        self.q((&self.q1, &self.q2), obs, action)
+    /// The actor's parameters (or a buffer laid out like them) as `{prefix}actor.{i}...`.
+    pub fn actor_named(&self, prefix: &str, buf: &[f32]) -> Result<Vec<NamedTensor>, NnError> {
+        self.actor.to_named(&format!("{prefix}actor"), buf)
     }
 
-    fn targets(&self, obs: &Tensor, action: &Tensor) -> Result<(Tensor, Tensor)> {
-        self.q((&self.q1_target, &self.q2_target), obs, action)
+    pub fn load_actor(
+        &self,
+        prefix: &str,
+        tensors: &[NamedTensor],
+        buf: &mut [f32],
+    ) -> Result<(), NnError> {
+        self.actor
+            .load_named(&format!("{prefix}actor"), tensors, buf)
     }
-}
 
-/// Standard normal noise shaped like `t`, drawn from `rng` (so a seed fixes it).
-fn normal_like(t: &Tensor, rng: &mut impl Rng) -> Result<Tensor> {
-    let data: Vec<f32> = (0..t.elem_count())
-        .map(|_| StandardNormal.sample(rng))
-        .collect();
-    Tensor::from_vec(data, t.shape(), t.device())
-}
+    /// A buffer laid out like the critics' as `{prefix}q1.{i}...` and `{prefix}q2.{i}...`.
+    pub fn critic_named(&self, prefix: &str, buf: &[f32]) -> Result<Vec<NamedTensor>, NnError> {
+        let (b1, b2) = buf.split_at(self.q1.param_count());
+        let mut out = self.q1.to_named(&format!("{prefix}q1"), b1)?;
+        out.extend(self.q2.to_named(&format!("{prefix}q2"), b2)?);
+        Ok(out)
+    }
 
-/// log pi(a|s) for a = tanh(u), u = mu + sigma eps:
-/// sum_j [log N(u_j; mu_j, sigma_j) - log(1 - tanh(u_j)^2)], with the correction written
-/// as 2 (ln 2 - u - softplus(-2u)) for numerical stability. Shape [B].
-pub fn squashed_log_prob(u: &Tensor, eps: &Tensor, sigma: &Tensor) -> Result<Tensor> {
-    let gauss = ((eps.sqr()? * -0.5)? - sigma.log()?)? - HALF_LN_2PI;
-    let m2u = (u * -2.0)?;
-    // softplus(x) = max(x, 0) + ln(1 + e^-|x|)
-    let softplus = (m2u.relu()? + ((m2u.abs()?.neg()?.exp()? + 1.0)?.log()?))?;
-    let log_det = (((u.neg()? + std::f64::consts::LN_2)? - softplus)? * 2.0)?;
-    (gauss? - log_det)?.sum(D::Minus1)
+    pub fn load_critic(
+        &self,
+        prefix: &str,
+        tensors: &[NamedTensor],
+        buf: &mut [f32],
+    ) -> Result<(), NnError> {
+        let (b1, b2) = buf.split_at_mut(self.q1.param_count());
+        self.q1.load_named(&format!("{prefix}q1"), tensors, b1)?;
+        self.q2.load_named(&format!("{prefix}q2"), tensors, b2)
+    }
 }
 
 /// Exploration terms of one update.
@@ -287,7 +310,7 @@ pub struct SacTerms {
     pub max_grad_norm: Option<f64>,
 }
 
-/// The optimizers of SAC.
+/// The optimizers of SAC, each over one of the buffers.
 pub struct SacOptimizers {
     pub actor: Adam,
     pub critic: Adam,
@@ -295,24 +318,12 @@ pub struct SacOptimizers {
 }
 
 impl SacOptimizers {
-    pub fn new(nets: &SacNets, cfg: &SacConfig, gage: bool) -> Result<Self> {
-        let actor_vars = named_vars(&nets.actor_vars)
-            .into_iter()
-            .filter(|(n, _)| n != "log_alpha")
-            .collect();
-        Ok(Self {
-            actor: Adam::new("adam_actor", actor_vars, cfg.actor_lr)?,
-            critic: Adam::new(
-                "adam_critic",
-                named_vars(&nets.critic_vars),
-                cfg.critic_lr(gage),
-            )?,
-            temperature: Adam::new(
-                "adam_temperature",
-                vec![("log_alpha".into(), nets.log_alpha.clone())],
-                cfg.temperature_lr,
-            )?,
-        })
+    pub fn new(nets: &SacNets, cfg: &SacConfig, gage: bool) -> Self {
+        Self {
+            actor: Adam::new(nets.actor_params.len(), cfg.actor_lr),
+            critic: Adam::new(nets.critic_params.len(), cfg.critic_lr(gage)),
+            temperature: Adam::new(1, cfg.temperature_lr),
+        }
     }
 }
 
@@ -328,132 +339,166 @@ pub struct SacStats {
     pub sigma_mean: f64,
 }
 
-fn alpha(nets: &SacNets, terms: &SacTerms) -> Result<f64> {
+fn alpha(nets: &SacNets, terms: &SacTerms) -> f64 {
     if terms.use_temperature {
         nets.temperature()
     } else {
-        Ok(0.0)
+        0.0
     }
 }
 
 /// Critic step (algorithm 1, lines 11-17): y = r + gamma (1 - d) (min Q'(s', a') -
-/// alpha log pi(a'|s')), L_Q = mean((Q_j(s, a) - y)^2) for both critics.
+/// alpha log pi(a'|s')), L_Q = mean((Q_1(s, a) - y)^2) + mean((Q_2(s, a) - y)^2), so
+/// dL/dQ_j = 2 (Q_j - y) / B. Returns the loss and the mean Q.
 pub fn critic_step(
-    nets: &SacNets,
+    nets: &mut SacNets,
     opt: &mut Adam,
     cfg: &SacConfig,
     batch: &Batch,
     terms: &SacTerms,
     rng: &mut impl Rng,
-) -> Result<(f64, f64)> {
-    let (od, ad) = (nets.obs_dim, nets.action_dim);
-    let obs = nets.batch(&batch.obs, od)?;
-    let actions = nets.batch(&batch.actions, ad)?;
-    let next_obs = nets.batch(&batch.next_obs, od)?;
+) -> Result<(f64, f64), NnError> {
     let b = batch.rewards.len();
-    let rewards = Tensor::from_slice(&batch.rewards, b, nets.device())?;
-    let not_done = (Tensor::from_slice(&batch.terminated, b, nets.device())?.neg()? + 1.0)?;
-    let alpha = alpha(nets, terms)?;
-    let next = nets.sample(&next_obs, terms.sigma_lb, rng)?;
-    let (t1, t2) = nets.targets(&next_obs, &next.action)?;
-    let mut next_v = t1.minimum(&t2)?;
-    if cfg.backup_entropy && alpha != 0.0 {
-        next_v = (next_v - (&next.log_prob * alpha)?)?;
+    let alpha = alpha(nets, terms) as f32;
+    let next = nets.sample(&batch.next_obs, terms.sigma_lb, rng)?;
+    let (t1, t2) = nets.q(true, &batch.next_obs, &next.action)?;
+    let gamma = cfg.gamma as f32;
+    let y: Vec<f32> = (0..b)
+        .map(|i| {
+            let mut next_v = t1[i].min(t2[i]);
+            if cfg.backup_entropy && alpha != 0.0 {
+                next_v -= alpha * next.log_prob[i];
+            }
+            batch.rewards[i] + (1.0 - batch.terminated[i]) * next_v * gamma
+        })
+        .collect();
+    let (q1, q2) = nets.critics(&batch.obs, &batch.actions)?;
+    let n = b as f32;
+    let (mut loss, mut q_sum) = (0.0f64, 0.0f64);
+    let (mut dq1, mut dq2) = (vec![0.0; b], vec![0.0; b]);
+    for i in 0..b {
+        let (e1, e2) = (q1[i] - y[i], q2[i] - y[i]);
+        loss += ((e1 * e1 + e2 * e2) / n) as f64;
+        q_sum += ((q1[i] + q2[i]) * 0.5) as f64;
+        dq1[i] = 2.0 * e1 / n;
+        dq2[i] = 2.0 * e2 / n;
     }
-    let y = (rewards + (not_done * next_v)?.affine(cfg.gamma, 0.0)?)?.detach();
-    let (q1, q2) = nets.critics(&obs, &actions)?;
-    let loss = ((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)?;
-    opt.step_clipped(&loss.backward()?, terms.max_grad_norm)?;
-    let mean_q = ((q1 + q2)? * 0.5)?.mean_all()?.to_scalar::<f32>()? as f64;
-    Ok((loss.to_scalar::<f32>()? as f64, mean_q))
+    let mut grads = vec![0.0; nets.critic_params.len()];
+    nets.critics_backward(&dq1, &dq2, Some(&mut grads), None)?;
+    opt.step_clipped(&mut nets.critic_params, &grads, terms.max_grad_norm)?;
+    Ok((loss, q_sum / b as f64))
 }
 
-/// Actor step (lines 18-21): L_pi = mean(alpha log pi(a|s) - min_k Q_k(s, a)) with
-/// reparameterized a, plus alpha_mean mean(mu^2) under GAGE. Returns the loss, the
-/// log-probabilities (detached, for the temperature) and the mean sigma.
+/// The actor's loss on a batch (lines 18-21): L_pi = mean(alpha log pi(a|s) - min_k
+/// Q_k(s, a)) with reparameterized a, plus alpha_mean mean_b sum_j mu_j^2 under GAGE;
+/// dL_pi/d(actor parameters) into `grads`. The min passes its gradient to the smaller
+/// critic (half to each on a tie, as autograd does). Returns the loss, the
+/// log-probabilities (for the temperature) and the mean sigma.
+pub fn actor_gradient(
+    nets: &mut SacNets,
+    batch: &Batch,
+    terms: &SacTerms,
+    rng: &mut impl Rng,
+    grads: &mut [f32],
+) -> Result<(f64, Vec<f32>, f64), NnError> {
+    let b = batch.rewards.len();
+    let ad = nets.action_dim;
+    let n = b as f32;
+    let alpha = alpha(nets, terms) as f32;
+    let s = nets.sample(&batch.obs, terms.sigma_lb, rng)?;
+    let (q1, q2) = nets.critics(&batch.obs, &s.action)?;
+    let mut loss = 0.0f64;
+    let (mut dq1, mut dq2) = (vec![0.0; b], vec![0.0; b]);
+    for i in 0..b {
+        loss += ((alpha * s.log_prob[i] - q1[i].min(q2[i])) / n) as f64;
+        (dq1[i], dq2[i]) = match q1[i].partial_cmp(&q2[i]) {
+            Some(std::cmp::Ordering::Less) => (-1.0 / n, 0.0),
+            Some(std::cmp::Ordering::Greater) => (0.0, -1.0 / n),
+            _ => (-0.5 / n, -0.5 / n),
+        };
+    }
+    let mut daction = vec![0.0; b * ad];
+    nets.critics_backward(&dq1, &dq2, None, Some(&mut daction))?;
+    let dlog_prob = vec![alpha / n; b];
+    let mut dout = vec![0.0; b * 2 * ad];
+    s.backward(&dlog_prob, &daction, &mut dout);
+    if terms.alpha_mean > 0.0 {
+        let c = terms.alpha_mean as f32;
+        let sq: f64 = s.mean.iter().map(|&m| (m * m) as f64).sum();
+        loss += terms.alpha_mean * sq / b as f64;
+        for (row, mu) in dout.chunks_mut(2 * ad).zip(s.mean.chunks(ad)) {
+            for j in 0..ad {
+                row[j] += 2.0 * c * mu[j] / n;
+            }
+        }
+    }
+    nets.actor
+        .backward(&nets.actor_params, &dout, Some(grads), None)?;
+    let sigma_mean = s.sigma.iter().map(|&x| x as f64).sum::<f64>() / s.sigma.len() as f64;
+    Ok((loss, s.log_prob, sigma_mean))
+}
+
+/// Actor step: [`actor_gradient`], then Adam on the actor alone (the gradient reached the
+/// critics' inputs, never their parameters).
 pub fn actor_step(
-    nets: &SacNets,
+    nets: &mut SacNets,
     opt: &mut Adam,
     batch: &Batch,
     terms: &SacTerms,
     rng: &mut impl Rng,
-) -> Result<(f64, Tensor, f64)> {
-    let obs = nets.batch(&batch.obs, nets.obs_dim)?;
-    let alpha = alpha(nets, terms)?;
-    let s = nets.sample(&obs, terms.sigma_lb, rng)?;
-    let (q1, q2) = nets.critics(&obs, &s.action)?;
-    let q = q1.minimum(&q2)?;
-    let mut loss = ((&s.log_prob * alpha)? - q)?.mean_all()?;
-    if terms.alpha_mean > 0.0 {
-        let penalty = (s.mean.sqr()?.sum(D::Minus1)?.mean_all()? * terms.alpha_mean)?;
-        loss = (loss + penalty)?;
-    }
-    // The backward pass also reaches the critics; only the actor's optimizer steps.
-    opt.step_clipped(&loss.backward()?, terms.max_grad_norm)?;
-    let sigma_mean = s.sigma.mean_all()?.to_scalar::<f32>()? as f64;
-    Ok((
-        loss.to_scalar::<f32>()? as f64,
-        s.log_prob.detach(),
-        sigma_mean,
-    ))
+) -> Result<(f64, Vec<f32>, f64), NnError> {
+    let mut grads = vec![0.0; nets.actor_params.len()];
+    let out = actor_gradient(nets, batch, terms, rng, &mut grads)?;
+    opt.step_clipped(&mut nets.actor_params, &grads, terms.max_grad_norm)?;
+    Ok(out)
 }
 
-/// Temperature step (lines 22-24) on log alpha: L = -log_alpha mean(log pi + H_target).
+/// Temperature step (lines 22-24) on log alpha: L = -log_alpha (mean log pi + H_target),
+/// whose gradient is -(mean log pi + H_target).
 pub fn temperature_step(
-    nets: &SacNets,
+    nets: &mut SacNets,
     opt: &mut Adam,
-    log_prob: &Tensor,
+    log_prob: &[f32],
     target_entropy: f64,
-) -> Result<()> {
-    let gap = (log_prob.mean_all()? + target_entropy)?.detach();
-    let loss = (nets.log_alpha.as_tensor() * gap.neg()?.unsqueeze(0)?)?.sum_all()?;
-    opt.step_clipped(&loss.backward()?, None)?;
+) -> Result<(), NnError> {
+    let mean = log_prob.iter().map(|&l| l as f64).sum::<f64>() / log_prob.len() as f64;
+    let grad = [-(mean + target_entropy) as f32];
+    let mut param = [nets.log_alpha];
+    opt.step_clipped(&mut param, &grad, None)?;
+    nets.log_alpha = param[0];
     Ok(())
 }
 
 /// Polyak averaging of the targets (line 25): theta' <- tau theta + (1 - tau) theta'.
-pub fn soft_update(nets: &SacNets, tau: f64) -> Result<()> {
-    let online = named_vars(&nets.critic_vars);
-    for (name, target) in named_vars(&nets.target_vars) {
-        if let Some((_, src)) = online.iter().find(|(n, _)| *n == name) {
-            let mixed = ((src.as_tensor() * tau)? + (target.as_tensor() * (1.0 - tau))?)?;
-            target.set(&mixed)?;
-        }
+pub fn soft_update(nets: &mut SacNets, tau: f64) {
+    let tau = tau as f32;
+    for (t, &o) in nets.target_params.iter_mut().zip(&nets.critic_params) {
+        *t = o * tau + *t * (1.0 - tau);
     }
-    Ok(())
-}
-
-fn copy_vars(from: &VarMap, to: &VarMap) -> Result<()> {
-    let src = named_vars(from);
-    for (name, dst) in named_vars(to) {
-        if let Some((_, s)) = src.iter().find(|(n, _)| *n == name) {
-            dst.set(&s.as_tensor().copy()?)?;
-        }
-    }
-    Ok(())
 }
 
 /// One full SAC update on a batch: critics, actor, temperature (baseline only), targets.
 pub fn update(
-    nets: &SacNets,
+    nets: &mut SacNets,
     opts: &mut SacOptimizers,
     cfg: &SacConfig,
     batch: &Batch,
     terms: &SacTerms,
     rng: &mut impl Rng,
-) -> Result<SacStats> {
+) -> Result<SacStats, NnError> {
     let (critic_loss, mean_q) = critic_step(nets, &mut opts.critic, cfg, batch, terms, rng)?;
     let (actor_loss, log_prob, sigma_mean) = actor_step(nets, &mut opts.actor, batch, terms, rng)?;
     if terms.use_temperature && terms.tune_temperature {
         temperature_step(nets, &mut opts.temperature, &log_prob, terms.target_entropy)?;
     }
-    soft_update(nets, cfg.tau)?;
+    soft_update(nets, cfg.tau);
+    let mean_lp = log_prob.iter().map(|&l| l as f64).sum::<f64>() / log_prob.len() as f64;
     Ok(SacStats {
         critic_loss,
         actor_loss,
-        temperature: alpha(nets, terms)?,
+        temperature: alpha(nets, terms),
         mean_q,
-        entropy: -(log_prob.mean_all()?.to_scalar::<f32>()? as f64),
+        entropy: -mean_lp,
         sigma_mean,
     })
 }
@@ -461,12 +506,15 @@ pub fn update(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::central_difference;
     use rand::SeedableRng;
+    use rand_pcg::Pcg64;
 
     fn small() -> SacConfig {
         SacConfig {
             actor_hidden: vec![16],
             critic_hidden: vec![16],
+            activation: Activation::Tanh,
             ..SacConfig::default()
         }
     }
@@ -483,47 +531,37 @@ mod tests {
         }
     }
 
-    fn flat(map: &VarMap) -> Vec<f32> {
-        named_vars(map)
-            .iter()
-            .flat_map(|(_, v)| {
-                v.as_tensor()
-                    .flatten_all()
-                    .unwrap()
-                    .to_vec1::<f32>()
-                    .unwrap()
-            })
-            .collect()
-    }
-
-    #[test]
-    fn targets_move_only_by_polyak_averaging() {
-        let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
-        let cfg = small();
-        let nets = SacNets::new(3, 1, &cfg, &mut rng).unwrap();
-        let mut opts = SacOptimizers::new(&nets, &cfg, false).unwrap();
-        assert_eq!(flat(&nets.critic_vars), flat(&nets.target_vars));
-        let terms = SacTerms {
+    fn baseline_terms() -> SacTerms {
+        SacTerms {
             sigma_lb: 0.0,
             use_temperature: true,
             tune_temperature: true,
             alpha_mean: 0.0,
             target_entropy: -1.0,
             max_grad_norm: None,
-        };
-        let before = flat(&nets.target_vars);
+        }
+    }
+
+    #[test]
+    fn targets_move_only_by_polyak_averaging() {
+        let mut rng = Pcg64::seed_from_u64(1);
+        let cfg = small();
+        let mut nets = SacNets::new(3, 1, &cfg, &mut rng).unwrap();
+        let mut opts = SacOptimizers::new(&nets, &cfg, false);
+        assert_eq!(nets.critic_params, nets.target_params);
+        let terms = baseline_terms();
+        let before = nets.target_params.clone();
         let b = batch(&mut rng, 32);
-        critic_step(&nets, &mut opts.critic, &cfg, &b, &terms, &mut rng).unwrap();
-        actor_step(&nets, &mut opts.actor, &b, &terms, &mut rng).unwrap();
+        critic_step(&mut nets, &mut opts.critic, &cfg, &b, &terms, &mut rng).unwrap();
+        actor_step(&mut nets, &mut opts.actor, &b, &terms, &mut rng).unwrap();
         assert_eq!(
-            flat(&nets.target_vars),
-            before,
+            nets.target_params, before,
             "only the soft update writes targets"
         );
-        let online = flat(&nets.critic_vars);
+        let online = nets.critic_params.clone();
         assert_ne!(online, before, "the critic step moved the online critics");
-        soft_update(&nets, 0.005).unwrap();
-        for ((t, o), b) in flat(&nets.target_vars).iter().zip(&online).zip(&before) {
+        soft_update(&mut nets, 0.005);
+        for ((t, o), b) in nets.target_params.iter().zip(&online).zip(&before) {
             let expected = 0.005 * o + 0.995 * b;
             assert!((t - expected).abs() < 1e-6, "{t} vs {expected}");
         }
@@ -542,60 +580,92 @@ mod tests {
         };
         // Two identical runs but for the temperature: if any loss used it, they would differ.
         let run = |log_alpha: f32| {
-            let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
-            let nets = SacNets::new(3, 1, &cfg, &mut rng).unwrap();
-            nets.log_alpha
-                .set(&Tensor::new(&[log_alpha], &Device::Cpu).unwrap())
-                .unwrap();
-            let mut opts = SacOptimizers::new(&nets, &cfg, true).unwrap();
+            let mut rng = Pcg64::seed_from_u64(5);
+            let mut nets = SacNets::new(3, 1, &cfg, &mut rng).unwrap();
+            nets.log_alpha = log_alpha;
+            let mut opts = SacOptimizers::new(&nets, &cfg, true);
             let mut sigmas = Vec::new();
             for _ in 0..5 {
                 let b = batch(&mut rng, 64);
-                let s = update(&nets, &mut opts, &cfg, &b, &terms, &mut rng).unwrap();
-                let obs = nets.batch(&b.obs, 3).unwrap();
-                let (_, sigma) = nets.actor_dist(&obs, terms.sigma_lb).unwrap();
-                sigmas.extend(sigma.flatten_all().unwrap().to_vec1::<f32>().unwrap());
+                let s = update(&mut nets, &mut opts, &cfg, &b, &terms, &mut rng).unwrap();
+                let sample = nets.sample(&b.obs, terms.sigma_lb, &mut rng).unwrap();
+                sigmas.extend(sample.sigma);
                 assert_eq!(s.temperature, 0.0);
             }
-            (flat(&nets.actor_vars), flat(&nets.critic_vars), sigmas)
+            (nets.actor_params, nets.critic_params, sigmas)
         };
         let (a1, c1, s1) = run(0.0);
         let (a2, c2, _) = run(9.0);
         assert!(s1.iter().all(|&s| s >= 0.7 - 1e-6), "sigma under the floor");
-        // The log_alpha entry itself differs; everything else must match exactly.
-        let strip = |v: Vec<f32>| {
-            v.into_iter()
-                .filter(|x| *x != 0.0 && *x != 9.0)
-                .collect::<Vec<_>>()
-        };
-        assert_eq!(strip(a1), strip(a2));
+        assert_eq!(a1, a2);
         assert_eq!(c1, c2);
     }
 
-    /// The tanh correction against a numerical density: p_a(a) = p_u(u) / |d tanh(u)/du|,
-    /// with the derivative taken by central differences.
+    /// The whole actor loss, through the squashed head, both critics' input gradients and
+    /// their minimum, the GAGE floor and the mean penalty, against difference quotients in
+    /// the actor's parameters (the noise fixed by reseeding).
     #[test]
-    fn squashed_log_prob_matches_a_numerical_reference() {
-        let dev = Device::Cpu;
-        for (mu, sigma, eps) in [
-            (0.3f64, 0.5f64, 1.2f64),
-            (-2.0, 1.5, -0.7),
-            (4.0, 0.2, 2.5),
-            (0.0, 1.0, 0.0),
+    fn actor_gradient_matches_finite_differences() {
+        let cfg = small();
+        for terms in [
+            baseline_terms(),
+            SacTerms {
+                sigma_lb: 0.5,
+                use_temperature: false,
+                alpha_mean: 0.3,
+                ..baseline_terms()
+            },
         ] {
-            let u = mu + sigma * eps;
-            let h = 1e-5;
-            let dtanh = ((u + h).tanh() - (u - h).tanh()) / (2.0 * h);
-            let log_pu = -0.5 * eps * eps - sigma.ln() - HALF_LN_2PI;
-            let reference = log_pu - dtanh.ln();
-            let t = |x: f64| Tensor::new(&[[x as f32]], &dev).unwrap();
-            let got = squashed_log_prob(&t(u), &t(eps), &t(sigma))
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap()[0] as f64;
+            let mut rng = Pcg64::seed_from_u64(9);
+            let mut nets = SacNets::new(3, 2, &cfg, &mut rng).unwrap();
+            nets.log_alpha = 0.4f32.ln();
+            let b = Batch {
+                actions: vec![0.0; 2 * 24],
+                ..batch(&mut rng, 24)
+            };
+            let mut grads = vec![0.0; nets.actor_params.len()];
+            actor_gradient(
+                &mut nets,
+                &b,
+                &terms,
+                &mut Pcg64::seed_from_u64(3),
+                &mut grads,
+            )
+            .unwrap();
+            let params = nets.actor_params.clone();
+            let mut loss = |p: &[f32]| {
+                nets.actor_params = p.to_vec();
+                let mut g = vec![0.0; p.len()];
+                actor_gradient(&mut nets, &b, &terms, &mut Pcg64::seed_from_u64(3), &mut g)
+                    .unwrap()
+                    .0
+            };
+            for i in (0..params.len()).step_by(7) {
+                let fd = central_difference(&mut loss, &params, i, 3e-3);
+                assert!(
+                    (grads[i] as f64 - fd).abs() < 5e-3 * fd.abs().max(0.05),
+                    "floor {}: param {i}: {} vs {fd}",
+                    terms.sigma_lb,
+                    grads[i]
+                );
+            }
+        }
+    }
+
+    /// L = -log alpha (mean log pi + H_target): an entropy estimate -mean log pi above the
+    /// target lowers alpha, one below raises it, by lr on Adam's first step.
+    #[test]
+    fn temperature_moves_towards_the_target_entropy() {
+        let cfg = small();
+        for (log_probs, target, direction) in [([0.0, 1.0], -1.0, -1.0), ([2.0, 2.0], 0.0, 1.0)] {
+            let mut nets = SacNets::new(3, 1, &cfg, &mut Pcg64::seed_from_u64(2)).unwrap();
+            assert_eq!(nets.log_alpha, 0.0);
+            let mut opt = Adam::new(1, 0.1);
+            temperature_step(&mut nets, &mut opt, &log_probs, target).unwrap();
             assert!(
-                (got - reference).abs() < 1e-3 * reference.abs().max(1.0),
-                "u {u}: {got} vs {reference}"
+                (nets.log_alpha - 0.1 * direction).abs() < 1e-5,
+                "{}",
+                nets.log_alpha
             );
         }
     }

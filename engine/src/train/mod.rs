@@ -12,8 +12,7 @@ mod sac;
 use crate::env::{Episode, VecEnv};
 use crate::spec::{Algorithm, JobSpec};
 
-use checkpoint::serialize;
-pub use checkpoint::{Checkpoint, OptimizerState, TrainState};
+pub use checkpoint::{Checkpoint, OptimizerState, Tensors, TrainState};
 pub use metrics::{Metrics, MetricsRow};
 pub use ppo::PpoRun;
 use progress::Timing;
@@ -25,8 +24,8 @@ pub use sac::SacRun;
 pub enum TrainError {
     #[error("unknown task `{0}`")]
     UnknownTask(String),
-    #[error("tensor operation failed: {0}")]
-    Tensor(#[from] candle_core::Error),
+    #[error("network: {0}")]
+    Nn(#[from] crate::nn::NnError),
     #[error("the loss became non-finite at iteration {0}")]
     NonFinite(u64),
     #[error("checkpoint is unusable: {0}")]

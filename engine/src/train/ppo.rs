@@ -1,22 +1,19 @@
 //! The PPO run: rollouts from the vectorized environments, GAE, PPO epochs, GAGE's g and
 //! floors, once per iteration.
 
-use std::collections::HashMap;
 use std::time::Instant;
 
-use candle_core::Tensor;
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 
 use super::{
-    serialize, Checkpoint, Metrics, OptimizerState, Progress, Timing, TrainError, TrainState,
+    Checkpoint, Metrics, OptimizerState, Progress, Tensors, Timing, TrainError, TrainState,
 };
 use crate::env::VecEnv;
-use crate::rl::adam::Adam;
-use crate::rl::gage;
-use crate::rl::mlp::named_vars;
-use crate::rl::policy::{self, ActorCritic, HeadKind, PolicyShape};
+use crate::nn::Adam;
+use crate::rl::policy::{ActorCritic, HeadKind, PolicyShape};
 use crate::rl::ppo::{self, Rollout, UpdateTerms};
+use crate::rl::{categorical, gage, gaussian};
 use crate::spec::{ActionSpace, Exploration, JobSpec};
 use crate::tasks::TaskInfo;
 
@@ -43,6 +40,9 @@ struct Acting {
     probs: Vec<f32>,
     /// Actions in policy units, as the environments take them.
     env_actions: Vec<f32>,
+    /// The actor's output and V(s) for every environment.
+    output: Vec<f32>,
+    values: Vec<f32>,
 }
 
 impl Acting {
@@ -53,12 +53,14 @@ impl Acting {
             HeadKind::Categorical { bins } => ad * bins,
         };
         Ok(Self {
-            sigma: run.policy.sigma()?,
+            sigma: run.policy.sigma().to_vec(),
             dz_lb: run.delta_z_lb(),
             actions: vec![0.0; n * ad],
             log_probs: vec![0.0; n],
             probs: vec![0.0; n * dist_width],
             env_actions: vec![0.0; n * ad],
+            output: vec![0.0; n * run.policy.output_width()],
+            values: vec![0.0; n],
         })
     }
 }
@@ -111,8 +113,8 @@ impl PpoRun {
         };
         let mut init_rng = Pcg64::seed_from_u64(spec.seed);
         let policy = ActorCritic::new(shape, spec.ppo.empirical_normalization, &mut init_rng)?;
-        let opt = Adam::new("adam", named_vars(&policy.varmap), spec.ppo.learning_rate)?;
-        let t = Self {
+        let opt = Adam::new(policy.params.len(), spec.ppo.learning_rate);
+        let mut t = Self {
             spec: spec.clone(),
             progress: Progress::new(spec.exploration.lambda(), super::PPO_EPISODE_WINDOW),
             info,
@@ -120,7 +122,8 @@ impl PpoRun {
             policy,
             opt,
         };
-        t.policy.clamp_sigma(t.sigma_floor() as f32)?;
+        let floor = t.sigma_floor() as f32;
+        t.policy.clamp_sigma(floor);
         Ok(t)
     }
 
@@ -221,25 +224,20 @@ impl PpoRun {
             norm.update(self.env.obs());
         }
         let obs = self.policy.prepare(self.env.obs());
-        let obs_t = self.policy.batch(&obs)?;
-        let out = self
-            .policy
-            .actor_output(&obs_t)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
-        let values = self.policy.value(&obs_t)?.to_vec1::<f32>()?;
+        self.policy.forward(&obs, &mut a.output, &mut a.values)?;
+        let out = &a.output;
         match self.policy.shape.head {
             HeadKind::Gaussian => {
-                policy::sample_gaussian(&out, &a.sigma, rng, &mut a.actions, &mut a.log_probs);
+                gaussian::sample(out, &a.sigma, rng, &mut a.actions, &mut a.log_probs);
                 a.env_actions.copy_from_slice(&a.actions);
-                r.dist.extend_from_slice(&out);
+                r.dist.extend_from_slice(out);
                 for _ in 0..n {
                     r.sigma.extend_from_slice(&a.sigma);
                 }
             }
             HeadKind::Categorical { bins } => {
-                policy::sample_categorical(
-                    &out,
+                categorical::sample(
+                    out,
                     bins,
                     a.dz_lb,
                     rng,
@@ -248,7 +246,7 @@ impl PpoRun {
                     &mut a.probs,
                 );
                 for (e, k) in a.env_actions.iter_mut().zip(&a.actions) {
-                    *e = policy::bin_value(*k, bins);
+                    *e = categorical::bin_value(*k, bins);
                 }
                 for z in out.chunks(bins) {
                     let max = z.iter().copied().fold(f32::NEG_INFINITY, f32::max);
@@ -262,7 +260,7 @@ impl PpoRun {
         r.obs.extend_from_slice(&obs);
         r.actions.extend_from_slice(&a.actions);
         r.log_probs.extend_from_slice(&a.log_probs);
-        r.values.extend_from_slice(&values);
+        r.values.extend_from_slice(&a.values);
         Ok(())
     }
 
@@ -287,10 +285,8 @@ impl PpoRun {
                 fin.extend_from_slice(&step.final_obs[i * od..(i + 1) * od]);
             }
             let fin = self.policy.prepare(&fin);
-            let v = self
-                .policy
-                .value(&self.policy.batch(&fin)?)?
-                .to_vec1::<f32>()?;
+            let mut v = vec![0.0; truncated.len()];
+            self.policy.values(&fin, &mut v)?;
             for (&i, v) in truncated.iter().zip(v) {
                 rewards[i] += gamma * v;
             }
@@ -305,13 +301,11 @@ impl PpoRun {
 
     /// GAE(gamma, lambda) returns and normalized advantages, bootstrapped from the values
     /// of the observations the rollout ended on.
-    fn compute_returns(&self, r: &Rollout) -> Result<(Vec<f32>, Vec<f32>), TrainError> {
+    fn compute_returns(&mut self, r: &Rollout) -> Result<(Vec<f32>, Vec<f32>), TrainError> {
         let cfg = &self.spec.ppo;
         let last_obs = self.policy.prepare(self.env.obs());
-        let last_values = self
-            .policy
-            .value(&self.policy.batch(&last_obs)?)?
-            .to_vec1::<f32>()?;
+        let mut last_values = vec![0.0; self.env.num_envs()];
+        self.policy.values(&last_obs, &mut last_values)?;
         let (mut advantages, returns) = ppo::gae(
             &r.rewards,
             &r.values,
@@ -352,7 +346,7 @@ impl PpoRun {
             sigma_lb: Some(self.sigma_floor()),
         };
         let stats = ppo::update(
-            &self.policy,
+            &mut self.policy,
             &mut self.opt,
             &self.spec.ppo,
             r,
@@ -374,7 +368,8 @@ impl PpoRun {
             let mean = finished_goal.iter().sum::<f64>() / finished_goal.len() as f64;
             self.progress.tracker.update(mean);
         }
-        self.policy.clamp_sigma(self.sigma_floor() as f32)?;
+        let floor = self.sigma_floor() as f32;
+        self.policy.clamp_sigma(floor);
         Ok(())
     }
 
@@ -428,10 +423,19 @@ impl PpoRun {
 
     /// Weights, normalizer, Adam moments and the loop's state.
     pub fn checkpoint(&self) -> Result<Checkpoint, TrainError> {
-        let mut tensors = self.policy.tensors()?;
-        tensors.extend(self.opt.state()?);
+        let p = &self.policy;
+        let (m, v) = self.opt.moments();
+        let mut tensors = Tensors::default();
+        tensors.extend(p.named("", &p.params)?);
+        tensors.extend(p.named("adam.m.", m)?);
+        tensors.extend(p.named("adam.v.", v)?);
+        if let Some(n) = &p.normalizer {
+            tensors.push_f64("obs_norm.mean", n.mean.clone());
+            tensors.push_f64("obs_norm.var", n.var.clone());
+            tensors.push_f64("obs_norm.count", vec![n.count as f64]);
+        }
         Ok(Checkpoint {
-            weights: serialize(&tensors)?,
+            weights: tensors.encode()?,
             state: TrainState {
                 progress: self.progress.clone(),
                 optimizers: vec![OptimizerState {
@@ -445,15 +449,31 @@ impl PpoRun {
 
     pub fn resume(spec: &JobSpec, ck: &Checkpoint) -> Result<Self, TrainError> {
         let mut t = Self::new(spec, ck.state.progress.iteration)?;
-        let saved: HashMap<String, Tensor> =
-            candle_core::safetensors::load_buffer(&ck.weights, t.policy.device())?;
-        t.policy.load(&saved)?;
+        let saved = Tensors::decode(&ck.weights)?;
+        let p = &mut t.policy;
+        let mut params = std::mem::take(&mut p.params);
+        p.load_named("", &saved.f32, &mut params)?;
+        p.params = params;
+        let (m, v) = t.opt.moments_mut();
+        p.load_named("adam.m.", &saved.f32, m)?;
+        p.load_named("adam.v.", &saved.f32, v)?;
+        if let Some(n) = &mut p.normalizer {
+            let get = |k: &str| {
+                saved
+                    .get_f64(k)
+                    .map(<[f64]>::to_vec)
+                    .ok_or_else(|| TrainError::Checkpoint(format!("lacks `{k}`")))
+            };
+            n.mean = get("obs_norm.mean")?;
+            n.var = get("obs_norm.var")?;
+            n.count = get("obs_norm.count")?.first().copied().unwrap_or(0.0) as u64;
+        }
         let o = ck
             .state
             .optimizers
             .first()
             .ok_or_else(|| TrainError::Checkpoint("no optimizer state".into()))?;
-        t.opt.load_state(&saved, o.step)?;
+        t.opt.step = o.step;
         t.opt.lr = o.learning_rate;
         t.progress = ck.state.progress.clone();
         Ok(t)
@@ -462,20 +482,15 @@ impl PpoRun {
     /// The deterministic policy's actions (policy units): the mean, or the most probable
     /// bin of each dimension.
     pub fn deterministic_actions(&self, raw_obs: &[f32]) -> Result<Vec<f32>, TrainError> {
-        let obs = self.policy.prepare(raw_obs);
-        let out = self
-            .policy
-            .actor_output(&self.policy.batch(&obs)?)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
+        let out = self.policy.predict(&self.policy.prepare(raw_obs))?;
         Ok(match self.policy.shape.head {
             HeadKind::Gaussian => out,
             HeadKind::Categorical { bins } => {
                 let mut actions = vec![0.0; out.len() / bins];
-                policy::argmax_bins(&out, bins, &mut actions);
+                categorical::argmax_bins(&out, bins, &mut actions);
                 actions
                     .iter()
-                    .map(|&k| policy::bin_value(k, bins))
+                    .map(|&k| categorical::bin_value(k, bins))
                     .collect()
             }
         })
@@ -511,7 +526,7 @@ mod tests {
             assert!((0.0..=1.0).contains(&m.g));
             g_moved |= m.g > 0.0;
             let floor = gage::sigma_lb(0.4, t.g());
-            for s in t.policy().sigma().unwrap() {
+            for &s in t.policy().sigma() {
                 assert!(s as f64 >= floor - 1e-6, "sigma {s} < sigma_LB {floor}");
             }
             clamped_somewhere |= m.get("sigma_clamp_fraction").unwrap() > 0.0;

@@ -1,21 +1,17 @@
 //! The SAC run (paper algorithm 1): act, store transitions, update from the replay buffer
 //! at `updates_per_step` per environment step, update g after every finished episode.
 
-use std::collections::HashMap;
 use std::time::Instant;
 
-use candle_core::{Tensor, Var};
-use candle_nn::VarMap;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
 use super::{
-    serialize, Checkpoint, Metrics, OptimizerState, Progress, Timing, TrainError, TrainState,
+    Checkpoint, Metrics, OptimizerState, Progress, Tensors, Timing, TrainError, TrainState,
 };
 use crate::env::VecEnv;
-use crate::rl::adam::Adam;
+use crate::nn::{Adam, NamedTensor};
 use crate::rl::gage;
-use crate::rl::mlp::named_vars;
 use crate::rl::replay::ReplayBuffer;
 use crate::rl::sac::{self, SacNets, SacOptimizers, SacStats, SacTerms};
 use crate::spec::{Exploration, JobSpec};
@@ -60,15 +56,14 @@ impl SacRun {
         let (od, ad) = (info.obs_dim(), info.action_dim());
         let mut init_rng = Pcg64::seed_from_u64(spec.seed);
         let cfg = &spec.sac;
-        let nets = SacNets::new(od, ad, cfg, &mut init_rng)?;
+        let mut nets = SacNets::new(od, ad, cfg, &mut init_rng)?;
         if let Exploration::Entropy { coef: Some(c) } = spec.exploration {
             if c > 0.0 {
-                nets.log_alpha
-                    .set(&Tensor::new(&[c.ln() as f32], nets.device())?)?;
+                nets.log_alpha = c.ln() as f32;
             }
         }
         let gage = matches!(spec.exploration, Exploration::Gage(_));
-        let opts = SacOptimizers::new(&nets, cfg, gage)?;
+        let opts = SacOptimizers::new(&nets, cfg, gage);
         Ok(Self {
             spec: spec.clone(),
             progress: Progress::new(spec.exploration.lambda(), super::SAC_EPISODE_WINDOW),
@@ -146,7 +141,7 @@ impl SacRun {
     /// Uniform random actions until `learning_starts`, then the actor's samples at the
     /// sigma floor.
     fn act(
-        &self,
+        &mut self,
         obs: &[f32],
         actions: &mut Vec<f32>,
         stats: &mut IterationStats,
@@ -158,14 +153,11 @@ impl SacRun {
                 .for_each(|a| *a = rng.random_range(-1.0..1.0));
             return Ok(());
         }
-        let od = self.info.obs_dim();
-        let s = self
-            .nets
-            .sample(&self.nets.batch(obs, od)?, self.sigma_lb(), rng)?;
-        *actions = s.action.flatten_all()?.to_vec1::<f32>()?;
-        let sig = s.sigma.flatten_all()?.to_vec1::<f32>()?;
-        stats.act_sigma_sum += sig.iter().map(|&x| x as f64).sum::<f64>();
-        stats.act_sigma_count += sig.len() as u64;
+        let sigma_lb = self.sigma_lb();
+        let s = self.nets.sample(obs, sigma_lb, rng)?;
+        stats.act_sigma_sum += s.sigma.iter().map(|&x| x as f64).sum::<f64>();
+        stats.act_sigma_count += s.sigma.len() as u64;
+        *actions = s.action;
         Ok(())
     }
 
@@ -209,7 +201,7 @@ impl SacRun {
         let terms = self.terms();
         while self.owed_updates >= 1.0 {
             let batch = self.replay.sample(cfg.batch_size, rng);
-            let s = sac::update(&self.nets, &mut self.opts, cfg, &batch, &terms, rng)?;
+            let s = sac::update(&mut self.nets, &mut self.opts, cfg, &batch, &terms, rng)?;
             if !(s.critic_loss.is_finite() && s.actor_loss.is_finite()) {
                 return Err(TrainError::NonFinite(self.progress.iteration));
             }
@@ -241,7 +233,7 @@ impl SacRun {
             f64::NAN
         };
         let temperature = if self.terms().use_temperature {
-            self.nets.temperature()?
+            self.nets.temperature()
         } else {
             0.0
         };
@@ -267,40 +259,51 @@ impl SacRun {
 
     /// tanh of the pre-tanh mean: the deterministic policy, in policy units.
     pub fn deterministic_actions(&self, obs: &[f32]) -> Result<Vec<f32>, TrainError> {
-        let (mean, _) = self
-            .nets
-            .actor_dist(&self.nets.batch(obs, self.info.obs_dim())?, 0.0)?;
-        Ok(mean.tanh()?.flatten_all()?.to_vec1::<f32>()?)
+        let ad = self.info.action_dim();
+        let out = self.nets.predict(obs)?;
+        Ok(out
+            .chunks(2 * ad)
+            .flat_map(|row| row[..ad].iter().map(|m| m.tanh()))
+            .collect())
     }
 
-    fn optimizers(&self) -> [&Adam; 3] {
-        [&self.opts.actor, &self.opts.critic, &self.opts.temperature]
+    fn optimizers(&self) -> [(&str, &Adam); 3] {
+        [
+            ("adam_actor", &self.opts.actor),
+            ("adam_critic", &self.opts.critic),
+            ("adam_temperature", &self.opts.temperature),
+        ]
     }
 
     /// Networks (targets under `target.`), temperature, the three optimizers' moments and
-    /// the loop's state. The replay buffer is not saved.
+    /// the loop's state, under the names of the candle SAC's checkpoints (an optimizer's
+    /// moments as `{optimizer}.m.{tensor}` and `.v.`). The replay buffer is not saved.
     pub fn checkpoint(&self) -> Result<Checkpoint, TrainError> {
-        let mut tensors: Vec<(String, Tensor)> = Vec::new();
-        let mut add = |map: &VarMap, prefix: &str| {
-            for (k, v) in named_vars(map) {
-                tensors.push((format!("{prefix}{k}"), v.as_tensor().clone()));
-            }
-        };
-        add(&self.nets.actor_vars, "");
-        add(&self.nets.critic_vars, "");
-        add(&self.nets.target_vars, "target.");
-        for o in self.optimizers() {
-            tensors.extend(o.state()?);
+        let nets = &self.nets;
+        let mut t = Tensors::default();
+        t.extend(nets.actor_named("", &nets.actor_params)?);
+        t.extend(nets.critic_named("", &nets.critic_params)?);
+        t.extend(nets.critic_named("target.", &nets.target_params)?);
+        t.extend([log_alpha("", nets.log_alpha)]);
+        let o = &self.opts;
+        for (moment, first) in [("m", true), ("v", false)] {
+            t.extend(nets.actor_named(&format!("adam_actor.{moment}."), pick(&o.actor, first))?);
+            t.extend(nets.critic_named(&format!("adam_critic.{moment}."), pick(&o.critic, first))?);
+            let temperature = pick(&o.temperature, first)[0];
+            t.extend([log_alpha(
+                &format!("adam_temperature.{moment}."),
+                temperature,
+            )]);
         }
         Ok(Checkpoint {
-            weights: serialize(&tensors)?,
+            weights: t.encode()?,
             state: TrainState {
                 progress: self.progress.clone(),
                 optimizers: self
                     .optimizers()
                     .iter()
-                    .map(|o| OptimizerState {
-                        name: o.name().to_string(),
+                    .map(|(name, o)| OptimizerState {
+                        name: name.to_string(),
                         step: o.step,
                         learning_rate: o.lr,
                     })
@@ -311,37 +314,81 @@ impl SacRun {
 
     pub fn resume(spec: &JobSpec, ck: &Checkpoint) -> Result<Self, TrainError> {
         let mut t = Self::new(spec, ck.state.progress.iteration)?;
-        let saved: HashMap<String, Tensor> =
-            candle_core::safetensors::load_buffer(&ck.weights, t.nets.device())?;
-        let load = |map: &VarMap, prefix: &str| -> Result<(), TrainError> {
-            for (k, v) in named_vars(map) {
-                let name = format!("{prefix}{k}");
-                let saved = saved
-                    .get(&name)
-                    .ok_or_else(|| TrainError::Checkpoint(format!("lacks `{name}`")))?;
-                Var::set(&v, saved)?;
-            }
-            Ok(())
-        };
-        load(&t.nets.actor_vars, "")?;
-        load(&t.nets.critic_vars, "")?;
-        load(&t.nets.target_vars, "target.")?;
-        for o in [
-            &mut t.opts.actor,
-            &mut t.opts.critic,
-            &mut t.opts.temperature,
+        let saved = Tensors::decode(&ck.weights)?;
+        let s = &saved.f32;
+        let nets = &mut t.nets;
+        let (mut actor, mut critic, mut target) = (
+            std::mem::take(&mut nets.actor_params),
+            std::mem::take(&mut nets.critic_params),
+            std::mem::take(&mut nets.target_params),
+        );
+        nets.load_actor("", s, &mut actor)?;
+        nets.load_critic("", s, &mut critic)?;
+        nets.load_critic("target.", s, &mut target)?;
+        (nets.actor_params, nets.critic_params, nets.target_params) = (actor, critic, target);
+        nets.log_alpha = scalar(&saved, "log_alpha")?;
+        let o = &mut t.opts;
+        for (moment, first) in [("m", true), ("v", false)] {
+            let prefix = format!("adam_actor.{moment}.");
+            t.nets
+                .load_actor(&prefix, s, pick_mut(&mut o.actor, first))?;
+            let prefix = format!("adam_critic.{moment}.");
+            t.nets
+                .load_critic(&prefix, s, pick_mut(&mut o.critic, first))?;
+            pick_mut(&mut o.temperature, first)[0] =
+                scalar(&saved, &format!("adam_temperature.{moment}.log_alpha"))?;
+        }
+        for (name, o) in [
+            ("adam_actor", &mut t.opts.actor),
+            ("adam_critic", &mut t.opts.critic),
+            ("adam_temperature", &mut t.opts.temperature),
         ] {
             let s = ck
                 .state
                 .optimizers
                 .iter()
-                .find(|s| s.name == o.name())
-                .ok_or_else(|| TrainError::Checkpoint(format!("no state for {}", o.name())))?;
-            o.load_state(&saved, s.step)?;
+                .find(|s| s.name == name)
+                .ok_or_else(|| TrainError::Checkpoint(format!("no state for {name}")))?;
+            o.step = s.step;
             o.lr = s.learning_rate;
         }
         t.progress = ck.state.progress.clone();
         Ok(t)
+    }
+}
+
+/// log alpha (or one of its moments) as the one-element tensor `{prefix}log_alpha`.
+fn log_alpha(prefix: &str, value: f32) -> NamedTensor {
+    NamedTensor {
+        name: format!("{prefix}log_alpha"),
+        shape: vec![1],
+        data: vec![value],
+    }
+}
+
+fn scalar(saved: &Tensors, name: &str) -> Result<f32, TrainError> {
+    saved
+        .get(name)
+        .and_then(|t| t.data.first().copied())
+        .ok_or_else(|| TrainError::Checkpoint(format!("lacks `{name}`")))
+}
+
+/// An optimizer's first moment (`first`) or second.
+fn pick(adam: &Adam, first: bool) -> &[f32] {
+    let (m, v) = adam.moments();
+    if first {
+        m
+    } else {
+        v
+    }
+}
+
+fn pick_mut(adam: &mut Adam, first: bool) -> &mut [f32] {
+    let (m, v) = adam.moments_mut();
+    if first {
+        m
+    } else {
+        v
     }
 }
 
