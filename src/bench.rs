@@ -13,13 +13,10 @@ use std::process::Command;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use candle_core::{Device, Tensor};
-use candle_nn::VarMap;
 use engine::env::VecEnv;
 use engine::nn::matmul::{matmul, Matrix};
+use engine::nn::Activation;
 use engine::nn::{self, NamedTensor, CHUNK_ROWS};
-use engine::rl::adam::Adam;
-use engine::rl::mlp::{named_vars, Activation, Mlp};
 use engine::spec::JobSpec;
 use engine::tasks::{self, TaskParams};
 use engine::train::Trainer;
@@ -261,11 +258,10 @@ fn thread_pool(threads: usize) -> Result<rayon::ThreadPool> {
         .with_context(|| format!("a pool of {threads} threads"))
 }
 
-/// One training step: candle as the PPO and SAC code uses it today, `engine::nn` on one and
-/// two threads, the matrix products of the `engine::nn` step alone, and PyTorch when
+/// One training step: `engine::nn` on one and two threads, the matrix products of the
+/// step alone, and PyTorch when
 /// `bench/torch-venv.sh` has installed it. All start from the same weights and data.
 fn training_step(seconds: f64, out: &Figures) -> Result<()> {
-    let dev = Device::Cpu;
     let mut rng = Pcg64::seed_from_u64(2);
     let (inputs, outputs) = (STEP_SIZES[0], STEP_SIZES[3]);
     let x: Vec<f32> = (0..STEP_BATCH * inputs)
@@ -274,33 +270,15 @@ fn training_step(seconds: f64, out: &Figures) -> Result<()> {
     let y: Vec<f32> = (0..STEP_BATCH * outputs)
         .map(|_| rng.random_range(-1.0..1.0))
         .collect();
-    let varmap = VarMap::new();
-    let mlp = Mlp::new(&varmap, "net", &STEP_SIZES, Activation::Elu, &mut rng, &dev)?;
-    let initial = named_vars(&varmap)
-        .into_iter()
-        .map(|(name, var)| {
-            Ok(NamedTensor {
-                shape: var.dims().to_vec(),
-                data: var.flatten_all()?.to_vec1()?,
-                name,
-            })
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let net = nn::Mlp::new(&STEP_SIZES, Activation::Elu)?;
+    let mut params = vec![0.0; net.param_count()];
+    net.init(&mut params, &mut rng)?;
+    let initial = net.to_named("net", &params)?;
 
     let kernels = |threads| thread_pool(threads)?.install(|| nn_step_ms(seconds, &initial, &x, &y));
     let (nn_1, nn_2) = (kernels(1)?, kernels(2)?);
     let products = |threads| thread_pool(threads)?.install(|| matmul_only_ms(seconds, &x));
     let (mm_1, mm_2) = (products(1)?, products(2)?);
-
-    let xt = Tensor::from_slice(&x, (STEP_BATCH, inputs), &dev)?;
-    let yt = Tensor::from_slice(&y, (STEP_BATCH, outputs), &dev)?;
-    let mut opt = Adam::new("adam", named_vars(&varmap), 1e-3)?;
-    let candle = median_ms(seconds, || {
-        let loss = (mlp.forward(&xt)? - &yt)?.sqr()?.mean_all()?;
-        opt.step_clipped(&loss.backward()?, Some(1.0))?;
-        Ok(())
-    })?;
-    let candle_threads = candle_core::utils::get_num_threads();
 
     println!("one training step: MLP 60-256-256-16 ELU, batch 4096, MSE loss, Adam with clipping");
     println!("  {:<38} {:>10} {:>10}", "", "1 thread", "2 threads");
@@ -314,11 +292,6 @@ fn training_step(seconds: f64, out: &Figures) -> Result<()> {
         "engine::nn / matrix products",
         nn_1 / mm_1,
         nn_2 / mm_2
-    );
-    println!(
-        "  candle ({candle_threads} tensor thread{}): {candle:.1} ms -> engine::nn on 2 threads / candle {:.2}x",
-        if candle_threads == 1 { "" } else { "s" },
-        nn_2 / candle
     );
     let name = |threads: usize| match threads {
         1 => "1_thread".to_string(),
@@ -334,7 +307,6 @@ fn training_step(seconds: f64, out: &Figures) -> Result<()> {
             (&reference, mm_ms),
         );
     }
-    out.compared("step.candle", candle, "ms", ("step.nn.2_threads", nn_2));
 
     match torch_step_ms(seconds)? {
         Some((version, torch_1, torch_2)) => {
@@ -494,32 +466,19 @@ fn policy_module(seconds: f64, out: &Figures) -> Result<()> {
     use wasm_policy::{Dense, Head, Host, HostConfig, Mode, Normalization, PolicyModel};
 
     let sizes = [60, 64, 64, 8];
-    let varmap = VarMap::new();
     let mut rng = Pcg64::seed_from_u64(1);
-    let mlp = Mlp::new(
-        &varmap,
-        "actor",
-        &sizes,
-        Activation::Elu,
-        &mut rng,
-        &Device::Cpu,
-    )?;
-    let vars: std::collections::HashMap<String, Tensor> = named_vars(&varmap)
-        .into_iter()
-        .map(|(k, v)| (k, v.as_tensor().clone()))
-        .collect();
+    let mut mlp = nn::Mlp::new(&sizes, Activation::Elu)?;
+    let mut params = vec![0.0; mlp.param_count()];
+    mlp.init(&mut params, &mut rng)?;
+    let named = mlp.to_named("actor", &params)?;
     let layers = (0..sizes.len() - 1)
-        .map(|i| -> Result<Dense> {
-            Ok(Dense {
-                inputs: sizes[i],
-                outputs: sizes[i + 1],
-                weight: vars[&format!("actor.{i}.weight")]
-                    .flatten_all()?
-                    .to_vec1()?,
-                bias: vars[&format!("actor.{i}.bias")].to_vec1()?,
-            })
+        .map(|i| Dense {
+            inputs: sizes[i],
+            outputs: sizes[i + 1],
+            weight: named[2 * i].data.clone(),
+            bias: named[2 * i + 1].data.clone(),
         })
-        .collect::<Result<Vec<_>>>()?;
+        .collect();
     let model = PolicyModel {
         obs_dim: 60,
         action_dim: 8,
@@ -570,13 +529,15 @@ fn policy_module(seconds: f64, out: &Figures) -> Result<()> {
             }
             1000
         });
-    let x = Tensor::from_slice(&obs, (1, 60), &Device::Cpu)?;
-    let candle_call = 1.0
+    let mut one_row = vec![0.0; 8];
+    let engine_call = 1.0
         / median_rate(seconds, 5, || {
-            for _ in 0..100 {
-                black_box(mlp.forward(&x).expect("forward"));
+            for _ in 0..1000 {
+                mlp.forward(&params, black_box(&obs), &mut one_row)
+                    .expect("the benchmark network's sizes fit");
+                black_box(&one_row);
             }
-            100
+            1000
         });
     let us = 1e6;
     println!("policy module, 60-64-64-8 ELU with normalization, Gaussian head");
@@ -598,9 +559,9 @@ fn policy_module(seconds: f64, out: &Figures) -> Result<()> {
         wasm_det / native_call
     );
     println!(
-        "  candle forward of one row: {:.2} us -> wasm/candle {:.2}x\n",
-        candle_call * us,
-        wasm_det / candle_call
+        "  engine::nn forward of one row (the training kernels): {:.2} us -> wasm/engine {:.2}x\n",
+        engine_call * us,
+        wasm_det / engine_call
     );
     out.plain("policy.module_size", wasm.len() as f64 / 1024.0, "KB");
     out.plain("policy.generate", generate * 1e3, "ms");
@@ -610,6 +571,6 @@ fn policy_module(seconds: f64, out: &Figures) -> Result<()> {
     out.compared("policy.act_deterministic", wasm_det * us, "us", native);
     out.plain("policy.act_stochastic", wasm_sto * us, "us");
     out.plain(native.0, native.1, "us");
-    out.plain("policy.candle_forward", candle_call * us, "us");
+    out.plain("policy.engine_forward", engine_call * us, "us");
     Ok(())
 }

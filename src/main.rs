@@ -16,14 +16,10 @@ use worker::RunnerConfig;
     about = "Reinforcement learning with GAGE on rapier3d tasks"
 )]
 struct Cli {
-    /// Threads that step the parallel environments (default: all cores).
+    /// Threads that step the parallel environments and run the networks' batches
+    /// (default: all cores).
     #[arg(long, global = true)]
     threads: Option<usize>,
-    /// Threads for tensor math. One is fastest for the small networks of RL on a few
-    /// cores: candle's per-op thread hand-off costs more than it saves (SAC [64, 64]:
-    /// 439 updates/s on one thread, 205 on two). Raise it for large networks and batches.
-    #[arg(long, global = true, default_value_t = 1)]
-    tensor_threads: usize,
     #[command(subcommand)]
     command: Command,
 }
@@ -175,11 +171,6 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    // candle sizes its matmul parallelism and its element-wise pool from these variables
-    // at its first op; the environments' rayon pool is sized explicitly below.
-    let tensor_threads = cli.tensor_threads.max(1).to_string();
-    std::env::set_var("RAYON_NUM_THREADS", &tensor_threads);
-    std::env::set_var("CANDLE_NUM_THREADS", &tensor_threads);
     let threads = cli
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
@@ -231,8 +222,7 @@ fn main() -> ExitCode {
     }
 }
 
-// candle allocates a fresh buffer for every op; glibc's malloc returns large ones to the
-// kernel each time, and page faults took ~20 % of a training step in a profile on
-// this 2-core machine.
+// Training allocates per-update buffers (minibatches, SAC's batch tensors); glibc's
+// malloc hands large freed blocks back to the kernel and faults them in again.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;

@@ -180,22 +180,15 @@ impl Drop for App {
     }
 }
 
-// Embedded workers train in this process: the allocator `gage` trains with, for the
-// same reason (candle allocates a fresh buffer for every op, and glibc's malloc hands
-// large ones back to the kernel each time).
+// Embedded workers train in this process: the allocator `gage` trains with.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-/// Sizes the thread pools of this process as `gage --threads 2` does, before anything in it
-/// trains: one thread for tensor math (candle's per-op hand-off costs more than it saves on
-/// these small networks: the SAC test trains in half the time), two that step the
-/// environments.
+/// Sizes the thread pool of this process as `gage --threads 2` does, before anything in it
+/// trains: two threads step the environments and run the networks' batches.
 fn size_thread_pools() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
-        // candle reads these at its first op and at every matrix product.
-        std::env::set_var("RAYON_NUM_THREADS", "1");
-        std::env::set_var("CANDLE_NUM_THREADS", "1");
         rayon::ThreadPoolBuilder::new()
             .num_threads(2)
             .build_global()

@@ -1,5 +1,5 @@
 //! Adam over one flat parameter buffer, with global-norm gradient clipping: the semantics
-//! of `rl::adam::Adam` (torch's `Adam` with weight decay 0 after `clip_grad_norm_`), as
+//! of the candle Adam the engine trained with before (torch's `Adam` with weight decay 0 after `clip_grad_norm_`), as
 //! one pass over the buffer for the norm and one fused pass for the update.
 
 use super::simd::vectorized;
@@ -106,12 +106,12 @@ fn global_norm(grads: &[f32]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rl::adam as reference;
+    use crate::testing::candle_adam as reference;
     use candle_core::{Device, Tensor, Var};
     use rand::{Rng, SeedableRng};
     use rand_pcg::Pcg64;
 
-    /// The same gradients through `rl::adam::Adam` (on candle variables) and through the
+    /// The same gradients through the candle Adam (on candle variables) and through the
     /// flat one, with and without clipping taking effect.
     #[test]
     fn matches_the_candle_adam_with_clipping() -> candle_core::Result<()> {
@@ -127,7 +127,7 @@ mod tests {
             let var = Var::from_tensor(&Tensor::from_vec(data, *shape, &Device::Cpu)?)?;
             vars.push((format!("p{i}"), var));
         }
-        let mut want = reference::Adam::new("adam", vars.clone(), 0.01)?;
+        let mut want = reference::Adam::new(vars.clone(), 0.01)?;
         let mut adam = Adam::new(flat.len(), 0.01);
         // Gradient norms of about 6 and about 0.6: clipped at 1, then not.
         for (step, size) in [1.0f32, 1.0, 0.1, 0.1, 1.0].into_iter().enumerate() {
@@ -165,6 +165,41 @@ mod tests {
             }
         }
         Ok(())
+    }
+
+    #[test]
+    fn first_step_moves_each_weight_by_lr_against_its_gradient_sign() {
+        let mut params = [1.0f32, -2.0];
+        let mut adam = Adam::new(2, 0.1);
+        // L = 3 sum(x^2): gradient 6x; the bias-corrected first step is lr sign(g).
+        let norm = adam.step_clipped(&mut params, &[6.0, -12.0], None).unwrap();
+        assert!((norm - (36.0f64 + 144.0).sqrt()).abs() < 1e-9);
+        assert!(
+            (params[0] - 0.9).abs() < 1e-6 && (params[1] + 1.9).abs() < 1e-6,
+            "{params:?}"
+        );
+    }
+
+    #[test]
+    fn clipping_scales_the_gradient_that_enters_the_moments() {
+        let mut params = [0.0f32];
+        let mut adam = Adam::new(1, 0.1);
+        assert_eq!(
+            adam.step_clipped(&mut params, &[100.0], Some(1.0)).unwrap(),
+            100.0
+        );
+        adam.step_clipped(&mut params, &[0.5], Some(1.0)).unwrap();
+        // By hand: g1 = 1 (clipped from 100), g2 = 0.5 (unclipped).
+        let (m1, v1) = (0.1, 0.001);
+        let (m2, v2) = (0.9 * m1 + 0.1 * 0.5, 0.999 * v1 + 0.001 * 0.25);
+        let u1 = 1.0;
+        let u2 = (m2 / (1.0 - 0.81)) / ((v2 / (1.0 - 0.998001f64)).sqrt() + 1e-8);
+        let expected = -0.1 * (u1 + u2);
+        assert!(
+            (params[0] as f64 - expected).abs() < 1e-5,
+            "{} vs {expected}",
+            params[0]
+        );
     }
 
     #[test]

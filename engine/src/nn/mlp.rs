@@ -305,7 +305,7 @@ fn backward_chunk(
 mod tests {
     use super::*;
     use crate::nn::Adam;
-    use crate::rl::mlp as reference;
+    use crate::testing::candle_mlp as reference;
     use crate::testing::{assert_close, central_difference, random as uniform};
     use candle_core::{Device, Tensor, Var};
     use candle_nn::VarMap;

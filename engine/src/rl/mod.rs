@@ -1,10 +1,8 @@
 //! Reinforcement learning: networks, PPO, and GAGE. No I/O here.
 
-pub mod adam;
 pub mod categorical;
 pub mod gage;
 pub mod gaussian;
-pub mod mlp;
 pub mod normalizer;
 pub mod policy;
 pub mod ppo;

@@ -1,5 +1,9 @@
-//! Helpers the unit tests share: random data and the two ways a hand-written gradient is
-//! checked (against a reference to a tolerance, and against a difference quotient).
+//! Helpers the unit tests share: random data, the two ways a hand-written gradient is
+//! checked (against a reference to a tolerance, and against a difference quotient), and
+//! the candle MLP and Adam that PPO and SAC trained with before `nn`, kept as references.
+
+pub mod candle_adam;
+pub mod candle_mlp;
 
 use rand::Rng;
 use rand_pcg::Pcg64;

@@ -1,4 +1,5 @@
-//! Multi-layer perceptrons with deterministic, seeded initialization.
+//! The candle MLP the engine trained with before `nn`: `nn`'s tests check their forward
+//! and backward passes against it and its autograd.
 
 use candle_core::{Device, Result, Tensor, Var};
 use candle_nn::{Linear, Module, VarMap};
