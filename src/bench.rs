@@ -81,6 +81,8 @@ pub fn run(seconds: f64, only: Option<&str>, json: bool) -> Result<()> {
     }
     if wanted("ppo") {
         ppo_end_to_end(seconds.max(4.0), &out)?;
+        time_to_solve(&out)?;
+        ppo_locomotion(seconds.max(4.0), &out)?;
     }
     if wanted("sac") {
         sac_end_to_end(seconds.max(4.0), &out)?;
@@ -178,6 +180,107 @@ fn ppo_end_to_end(seconds: f64, out: &Figures) -> Result<()> {
     out.compared(name, rate, "steps/s", ("quoted.sb3_ppo.pendulum", 1400.0));
     out.plain("ppo.pendulum.rollout_share", 100.0 * sim / wall, "%");
     out.plain("ppo.pendulum.update_share", 100.0 * upd / wall, "%");
+    Ok(())
+}
+
+/// Wall-clock seconds until `examples/pendulum-ppo-gage.json` solves pendulum: the mean
+/// `gym_return` (Gymnasium's reward scale) of the last 100 episodes reaches -200.
+fn time_to_solve(out: &Figures) -> Result<()> {
+    let spec = JobSpec::from_json(include_str!("../examples/pendulum-ppo-gage.json"))?;
+    let mut t = Trainer::new(&spec)?;
+    let start = Instant::now();
+    let solved = loop {
+        let m = t.iterate()?;
+        let gym = m
+            .task_metrics
+            .iter()
+            .find(|(k, _)| k == "gym_return")
+            .map_or(f64::NAN, |(_, v)| *v);
+        if gym >= -200.0 && m.episodes >= 100 {
+            break Some((start.elapsed().as_secs_f64(), t.env_steps()));
+        }
+        if t.done() {
+            break None;
+        }
+    };
+    match solved {
+        Some((seconds, steps)) => {
+            println!(
+                "  time to solve examples/pendulum-ppo-gage.json (last-100 mean gym_return >= -200): \
+                 {seconds:.1} s, {steps} env steps (target: <= 10 s)\n"
+            );
+            out.plain("ppo.pendulum.time_to_solve", seconds, "s");
+            out.plain("ppo.pendulum.steps_to_solve", steps as f64, "steps");
+        }
+        None => println!(
+            "  examples/pendulum-ppo-gage.json did not solve pendulum within its {} steps\n",
+            spec.total_steps
+        ),
+    }
+    Ok(())
+}
+
+/// PPO-GAGE on the locomotion tasks against simulation alone, both with 32 environments on
+/// all cores: the share of the simulation's rate that training keeps. The networks and
+/// normalization of experiments/local_optima.sh ([128, 128], running statistics).
+fn ppo_locomotion(seconds: f64, out: &Figures) -> Result<()> {
+    println!("PPO-GAGE on the locomotion tasks, 32 envs, [128, 128], 24 steps per env");
+    println!(
+        "  {:<18} {:>16} {:>14} {:>12} {:>9}",
+        "task", "simulation steps/s", "PPO steps/s", "PPO / sim", "update"
+    );
+    let n = 32;
+    for task in [
+        "ant_beam",
+        "ant_ball_pole",
+        "biped_tightrope",
+        "ant_dribble",
+        "cheetah_flip",
+    ] {
+        let info = tasks::info(task).context("a catalog task")?;
+        let mut env =
+            VecEnv::new(task, &TaskParams::default(), n, 1, 0).context("a catalog task")?;
+        let mut rng = Pcg64::seed_from_u64(1);
+        let mut a = vec![0.0f32; n * info.action_dim()];
+        let sim = median_rate(seconds, 5, || {
+            a.iter_mut().for_each(|x| *x = rng.random_range(-1.0..1.0));
+            env.step(&a);
+            n as u64
+        });
+        let spec = JobSpec::from_json(&format!(
+            r#"{{"task": "{task}", "total_steps": 100000000, "num_envs": {n}, "seed": 1,
+                "exploration": {{"type": "gage", "sigma0": 0.5}},
+                "ppo": {{"actor_hidden": [128, 128], "critic_hidden": [128, 128],
+                        "empirical_normalization": true}}}}"#
+        ))?;
+        let mut t = Trainer::new(&spec)?;
+        let (mut steps, mut upd) = (0u64, 0.0);
+        let start = Instant::now();
+        while start.elapsed().as_secs_f64() < seconds {
+            let m = t.iterate()?;
+            steps = m.env_steps;
+            upd += m.update_seconds;
+        }
+        let wall = start.elapsed().as_secs_f64();
+        let rate = steps as f64 / wall;
+        println!(
+            "  {:<18} {:>16.0} {:>14.0} {:>11.0} % {:>7.0} %",
+            task,
+            sim,
+            rate,
+            100.0 * rate / sim,
+            100.0 * upd / wall
+        );
+        let sim_name = format!("ppo.{task}.simulation_steps_per_s");
+        out.plain(&sim_name, sim, "steps/s");
+        out.compared(
+            &format!("ppo.{task}.env_steps_per_s"),
+            rate,
+            "steps/s",
+            (&sim_name, sim),
+        );
+    }
+    println!("  (target: PPO >= 90 % of the simulation's rate)\n");
     Ok(())
 }
 

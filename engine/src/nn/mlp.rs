@@ -131,6 +131,12 @@ impl Mlp {
         let chunks = self
             .workspace
             .for_forward(&self.sizes, self.param_count, rows);
+        // A batch of one chunk (SAC's 256 rows, acting) stays on the calling thread: the
+        // hand-off to the pool would cost more than the work.
+        if let [chunk] = chunks {
+            forward_chunk(layers, params, chunk, input, output);
+            return Ok(());
+        }
         chunks
             .par_iter_mut()
             .zip(input.par_chunks(CHUNK_ROWS * inputs))
@@ -164,15 +170,17 @@ impl Mlp {
         let layers = &self.layers;
         let weight_grads = param_grads.is_some();
         let dy = output_grad.par_chunks(CHUNK_ROWS * outputs);
-        match input_grads {
-            Some(dx) => chunks
+        match (&mut *chunks, input_grads) {
+            // one chunk: on the calling thread, as in `forward`
+            ([chunk], dx) => backward_chunk(layers, params, chunk, output_grad, weight_grads, dx),
+            (chunks, Some(dx)) => chunks
                 .par_iter_mut()
                 .zip(dy)
                 .zip(dx.par_chunks_mut(CHUNK_ROWS * inputs))
                 .for_each(|((chunk, dy), dx)| {
                     backward_chunk(layers, params, chunk, dy, weight_grads, Some(dx))
                 }),
-            None => chunks.par_iter_mut().zip(dy).for_each(|(chunk, dy)| {
+            (chunks, None) => chunks.par_iter_mut().zip(dy).for_each(|(chunk, dy)| {
                 backward_chunk(layers, params, chunk, dy, weight_grads, None)
             }),
         }

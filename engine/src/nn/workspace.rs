@@ -76,6 +76,10 @@ impl Workspace {
 /// elements are spread over the pool's threads, which changes no sum.
 pub(super) fn sum_grads(chunks: &[Chunk], out: &mut [f32]) {
     const BLOCK: usize = 4096;
+    if let [chunk] = chunks {
+        out.copy_from_slice(&chunk.grads);
+        return;
+    }
     out.par_chunks_mut(BLOCK)
         .enumerate()
         .for_each(|(block, out)| {

@@ -206,8 +206,14 @@ impl SacNets {
         };
         let (p1, p2) = params.split_at(self.q1.param_count());
         let (mut q1, mut q2) = (vec![0.0; rows], vec![0.0; rows]);
-        self.q1.forward(p1, &x, &mut q1)?;
-        self.q2.forward(p2, &x, &mut q2)?;
+        let (net1, net2) = (&mut self.q1, &mut self.q2);
+        let (r1, r2) = both(
+            rows * p1.len(),
+            || net1.forward(p1, &x, &mut q1),
+            || net2.forward(p2, &x, &mut q2),
+        );
+        r1?;
+        r2?;
         Ok((q1, q2))
     }
 
@@ -240,14 +246,25 @@ impl SacNets {
             }
             None => (None, None),
         };
+        let work = dq1.len() * q;
+        let (net1, net2) = (&mut self.q1, &mut self.q2);
         let Some(daction) = daction else {
-            self.q1.backward(p1, dq1, g1, None)?;
-            return self.q2.backward(p2, dq2, g2, None);
+            let (r1, r2) = both(
+                work,
+                || net1.backward(p1, dq1, g1, None),
+                || net2.backward(p2, dq2, g2, None),
+            );
+            return r1.and(r2);
         };
         let width = od + ad;
         let (mut dx1, mut dx2) = (vec![0.0; dq1.len() * width], vec![0.0; dq1.len() * width]);
-        self.q1.backward(p1, dq1, g1, Some(&mut dx1))?;
-        self.q2.backward(p2, dq2, g2, Some(&mut dx2))?;
+        let (r1, r2) = both(
+            work,
+            || net1.backward(p1, dq1, g1, Some(&mut dx1)),
+            || net2.backward(p2, dq2, g2, Some(&mut dx2)),
+        );
+        r1?;
+        r2?;
         for ((d, x1), x2) in daction
             .chunks_mut(ad)
             .zip(dx1.chunks(width))
@@ -292,6 +309,24 @@ impl SacNets {
         let (b1, b2) = buf.split_at_mut(self.q1.param_count());
         self.q1.load_named(&format!("{prefix}q1"), tensors, b1)?;
         self.q2.load_named(&format!("{prefix}q2"), tensors, b2)
+    }
+}
+
+/// Runs the twin critics' passes side by side on the rayon pool when there is enough work
+/// (`work`: rows x parameters) to pay for the hand-off, else one after the other. Each
+/// critic's arithmetic is the same either way, so the bits are too.
+fn both<A: Send, B: Send>(
+    work: usize,
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    // [64, 64] critics on a batch of 256 (about 1.2M) stay sequential; [256, 256] and up
+    // (17M and more) split.
+    const PARALLEL_WORK: usize = 1 << 22;
+    if work >= PARALLEL_WORK {
+        rayon::join(a, b)
+    } else {
+        (a(), b())
     }
 }
 

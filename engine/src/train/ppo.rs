@@ -572,4 +572,56 @@ mod tests {
         assert_eq!(r.policy().normalizer, t.policy().normalizer);
         assert!(r.policy().normalizer.as_ref().unwrap().count > 0);
     }
+
+    /// The tensors keep the names, shapes and dtypes of the checkpoints the candle policy
+    /// wrote, so stored checkpoints load and export.
+    #[test]
+    fn checkpoint_tensors_keep_their_names_and_shapes() {
+        let s = spec(
+            r#"{"task": "pendulum", "total_steps": 256, "num_envs": 2, "seed": 1,
+                "ppo": {"num_steps_per_env": 64, "actor_hidden": [8], "critic_hidden": [4],
+                        "empirical_normalization": true}}"#,
+        );
+        let mut t = PpoRun::new(&s, 0).unwrap();
+        t.iterate().unwrap();
+        let saved = Tensors::decode(&t.checkpoint().unwrap().weights).unwrap();
+        let mut f32s: Vec<(String, Vec<usize>)> = saved
+            .f32
+            .iter()
+            .map(|t| (t.name.clone(), t.shape.clone()))
+            .collect();
+        f32s.sort();
+        let mut want = Vec::new();
+        for prefix in ["", "adam.m.", "adam.v."] {
+            for (name, shape) in [
+                ("actor.0.bias", vec![8]),
+                ("actor.0.weight", vec![8, 3]),
+                ("actor.1.bias", vec![1]),
+                ("actor.1.weight", vec![1, 8]),
+                ("critic.0.bias", vec![4]),
+                ("critic.0.weight", vec![4, 3]),
+                ("critic.1.bias", vec![1]),
+                ("critic.1.weight", vec![1, 4]),
+                ("std", vec![1]),
+            ] {
+                want.push((format!("{prefix}{name}"), shape));
+            }
+        }
+        want.sort();
+        assert_eq!(f32s, want);
+        let mut f64s: Vec<(&str, usize)> = saved
+            .f64
+            .iter()
+            .map(|(n, d)| (n.as_str(), d.len()))
+            .collect();
+        f64s.sort();
+        assert_eq!(
+            f64s,
+            [
+                ("obs_norm.count", 1),
+                ("obs_norm.mean", 3),
+                ("obs_norm.var", 3)
+            ]
+        );
+    }
 }

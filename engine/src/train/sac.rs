@@ -413,4 +413,59 @@ mod tests {
         assert_eq!(again.state, ck.state);
         assert_eq!(again.weights, ck.weights);
     }
+
+    /// The names and shapes of the candle SAC's checkpoints.
+    #[test]
+    fn checkpoint_tensors_keep_their_names_and_shapes() {
+        let s = JobSpec::from_json(
+            r#"{"task": "pendulum", "algorithm": "sac", "total_steps": 100, "num_envs": 1,
+                "sac": {"actor_hidden": [8], "critic_hidden": [4]}}"#,
+        )
+        .unwrap();
+        let t = SacRun::new(&s, 0).unwrap();
+        let saved = Tensors::decode(&t.checkpoint().unwrap().weights).unwrap();
+        let mut got: Vec<(String, Vec<usize>)> = saved
+            .f32
+            .iter()
+            .map(|t| (t.name.clone(), t.shape.clone()))
+            .collect();
+        got.sort();
+        let actor = [
+            ("actor.0.bias", vec![8]),
+            ("actor.0.weight", vec![8, 3]),
+            ("actor.1.bias", vec![2]),
+            ("actor.1.weight", vec![2, 8]),
+        ];
+        let critic = |q: &str| {
+            [
+                (format!("{q}.0.bias"), vec![4]),
+                (format!("{q}.0.weight"), vec![4, 4]),
+                (format!("{q}.1.bias"), vec![1]),
+                (format!("{q}.1.weight"), vec![1, 4]),
+            ]
+        };
+        let mut want: Vec<(String, Vec<usize>)> = Vec::new();
+        for prefix in ["", "adam_actor.m.", "adam_actor.v."] {
+            want.extend(
+                actor
+                    .iter()
+                    .map(|(n, s)| (format!("{prefix}{n}"), s.clone())),
+            );
+        }
+        for prefix in ["", "target.", "adam_critic.m.", "adam_critic.v."] {
+            for q in ["q1", "q2"] {
+                want.extend(
+                    critic(q)
+                        .into_iter()
+                        .map(|(n, s)| (format!("{prefix}{n}"), s)),
+                );
+            }
+        }
+        for prefix in ["", "adam_temperature.m.", "adam_temperature.v."] {
+            want.push((format!("{prefix}log_alpha"), vec![1]));
+        }
+        want.sort();
+        assert_eq!(got, want);
+        assert!(saved.f64.is_empty());
+    }
 }
