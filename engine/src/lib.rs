@@ -8,6 +8,7 @@ pub mod export;
 pub mod nn;
 pub mod rl;
 pub mod spec;
+pub mod sweep;
 pub mod tasks;
 #[cfg(test)]
 mod testing;
