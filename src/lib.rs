@@ -7,3 +7,4 @@ pub mod local;
 pub mod policy;
 pub mod report;
 pub mod service;
+pub mod sweep;

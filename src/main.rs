@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
-use gage::{bench, local, policy, report, service};
+use gage::{bench, local, policy, report, service, sweep};
 use jobs::limits::Limits;
 use worker::RunnerConfig;
 
@@ -70,6 +70,9 @@ enum Command {
     },
     /// Summarize a set of runs: a table and learning-curve plots (experiments/).
     Report(report::ReportArgs),
+    /// Run a sweep (a base spec, a grid of values, seeds) locally: children, statistics,
+    /// curves.
+    Sweep(sweep::SweepArgs),
     /// Measure simulation, network and training throughput.
     Bench {
         /// Seconds to spend on each measurement.
@@ -185,6 +188,7 @@ fn main() -> ExitCode {
         Command::Train(args) => local::train(args),
         Command::Tasks { json } => local::list_tasks(json),
         Command::Report(args) => report::report(args),
+        Command::Sweep(args) => sweep::sweep(args),
         Command::Serve {
             listen,
             database,

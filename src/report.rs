@@ -58,7 +58,8 @@ fn read_run(dir: &Path) -> Result<(String, f64, Run)> {
         col("env_steps")?,
         col("episode_return")?,
         col("goal_achievement")?,
-        col("sigma_mean")?,
+        // Categorical policies have no sigma: their sigma curve stays empty (NaN).
+        col("sigma_mean").ok(),
     );
     let mut run = Run {
         steps: vec![],
@@ -81,7 +82,7 @@ fn read_run(dir: &Path) -> Result<(String, f64, Run)> {
         run.ret.push(v[ret]);
         run.goal.push(v[goal]);
         run.auxiliary.push(v[ret] - v[goal] * goal_max);
-        run.sigma.push(v[sigma]);
+        run.sigma.push(sigma.map_or(f64::NAN, |i| v[i]));
     }
     Ok((spec.task, standing, run))
 }

@@ -414,3 +414,73 @@ fn report_summarizes_runs_into_a_table_and_plots() {
         assert!(svg.contains(label), "{label} missing from the plot");
     }
 }
+
+/// `gage sweep`: 2 configurations x 2 seeds of short cartpole runs. The summary's means,
+/// sds and intervals are those of the children's own metrics; a second invocation finds
+/// every child done and trains nothing; the report's plot is there.
+#[test]
+fn a_local_sweep_summarizes_its_children_and_resumes() {
+    use engine::sweep::stats::{bootstrap_interval, final_value, mean, sd};
+    let dir = tempfile::tempdir().unwrap();
+    let sweep = json!({
+        "name": "clip",
+        "base": small("cartpole", 4096, 4, 128),
+        "grid": {"ppo.clip_param": [0.2, 0.1]},
+        "seeds": 2,
+        "success": {"metric": "episode_return", "at_least": 20.0}
+    });
+    let file = dir.path().join("sweep.json");
+    std::fs::write(&file, sweep.to_string()).unwrap();
+    let out = dir.path().join("out");
+    let run = || {
+        gage(&[
+            "sweep",
+            file.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--parallel",
+            "2",
+        ])
+    };
+    let first = run();
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    assert!(String::from_utf8_lossy(&first.stdout).contains("4 to train"));
+
+    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    let rows: Vec<Vec<String>> = summary
+        .lines()
+        .skip(1)
+        .map(|l| {
+            // the quoted `values` cell holds no comma here
+            l.split(',').map(|c| c.trim_matches('"').to_string()).collect()
+        })
+        .collect();
+    assert_eq!(rows.len(), 4, "{summary}");
+    for row in &rows {
+        let (conf, metric) = (&row[0], &row[2]);
+        let finals: Vec<f64> = [1, 2]
+            .iter()
+            .map(|seed| {
+                let d = out.join(format!("runs/cartpole/{conf}/seed{seed}"));
+                final_value(&column(&d, metric))
+            })
+            .collect();
+        let num = |i: usize| row[i].parse::<f64>().unwrap();
+        assert_eq!(num(3), 2.0);
+        assert!((num(4) - mean(&finals)).abs() < 1e-9, "{row:?}");
+        assert!((num(5) - sd(&finals)).abs() < 1e-9, "{row:?}");
+        let (lo, hi) = bootstrap_interval(&finals);
+        assert!((num(6) - lo).abs() < 1e-9 && (num(7) - hi).abs() < 1e-9, "{row:?}");
+        let fraction = num(8);
+        assert!((0.0..=1.0).contains(&fraction), "{row:?}");
+    }
+    assert!(out.join("report/cartpole.svg").exists());
+    assert!(std::fs::read_to_string(out.join("summary.md"))
+        .unwrap()
+        .contains("ppo.clip_param = 0.1"));
+
+    let again = run();
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(String::from_utf8_lossy(&again.stdout).contains("0 to train"));
+    assert_eq!(std::fs::read_to_string(out.join("summary.csv")).unwrap(), summary);
+}
