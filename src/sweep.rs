@@ -199,12 +199,24 @@ fn write_summary(out: &Path, spec: &SweepSpec, e: &Expansion) -> Result<()> {
                 md,
                 "| c{} {} | {name} | {} | {:.3} | {:.3} | [{lo:.3}, {hi:.3}] | {} | {} |",
                 conf.index,
-                if values.is_empty() { "(base)".into() } else { format!("({values})") },
+                if values.is_empty() {
+                    "(base)".into()
+                } else {
+                    format!("({values})")
+                },
                 xs.len(),
                 mean(xs),
                 sd(xs),
-                if fraction.is_nan() { "-".into() } else { format!("{fraction:.2}") },
-                if conf.index == 0 { "-".into() } else { format!("{p:.3}") },
+                if fraction.is_nan() {
+                    "-".into()
+                } else {
+                    format!("{fraction:.2}")
+                },
+                if conf.index == 0 {
+                    "-".into()
+                } else {
+                    format!("{p:.3}")
+                },
             )?;
         }
     }

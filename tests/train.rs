@@ -443,7 +443,11 @@ fn a_local_sweep_summarizes_its_children_and_resumes() {
         ])
     };
     let first = run();
-    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
     assert!(String::from_utf8_lossy(&first.stdout).contains("4 to train"));
 
     let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
@@ -452,7 +456,9 @@ fn a_local_sweep_summarizes_its_children_and_resumes() {
         .skip(1)
         .map(|l| {
             // the quoted `values` cell holds no comma here
-            l.split(',').map(|c| c.trim_matches('"').to_string()).collect()
+            l.split(',')
+                .map(|c| c.trim_matches('"').to_string())
+                .collect()
         })
         .collect();
     assert_eq!(rows.len(), 4, "{summary}");
@@ -470,7 +476,10 @@ fn a_local_sweep_summarizes_its_children_and_resumes() {
         assert!((num(4) - mean(&finals)).abs() < 1e-9, "{row:?}");
         assert!((num(5) - sd(&finals)).abs() < 1e-9, "{row:?}");
         let (lo, hi) = bootstrap_interval(&finals);
-        assert!((num(6) - lo).abs() < 1e-9 && (num(7) - hi).abs() < 1e-9, "{row:?}");
+        assert!(
+            (num(6) - lo).abs() < 1e-9 && (num(7) - hi).abs() < 1e-9,
+            "{row:?}"
+        );
         let fraction = num(8);
         assert!((0.0..=1.0).contains(&fraction), "{row:?}");
     }
@@ -480,7 +489,14 @@ fn a_local_sweep_summarizes_its_children_and_resumes() {
         .contains("ppo.clip_param = 0.1"));
 
     let again = run();
-    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
     assert!(String::from_utf8_lossy(&again.stdout).contains("0 to train"));
-    assert_eq!(std::fs::read_to_string(out.join("summary.csv")).unwrap(), summary);
+    assert_eq!(
+        std::fs::read_to_string(out.join("summary.csv")).unwrap(),
+        summary
+    );
 }
