@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use engine::spec::JobSpec;
+use engine::sweep::stats::{final_value, mean, sd};
 use engine::tasks::{self, RewardModel};
 use plotters::prelude::*;
 
@@ -87,19 +88,10 @@ fn read_run(dir: &Path) -> Result<(String, f64, Run)> {
     Ok((spec.task, standing, run))
 }
 
-/// Mean and standard deviation of the finite values (NaN when there are none).
+/// Mean and sample standard deviation of the finite values (NaN when there are none).
 fn mean_sd(xs: &[f64]) -> (f64, f64) {
     let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
-    let n = finite.len() as f64;
-    let m = finite.iter().sum::<f64>() / n;
-    let var = finite.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n;
-    (m, var.sqrt())
-}
-
-/// The mean of a curve's last tenth (at least one point): its final value, less noisy.
-fn last_tenth(xs: &[f64]) -> f64 {
-    let k = (xs.len() / 10).max(1);
-    mean_sd(&xs[xs.len().saturating_sub(k)..]).0
+    (mean(&finite), sd(&finite))
 }
 
 /// Picks one curve of a run.
@@ -160,7 +152,7 @@ fn write_summary(args: &ReportArgs, groups: &BTreeMap<(String, String), Group>) 
     );
     for ((task, config), g) in groups {
         let finals =
-            |f: Curve| mean_sd(&g.runs.iter().map(|r| last_tenth(f(r))).collect::<Vec<_>>());
+            |f: Curve| mean_sd(&g.runs.iter().map(|r| final_value(f(r))).collect::<Vec<_>>());
         let (ret, ret_sd) = finals(|r| &r.ret);
         let (goal, goal_sd) = finals(|r| &r.goal);
         let (aux, aux_sd) = finals(|r| &r.auxiliary);
