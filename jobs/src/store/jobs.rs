@@ -242,13 +242,24 @@ impl Store {
         Ok(job)
     }
 
-    /// Takes the oldest runnable queued job with a lease (one statement: atomic).
+    /// Takes a runnable queued job with a lease (one statement: atomic). Fair between
+    /// tenants: the tenant with the fewest jobs running goes first, then the one whose
+    /// last claim is the oldest (a tenant never served first), then the oldest job; so one
+    /// tenant's hundred queued jobs do not hold back another's one, and with one worker
+    /// the tenants take turns.
     pub async fn claim(&self, worker: &str, lease_ms: i64) -> Result<Option<Claim>> {
         let now = now_ms();
         let row = sqlx::query(
             "UPDATE jobs SET status = 'running', attempt = attempt + 1, worker = ?, lease_until = ?, \
-             started_at = COALESCE(started_at, ?) \
-             WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' AND not_before <= ? ORDER BY seq LIMIT 1) \
+             started_at = COALESCE(started_at, ?), \
+             claimed_seq = (SELECT COALESCE(MAX(claimed_seq), 0) + 1 FROM jobs) \
+             WHERE seq = (SELECT q.seq FROM jobs q WHERE q.status = 'queued' AND q.not_before <= ? \
+               ORDER BY \
+                 (SELECT COUNT(*) FROM jobs r WHERE r.tenant = q.tenant \
+                    AND r.status IN ('running', 'cancelling')), \
+                 (SELECT COALESCE(MAX(r.claimed_seq), 0) FROM jobs r WHERE r.tenant = q.tenant), \
+                 q.seq \
+               LIMIT 1) \
              RETURNING id, attempt, spec",
         )
         .bind(worker)

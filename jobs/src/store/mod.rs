@@ -140,6 +140,41 @@ mod tests {
         );
     }
 
+    /// Tenant a queues five jobs, then tenant b two: with one worker, b's first job is
+    /// claimed second, not sixth, and the tenants take turns.
+    #[tokio::test]
+    async fn claims_take_turns_between_tenants() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = temp_store(dir.path()).await;
+        let spec = JobSpec::from_json(r#"{"task": "pendulum", "total_steps": 10}"#).unwrap();
+        for i in 0..5 {
+            let id = format!("a{i}");
+            store
+                .create_job("a", &id, &spec, DEFAULT_MAX_ATTEMPTS)
+                .await
+                .unwrap();
+        }
+        for id in ["b0", "b1"] {
+            store
+                .create_job("b", id, &spec, DEFAULT_MAX_ATTEMPTS)
+                .await
+                .unwrap();
+        }
+        let mut order = Vec::new();
+        for _ in 0..4 {
+            let c = store
+                .claim("w", 60_000)
+                .await
+                .unwrap()
+                .expect("a queued job");
+            // The job ends before the next claim, as with one worker.
+            let done = store.finish(&c.id, c.attempt, Status::Succeeded, None);
+            assert!(done.await.unwrap());
+            order.push(c.id);
+        }
+        assert_eq!(order, ["a0", "b0", "a1", "b1"]);
+    }
+
     fn tiny_checkpoint() -> (JobSpec, Checkpoint) {
         let spec = JobSpec::from_json(
             r#"{"task": "pendulum", "total_steps": 10, "num_envs": 2,
