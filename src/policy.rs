@@ -2,7 +2,7 @@
 //! directory's checkpoint.
 
 use std::fs;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use engine::spec::JobSpec;
@@ -50,13 +50,13 @@ pub enum PolicyCommand {
 pub struct Sampling {
     /// Sample with GAGE at the module's floor instead of acting deterministically.
     #[arg(long)]
-    stochastic: bool,
+    pub stochastic: bool,
     /// Seeds the module's sampler (and, for `eval`, the episodes' initial states).
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub seed: u64,
     /// Moves the sampling floor to this goal achievement (with --stochastic).
     #[arg(long)]
-    goal_achievement: Option<f32>,
+    pub goal_achievement: Option<f32>,
 }
 
 impl Sampling {
@@ -69,7 +69,7 @@ impl Sampling {
     }
 
     /// A session of the module at `path`, seeded and at the requested floor.
-    fn session(&self, path: &PathBuf) -> Result<(Policy, Session)> {
+    fn session(&self, path: &Path) -> Result<(Policy, Session)> {
         let bytes = fs::read(path).with_context(|| format!("reading {}", path.display()))?;
         let policy = Host::new(HostConfig::default())?.load(&bytes)?;
         let mut session = policy.instantiate()?;
@@ -125,11 +125,35 @@ pub fn run(cmd: PolicyCommand) -> Result<()> {
 }
 
 fn eval(path: PathBuf, task: String, episodes: usize, sampling: Sampling) -> Result<()> {
+    let (mean_return, mean_goal_achievement) = evaluate(&path, &task, episodes, &sampling)?;
+    let report = EvalReport {
+        task,
+        episodes,
+        mode: if sampling.stochastic {
+            "stochastic"
+        } else {
+            "deterministic"
+        },
+        mean_return,
+        mean_goal_achievement,
+    };
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    Ok(())
+}
+
+/// Mean return and goal achievement of the module at `path` over `episodes` fresh
+/// episodes of `task` (seeded by `sampling.seed`), run in the sandbox.
+pub fn evaluate(
+    path: &Path,
+    task: &str,
+    episodes: usize,
+    sampling: &Sampling,
+) -> Result<(f64, f64)> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let (policy, mut session) = sampling.session(&path)?;
-    let info = tasks::info(&task).with_context(|| {
+    let (policy, mut session) = sampling.session(path)?;
+    let info = tasks::info(task).with_context(|| {
         format!(
             "unknown task `{task}`; the tasks are {}",
             tasks::names().join(", ")
@@ -157,32 +181,18 @@ fn eval(path: PathBuf, task: String, episodes: usize, sampling: Sampling) -> Res
     let mode = sampling.mode();
     let bounds = info.all_action_bounds();
     let mut action = vec![0.0; info.action_dim()];
-    let (mean_return, mean_goal_achievement) =
-        evaluate_with(&spec, episodes, sampling.seed, |obs| -> Result<Vec<f32>> {
-            let mut out = Vec::with_capacity(obs.len() / info.obs_dim() * bounds.len());
-            for row in obs.chunks(info.obs_dim()) {
-                session.act_into(row, mode, &mut action)?;
-                // The module acts in task units; the environments take policy units.
-                out.extend(
-                    action
-                        .iter()
-                        .zip(&bounds)
-                        .map(|(&a, &b)| tasks::to_policy_units(a, b)),
-                );
-            }
-            Ok(out)
-        })?;
-    let report = EvalReport {
-        task,
-        episodes,
-        mode: if sampling.stochastic {
-            "stochastic"
-        } else {
-            "deterministic"
-        },
-        mean_return,
-        mean_goal_achievement,
-    };
-    println!("{}", serde_json::to_string_pretty(&report)?);
-    Ok(())
+    evaluate_with(&spec, episodes, sampling.seed, |obs| -> Result<Vec<f32>> {
+        let mut out = Vec::with_capacity(obs.len() / info.obs_dim() * bounds.len());
+        for row in obs.chunks(info.obs_dim()) {
+            session.act_into(row, mode, &mut action)?;
+            // The module acts in task units; the environments take policy units.
+            out.extend(
+                action
+                    .iter()
+                    .zip(&bounds)
+                    .map(|(&a, &b)| tasks::to_policy_units(a, b)),
+            );
+        }
+        Ok(out)
+    })
 }

@@ -4,7 +4,8 @@
 //! child at `runs/<task>/c<configuration>/seed<seed>/` (the layout `gage report` reads,
 //! each a `gage train` directory with `job.json`, the child's spec), `summary.csv` and
 //! `summary.md` (per configuration: final values over seeds with intervals, the success
-//! fraction, the test against configuration 0), and `report/` (`gage report` on `runs/`:
+//! fraction, the test against configuration 0; for training's last tenth and for the
+//! policy module run deterministically), and `report/` (`gage report` on `runs/`:
 //! one SVG per task, mean with a one-sd band per configuration).
 //!
 //! Resumable: a child with a `summary.json` is done and skipped, one with a checkpoint
@@ -20,6 +21,7 @@ use anyhow::{bail, Context, Result};
 use engine::sweep::stats::{bootstrap_interval, final_value, mann_whitney, mean, sd};
 use engine::sweep::{Child, Expansion, SweepSpec};
 
+use crate::policy::{evaluate, Sampling};
 use crate::report::{self, ReportArgs};
 
 #[derive(clap::Args)]
@@ -34,8 +36,14 @@ pub struct SweepArgs {
     pub parallel: usize,
 }
 
-/// The metrics a summary reports per configuration, from each child's metrics.csv.
+/// The metrics a summary reports per configuration from each child's metrics.csv (final
+/// values of training, exploration noise included)...
 const METRICS: [&str; 2] = ["episode_return", "goal_achievement"];
+/// ... and from its `policy.wasm` run deterministically in the sandbox on the same
+/// `EVAL_EPISODES` fresh episodes for every child (seeded by `EVAL_SEED`).
+const POLICY_METRICS: [&str; 2] = ["policy_return", "policy_goal_achievement"];
+const EVAL_EPISODES: usize = 10;
+const EVAL_SEED: u64 = 0;
 
 pub fn sweep(args: SweepArgs) -> Result<()> {
     let text = fs::read_to_string(&args.sweep)
@@ -146,7 +154,9 @@ fn write_summary(out: &Path, spec: &SweepSpec, e: &Expansion) -> Result<()> {
         "configuration,values,metric,seeds,mean,sd,ci_low,ci_high,success_fraction,u_vs_c0,p_vs_c0\n",
     );
     let mut md = format!(
-        "# {}\n\nFinal value of a child: the mean of the last tenth of its logged rows. \
+        "# {}\n\nFinal value of a child: the mean of the last tenth of its logged rows; \
+         `policy_*`: its policy module run deterministically in the sandbox on the same \
+         {EVAL_EPISODES} episodes (seed {EVAL_SEED}) for every child. \
          Interval: percentile bootstrap 95 % of the mean over seeds (10,000 resamples, fixed \
          seed). Test: two-sided Mann-Whitney U against configuration 0 (exact without ties); \
          with 3 seeds against 3 the smallest possible p is 0.1.\n\n\
@@ -154,14 +164,28 @@ fn write_summary(out: &Path, spec: &SweepSpec, e: &Expansion) -> Result<()> {
          |---|---|---|---|---|---|---|---|\n",
         spec.name
     );
+    let names: Vec<&str> = METRICS.iter().chain(&POLICY_METRICS).copied().collect();
     // finals[metric][configuration] = one final value per seed
-    let mut finals = vec![vec![Vec::new(); e.configurations.len()]; METRICS.len()];
+    let mut finals = vec![vec![Vec::new(); e.configurations.len()]; names.len()];
     let mut success = vec![(0usize, 0usize); e.configurations.len()];
+    let deterministic = Sampling {
+        stochastic: false,
+        seed: EVAL_SEED,
+        goal_achievement: None,
+    };
     for c in &e.children {
         let dir = child_dir(out, c);
         for (m, name) in METRICS.iter().enumerate() {
             finals[m][c.configuration].push(final_value(&column(&dir, name)?));
         }
+        let (ret, goal) = evaluate(
+            &dir.join("policy.wasm"),
+            &c.spec.task,
+            EVAL_EPISODES,
+            &deterministic,
+        )?;
+        finals[METRICS.len()][c.configuration].push(ret);
+        finals[METRICS.len() + 1][c.configuration].push(goal);
         if let Some(rule) = &spec.success {
             let value = final_value(&column(&dir, &rule.metric)?);
             let s = &mut success[c.configuration];
@@ -169,7 +193,7 @@ fn write_summary(out: &Path, spec: &SweepSpec, e: &Expansion) -> Result<()> {
             s.1 += 1;
         }
     }
-    for (m, name) in METRICS.iter().enumerate() {
+    for (m, name) in names.iter().enumerate() {
         for conf in &e.configurations {
             let xs = &finals[m][conf.index];
             let (lo, hi) = bootstrap_interval(xs);

@@ -461,8 +461,10 @@ fn a_local_sweep_summarizes_its_children_and_resumes() {
                 .collect()
         })
         .collect();
-    assert_eq!(rows.len(), 4, "{summary}");
-    for row in &rows {
+    // episode_return, goal_achievement, then the policy module's return and goal
+    // achievement, each for c0 and c1
+    assert_eq!(rows.len(), 8, "{summary}");
+    for row in rows.iter().filter(|r| !r[2].starts_with("policy_")) {
         let (conf, metric) = (&row[0], &row[2]);
         let finals: Vec<f64> = [1, 2]
             .iter()
@@ -482,6 +484,11 @@ fn a_local_sweep_summarizes_its_children_and_resumes() {
         );
         let fraction = num(8);
         assert!((0.0..=1.0).contains(&fraction), "{row:?}");
+    }
+    // The modules really ran: deterministically these short runs already balance well
+    // past the ~9 steps an unbalanced pole lasts (55-420 here).
+    for row in rows.iter().filter(|r| r[2] == "policy_return") {
+        assert!(row[4].parse::<f64>().unwrap() > 20.0, "{row:?}");
     }
     assert!(out.join("report/cartpole.svg").exists());
     assert!(std::fs::read_to_string(out.join("summary.md"))

@@ -184,8 +184,8 @@ impl SacNets {
         self.actor.predict(&self.actor_params, obs)
     }
 
-    /// Q1(s, a) and Q2(s, a) under `params` (the critics' or the targets'), each [B];
-    /// keeps what the critics' backward passes need.
+    /// Q1(s, a) and Q2(s, a), each [B], under the targets' parameters when `target`, else
+    /// the critics'; keeps what the critics' backward passes need.
     fn q(
         &mut self,
         target: bool,
