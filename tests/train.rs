@@ -507,3 +507,22 @@ fn a_local_sweep_summarizes_its_children_and_resumes() {
         summary
     );
 }
+
+/// The sweep files under experiments/ expand: every child is a valid job.
+#[test]
+fn the_experiment_sweep_files_expand() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/local_optima");
+    let mut files = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let sweep = engine::sweep::SweepSpec::from_json(&std::fs::read_to_string(&path).unwrap())
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let e = sweep
+            .expand()
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        // vanilla PPO (entropy 0.01), PPO-GAGE, table 2's tuned entropy: 3 seeds each
+        assert_eq!((e.configurations.len(), e.children.len()), (3, 9));
+        files += 1;
+    }
+    assert_eq!(files, 5);
+}
