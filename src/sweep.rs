@@ -127,24 +127,47 @@ fn run_children(args: &SweepArgs, e: &Expansion) -> Result<()> {
     Ok(())
 }
 
-/// A metrics.csv column, one value per row (empty cells as NaN).
-fn column(dir: &Path, name: &str) -> Result<Vec<f64>> {
-    let text = fs::read_to_string(dir.join("metrics.csv"))
-        .with_context(|| format!("reading {}/metrics.csv", dir.display()))?;
-    let mut lines = text.lines();
-    let header = lines.next().unwrap_or_default();
-    let idx = header
-        .split(',')
-        .position(|h| h == name)
-        .with_context(|| format!("{}/metrics.csv has no column `{name}`", dir.display()))?;
-    Ok(lines
-        .map(|l| {
-            l.split(',')
-                .nth(idx)
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(f64::NAN)
+/// A child's metrics.csv, read once: its header and its rows (empty cells as NaN).
+struct MetricsTable {
+    dir: PathBuf,
+    header: Vec<String>,
+    rows: Vec<Vec<f64>>,
+}
+
+impl MetricsTable {
+    fn read(dir: &Path) -> Result<Self> {
+        let text = fs::read_to_string(dir.join("metrics.csv"))
+            .with_context(|| format!("reading {}/metrics.csv", dir.display()))?;
+        let mut lines = text.lines();
+        let header = lines.next().unwrap_or_default();
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            header: header.split(',').map(str::to_string).collect(),
+            rows: lines
+                .map(|l| {
+                    l.split(',')
+                        .map(|v| v.parse().unwrap_or(f64::NAN))
+                        .collect()
+                })
+                .collect(),
         })
-        .collect())
+    }
+
+    /// One column, a value per row.
+    fn column(&self, name: &str) -> Result<Vec<f64>> {
+        let idx = self
+            .header
+            .iter()
+            .position(|h| h == name)
+            .with_context(|| {
+                format!("{}/metrics.csv has no column `{name}`", self.dir.display())
+            })?;
+        Ok(self
+            .rows
+            .iter()
+            .map(|r| r.get(idx).copied().unwrap_or(f64::NAN))
+            .collect())
+    }
 }
 
 /// `summary.csv` (a row per configuration and metric) and `summary.md` (the same as a
@@ -175,8 +198,9 @@ fn write_summary(out: &Path, spec: &SweepSpec, e: &Expansion) -> Result<()> {
     };
     for c in &e.children {
         let dir = child_dir(out, c);
+        let metrics = MetricsTable::read(&dir)?;
         for (m, name) in METRICS.iter().enumerate() {
-            finals[m][c.configuration].push(final_value(&column(&dir, name)?));
+            finals[m][c.configuration].push(final_value(&metrics.column(name)?));
         }
         let (ret, goal) = evaluate(
             &dir.join("policy.wasm"),
@@ -187,7 +211,7 @@ fn write_summary(out: &Path, spec: &SweepSpec, e: &Expansion) -> Result<()> {
         finals[METRICS.len()][c.configuration].push(ret);
         finals[METRICS.len() + 1][c.configuration].push(goal);
         if let Some(rule) = &spec.success {
-            let value = final_value(&column(&dir, &rule.metric)?);
+            let value = final_value(&metrics.column(&rule.metric)?);
             let s = &mut success[c.configuration];
             s.0 += usize::from(value >= rule.at_least);
             s.1 += 1;

@@ -236,21 +236,34 @@ impl Mlp {
     ) -> Result<(), NnError> {
         check_len("parameters", self.param_count, params.len())?;
         for (name, shape, range) in self.tensors(prefix) {
-            let Some(t) = tensors.iter().find(|t| t.name == name) else {
-                return Err(NnError::MissingTensor(name));
-            };
-            if t.shape != shape || t.data.len() != range.len() {
-                return Err(NnError::TensorShape {
-                    name,
-                    expected: shape,
-                    got: t.shape.clone(),
-                    len: t.data.len(),
-                });
-            }
-            params[range].copy_from_slice(&t.data);
+            load_tensor(tensors, &name, &shape, &mut params[range])?;
         }
         Ok(())
     }
+}
+
+/// Copies the tensor `name` of `tensors` into `dst`; it must be there with `shape` (and
+/// `dst.len()` values).
+pub fn load_tensor(
+    tensors: &[NamedTensor],
+    name: &str,
+    shape: &[usize],
+    dst: &mut [f32],
+) -> Result<(), NnError> {
+    let t = tensors
+        .iter()
+        .find(|t| t.name == name)
+        .ok_or_else(|| NnError::MissingTensor(name.to_string()))?;
+    if t.shape != shape || t.data.len() != dst.len() {
+        return Err(NnError::TensorShape {
+            name: name.to_string(),
+            expected: shape.to_vec(),
+            got: t.shape.clone(),
+            len: t.data.len(),
+        });
+    }
+    dst.copy_from_slice(&t.data);
+    Ok(())
 }
 
 /// The forward pass over one chunk's rows `x`, into its rows `y` of the output.

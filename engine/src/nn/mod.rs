@@ -25,7 +25,7 @@ mod workspace;
 
 pub use activation::Activation;
 pub use adam::Adam;
-pub use mlp::{Mlp, NamedTensor};
+pub use mlp::{load_tensor, Mlp, NamedTensor};
 pub use workspace::CHUNK_ROWS;
 
 /// What the network calls reject: lengths and names that do not fit the network.

@@ -7,7 +7,7 @@ use std::ops::Range;
 use rand::Rng;
 
 use super::normalizer::Normalizer;
-use crate::nn::{Activation, Mlp, NamedTensor, NnError};
+use crate::nn::{load_tensor, Activation, Mlp, NamedTensor, NnError};
 
 /// What the actor's output parameterizes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -198,20 +198,8 @@ impl ActorCritic {
         self.critic
             .load_named(&format!("{prefix}critic"), tensors, &mut buf[c])?;
         if !s.is_empty() {
-            let name = format!("{prefix}std");
-            let t = tensors
-                .iter()
-                .find(|t| t.name == name)
-                .ok_or_else(|| NnError::MissingTensor(name.clone()))?;
-            if t.data.len() != s.len() {
-                return Err(NnError::TensorShape {
-                    name,
-                    expected: vec![s.len()],
-                    got: t.shape.clone(),
-                    len: t.data.len(),
-                });
-            }
-            buf[s].copy_from_slice(&t.data);
+            let shape = [s.len()];
+            load_tensor(tensors, &format!("{prefix}std"), &shape, &mut buf[s])?;
         }
         Ok(())
     }

@@ -116,6 +116,11 @@ pub struct SacNets {
     pub critic_params: Vec<f32>,
     /// The targets, laid out like `critic_params`; only [`soft_update`] writes them.
     pub target_params: Vec<f32>,
+    /// The gradient buffers of the actor and of the critics, laid out like their
+    /// parameters and kept across updates (a [512, 512] critic pair's is 2 MB; the
+    /// backward passes overwrite it).
+    actor_grads: Vec<f32>,
+    critic_grads: Vec<f32>,
     /// log alpha, tuned by gradient descent (SAC-v2).
     pub log_alpha: f32,
 }
@@ -152,10 +157,12 @@ impl SacNets {
             obs_dim,
             action_dim,
             actor,
+            actor_grads: vec![0.0; actor_params.len()],
             actor_params,
             q1,
             q2,
             target_params: critic_params.clone(),
+            critic_grads: vec![0.0; critic_params.len()],
             critic_params,
             log_alpha: cfg.initial_temperature.ln() as f32,
         })
@@ -418,9 +425,10 @@ pub fn critic_step(
         dq1[i] = 2.0 * e1 / n;
         dq2[i] = 2.0 * e2 / n;
     }
-    let mut grads = vec![0.0; nets.critic_params.len()];
+    let mut grads = std::mem::take(&mut nets.critic_grads);
     nets.critics_backward(&dq1, &dq2, Some(&mut grads), None)?;
     opt.step_clipped(&mut nets.critic_params, &grads, terms.max_grad_norm)?;
+    nets.critic_grads = grads;
     Ok((loss, q_sum / b as f64))
 }
 
@@ -482,9 +490,10 @@ pub fn actor_step(
     terms: &SacTerms,
     rng: &mut impl Rng,
 ) -> Result<(f64, Vec<f32>, f64), NnError> {
-    let mut grads = vec![0.0; nets.actor_params.len()];
+    let mut grads = std::mem::take(&mut nets.actor_grads);
     let out = actor_gradient(nets, batch, terms, rng, &mut grads)?;
     opt.step_clipped(&mut nets.actor_params, &grads, terms.max_grad_norm)?;
+    nets.actor_grads = grads;
     Ok(out)
 }
 

@@ -10,7 +10,7 @@ use super::{
     Checkpoint, Metrics, OptimizerState, Progress, Tensors, Timing, TrainError, TrainState,
 };
 use crate::env::VecEnv;
-use crate::nn::{Adam, NamedTensor};
+use crate::nn::{load_tensor, Adam, NamedTensor};
 use crate::rl::gage;
 use crate::rl::replay::ReplayBuffer;
 use crate::rl::sac::{self, SacNets, SacOptimizers, SacStats, SacTerms};
@@ -286,13 +286,14 @@ impl SacRun {
         t.extend(nets.critic_named("target.", &nets.target_params)?);
         t.extend([log_alpha("", nets.log_alpha)]);
         let o = &self.opts;
-        for (moment, first) in [("m", true), ("v", false)] {
-            t.extend(nets.actor_named(&format!("adam_actor.{moment}."), pick(&o.actor, first))?);
-            t.extend(nets.critic_named(&format!("adam_critic.{moment}."), pick(&o.critic, first))?);
-            let temperature = pick(&o.temperature, first)[0];
+        let [(am, av), (cm, cv), (tm, tv)] =
+            [&o.actor, &o.critic, &o.temperature].map(|adam| adam.moments());
+        for (moment, actor, critic, temperature) in [("m", am, cm, tm), ("v", av, cv, tv)] {
+            t.extend(nets.actor_named(&format!("adam_actor.{moment}."), actor)?);
+            t.extend(nets.critic_named(&format!("adam_critic.{moment}."), critic)?);
             t.extend([log_alpha(
                 &format!("adam_temperature.{moment}."),
-                temperature,
+                temperature[0],
             )]);
         }
         Ok(Checkpoint {
@@ -326,17 +327,19 @@ impl SacRun {
         nets.load_critic("", s, &mut critic)?;
         nets.load_critic("target.", s, &mut target)?;
         (nets.actor_params, nets.critic_params, nets.target_params) = (actor, critic, target);
-        nets.log_alpha = scalar(&saved, "log_alpha")?;
+        let mut value = [0.0];
+        load_tensor(s, "log_alpha", &[1], &mut value)?;
+        nets.log_alpha = value[0];
         let o = &mut t.opts;
-        for (moment, first) in [("m", true), ("v", false)] {
-            let prefix = format!("adam_actor.{moment}.");
+        let [(am, av), (cm, cv), (tm, tv)] =
+            [&mut o.actor, &mut o.critic, &mut o.temperature].map(|adam| adam.moments_mut());
+        for (moment, actor, critic, temperature) in [("m", am, cm, tm), ("v", av, cv, tv)] {
             t.nets
-                .load_actor(&prefix, s, pick_mut(&mut o.actor, first))?;
-            let prefix = format!("adam_critic.{moment}.");
+                .load_actor(&format!("adam_actor.{moment}."), s, actor)?;
             t.nets
-                .load_critic(&prefix, s, pick_mut(&mut o.critic, first))?;
-            pick_mut(&mut o.temperature, first)[0] =
-                scalar(&saved, &format!("adam_temperature.{moment}.log_alpha"))?;
+                .load_critic(&format!("adam_critic.{moment}."), s, critic)?;
+            let name = format!("adam_temperature.{moment}.log_alpha");
+            load_tensor(s, &name, &[1], temperature)?;
         }
         for (name, o) in [
             ("adam_actor", &mut t.opts.actor),
@@ -363,32 +366,6 @@ fn log_alpha(prefix: &str, value: f32) -> NamedTensor {
         name: format!("{prefix}log_alpha"),
         shape: vec![1],
         data: vec![value],
-    }
-}
-
-fn scalar(saved: &Tensors, name: &str) -> Result<f32, TrainError> {
-    saved
-        .get(name)
-        .and_then(|t| t.data.first().copied())
-        .ok_or_else(|| TrainError::Checkpoint(format!("lacks `{name}`")))
-}
-
-/// An optimizer's first moment (`first`) or second.
-fn pick(adam: &Adam, first: bool) -> &[f32] {
-    let (m, v) = adam.moments();
-    if first {
-        m
-    } else {
-        v
-    }
-}
-
-fn pick_mut(adam: &mut Adam, first: bool) -> &mut [f32] {
-    let (m, v) = adam.moments_mut();
-    if first {
-        m
-    } else {
-        v
     }
 }
 
