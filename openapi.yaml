@@ -5,7 +5,8 @@ info:
   description: |
     Submit reinforcement-learning jobs (PPO or SAC, with GAGE or the maximum-entropy
     baselines) on rapier3d tasks, watch them train, read their metrics, and download the
-    trained policy as a sandboxed WebAssembly module.
+    trained policy as a sandboxed WebAssembly module. Sweeps run a grid of specs x seeds
+    as one resource and summarize it per configuration.
     Errors are application/problem+json (RFC 9457) with a stable `type`.
     With API keys configured, send `Authorization: Bearer <key>`; another tenant's job is a 404.
 servers:
@@ -203,6 +204,124 @@ paths:
         "404": { $ref: "#/components/responses/Problem" }
         "409": { $ref: "#/components/responses/Problem" }
         "422": { $ref: "#/components/responses/Problem" }
+  /v1/jobs/{id}/curves.svg:
+    get:
+      operationId: getJobCurves
+      description: "The job's learning curves against env steps: episode return, goal achievement, g, and (for Gaussian policies) mean sigma with its floor sigma_LB."
+      parameters: [{ $ref: "#/components/parameters/JobId" }]
+      responses:
+        "200":
+          description: An SVG document
+          content:
+            image/svg+xml:
+              schema: { type: string }
+        "404": { $ref: "#/components/responses/Problem" }
+  /v1/sweeps:
+    post:
+      operationId: createSweep
+      summary: Submit a sweep (a base spec, a grid of values, seeds) as one resource
+      description: |
+        Every child spec is expanded and validated, and held to this server's limits,
+        before anything is stored; the sweep and all its children are created in one
+        transaction. At most 500 children (configurations x seeds) and 100 seeds. The
+        children count towards the tenant's active-job cap.
+      parameters:
+        - name: Idempotency-Key
+          in: header
+          required: false
+          schema: { type: string, maxLength: 255 }
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/SweepSpec" }
+      responses:
+        "201":
+          description: Created
+          headers:
+            Location: { schema: { type: string } }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Sweep" }
+        "409": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "422":
+          description: "The sweep is invalid: `errors` names the field (`grid.<path>` for a grid entry, with the configuration and the child field in the message; `base.<field>` for the base)"
+          content:
+            application/problem+json:
+              schema: { $ref: "#/components/schemas/Problem" }
+        "429":
+          description: The children would take the tenant over its cap on queued and running jobs
+          headers:
+            Retry-After: { schema: { type: integer }, description: Seconds to wait }
+          content:
+            application/problem+json:
+              schema: { $ref: "#/components/schemas/Problem" }
+    get:
+      operationId: listSweeps
+      summary: List sweeps, newest first
+      parameters:
+        - { name: after, in: query, required: false, schema: { type: string } }
+        - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 100, default: 20 } }
+      responses:
+        "200":
+          description: A page of sweeps
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/SweepPage" }
+        "422": { $ref: "#/components/responses/Problem" }
+  /v1/sweeps/{id}:
+    get:
+      operationId: getSweep
+      description: The sweep's children per configuration and its summary over the children that succeeded.
+      parameters: [{ $ref: "#/components/parameters/SweepId" }]
+      responses:
+        "200":
+          description: The sweep
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Sweep" }
+        "404": { $ref: "#/components/responses/Problem" }
+  /v1/sweeps/{id}/cancel:
+    post:
+      operationId: cancelSweep
+      description: Cancels every child not yet ended (queued ones at once, running ones at their next iteration).
+      parameters: [{ $ref: "#/components/parameters/SweepId" }]
+      responses:
+        "202":
+          description: Cancellation accepted
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Sweep" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "409": { $ref: "#/components/responses/Problem" }
+  /v1/sweeps/{id}/summary.csv:
+    get:
+      operationId: getSweepSummaryCsv
+      description: "The summary as CSV, one row per configuration and metric: configuration,values,metric,seeds,mean,sd,ci_low,ci_high,success_fraction,u_vs_c0,p_vs_c0 (empty cells where a value is absent). `gage sweep` writes the same file."
+      parameters: [{ $ref: "#/components/parameters/SweepId" }]
+      responses:
+        "200":
+          description: The summary
+          content:
+            text/csv:
+              schema: { type: string }
+        "404": { $ref: "#/components/responses/Problem" }
+  /v1/sweeps/{id}/curves.svg:
+    get:
+      operationId: getSweepCurves
+      description: One metric against env steps, per configuration the mean over its children with a one-sd band.
+      parameters:
+        - { $ref: "#/components/parameters/SweepId" }
+        - { name: metric, in: query, required: false, description: "A logged column (goal_achievement, episode_return, g, sigma_mean, ...)", schema: { type: string, default: goal_achievement } }
+      responses:
+        "200":
+          description: An SVG document
+          content:
+            image/svg+xml:
+              schema: { type: string }
+        "404": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
   /v1/limits:
     get:
       operationId: getLimits
@@ -278,6 +397,7 @@ components:
     bearer: { type: http, scheme: bearer }
   parameters:
     JobId: { name: id, in: path, required: true, schema: { type: string } }
+    SweepId: { name: id, in: path, required: true, schema: { type: string } }
     PolicySource:
       name: source
       in: query
@@ -356,18 +476,10 @@ components:
         started_at: { type: integer, nullable: true }
         finished_at: { type: integer, nullable: true }
         spec: { $ref: "#/components/schemas/JobSpec" }
+        sweep_id: { type: string, nullable: true, description: "The sweep this job is a child of" }
+        configuration: { type: integer, nullable: true, description: "Its configuration (grid point) in that sweep" }
         progress:
-          type: object
-          nullable: true
-          properties:
-            env_steps: { type: integer }
-            total_steps: { type: integer }
-            episode_return: { type: number, nullable: true }
-            goal_achievement: { type: number, nullable: true }
-            g: { type: number, nullable: true }
-            sigma: { type: number, nullable: true }
-            steps_per_second: { type: number, nullable: true }
-            eta_seconds: { type: number, nullable: true }
+          $ref: "#/components/schemas/Progress"
         error:
           type: object
           nullable: true
@@ -375,11 +487,124 @@ components:
           properties:
             code: { type: string }
             message: { type: string }
+    Progress:
+      type: object
+      nullable: true
+      properties:
+        env_steps: { type: integer }
+        total_steps: { type: integer }
+        episode_return: { type: number, nullable: true }
+        goal_achievement: { type: number, nullable: true }
+        g: { type: number, nullable: true }
+        sigma: { type: number, nullable: true }
+        steps_per_second: { type: number, nullable: true }
+        eta_seconds: { type: number, nullable: true }
     JobPage:
       type: object
       required: [jobs, has_more]
       properties:
         jobs: { type: array, items: { $ref: "#/components/schemas/Job" } }
+        has_more: { type: boolean }
+        next_cursor: { type: string, nullable: true }
+    SweepSpec:
+      type: object
+      required: [name, base, seeds]
+      additionalProperties: false
+      properties:
+        name: { type: string, minLength: 1 }
+        base: { $ref: "#/components/schemas/JobSpec" }
+        grid:
+          type: object
+          description: "Dotted paths into the spec (`exploration.sigma0`, `task_params.weights.torque`, or a whole `exploration`) to the values to try, in the order written: configuration 0 takes every entry's first value, the last entry varies fastest. At most 500 children in all."
+          additionalProperties: { type: array, minItems: 1, items: {} }
+        seeds:
+          description: "A list of distinct seeds, or a count n (seeds 1..n); at most 100"
+          oneOf:
+            - { type: array, minItems: 1, maxItems: 100, items: { type: integer, minimum: 0 } }
+            - { type: integer, minimum: 1, maximum: 100 }
+        success:
+          type: object
+          required: [metric, at_least]
+          additionalProperties: false
+          description: What counts as a success for one child (its final value of the metric), for the success fraction
+          properties:
+            metric: { type: string }
+            at_least: { type: number }
+    ChildCounts:
+      type: object
+      required: [total, queued, running, cancelling, succeeded, failed, cancelled]
+      properties:
+        total: { type: integer }
+        queued: { type: integer }
+        running: { type: integer }
+        cancelling: { type: integer }
+        succeeded: { type: integer }
+        failed: { type: integer }
+        cancelled: { type: integer }
+    MetricSummary:
+      type: object
+      required: [metric, seeds, mean, sd, ci_low, ci_high]
+      properties:
+        metric: { type: string, description: "episode_return and goal_achievement (training's final values), policy_return and policy_goal_achievement (the policy module run deterministically)" }
+        seeds: { type: integer, description: Finished seeds with a value }
+        mean: { type: number, nullable: true }
+        sd: { type: number, nullable: true, description: Sample standard deviation over seeds }
+        ci_low: { type: number, nullable: true, description: "Percentile bootstrap 95 % interval of the mean (10,000 resamples, fixed seed)" }
+        ci_high: { type: number, nullable: true }
+        u_vs_c0: { type: number, nullable: true, description: "Mann-Whitney U against configuration 0 (absent for configuration 0)" }
+        p_vs_c0: { type: number, nullable: true, description: Its two-sided p-value }
+    Configuration:
+      type: object
+      required: [configuration, values, finished, metrics, jobs]
+      properties:
+        configuration: { type: integer }
+        values:
+          type: array
+          items:
+            type: object
+            required: [path, value]
+            properties:
+              path: { type: string }
+              value: {}
+        finished: { type: integer, description: Children that succeeded and are summarized }
+        success_fraction: { type: number, nullable: true }
+        metrics: { type: array, items: { $ref: "#/components/schemas/MetricSummary" } }
+        jobs:
+          type: array
+          items:
+            type: object
+            required: [id, seed, status]
+            properties:
+              id: { type: string }
+              seed: { type: integer }
+              status: { $ref: "#/components/schemas/Status" }
+              progress: { $ref: "#/components/schemas/Progress" }
+    Sweep:
+      type: object
+      required: [id, name, status, created_at, children, definitions, configurations, spec]
+      properties:
+        id: { type: string }
+        name: { type: string }
+        status: { $ref: "#/components/schemas/Status" }
+        created_at: { type: integer, description: Unix milliseconds }
+        children: { $ref: "#/components/schemas/ChildCounts" }
+        definitions: { type: string, description: "How final values and the statistics are defined" }
+        configurations: { type: array, items: { $ref: "#/components/schemas/Configuration" } }
+        spec: { $ref: "#/components/schemas/SweepSpec" }
+    SweepItem:
+      type: object
+      required: [id, name, status, created_at, children]
+      properties:
+        id: { type: string }
+        name: { type: string }
+        status: { $ref: "#/components/schemas/Status" }
+        created_at: { type: integer }
+        children: { $ref: "#/components/schemas/ChildCounts" }
+    SweepPage:
+      type: object
+      required: [sweeps, has_more]
+      properties:
+        sweeps: { type: array, items: { $ref: "#/components/schemas/SweepItem" } }
         has_more: { type: boolean }
         next_cursor: { type: string, nullable: true }
     Event:
@@ -420,6 +645,15 @@ components:
       required: [job_id, sha256, size_bytes, created_at, metadata]
       properties:
         job_id: { type: string }
+        evaluation:
+          type: object
+          nullable: true
+          description: "The final policy run deterministically in the sandbox on fixed episodes (absent for source=checkpoint)"
+          properties:
+            episodes: { type: integer }
+            seed: { type: integer }
+            mean_return: { type: number, nullable: true }
+            mean_goal_achievement: { type: number, nullable: true }
         sha256: { type: string }
         size_bytes: { type: integer }
         created_at: { type: integer, description: Unix milliseconds }

@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use engine::spec::JobSpec;
 use engine::tasks;
-use engine::train::evaluate_with;
 use serde::Serialize;
 use wasm_policy::{Host, HostConfig, Mode, Policy, Session};
 
@@ -143,17 +142,12 @@ fn eval(path: PathBuf, task: String, episodes: usize, sampling: Sampling) -> Res
 
 /// Mean return and goal achievement of the module at `path` over `episodes` fresh
 /// episodes of `task` (seeded by `sampling.seed`), run in the sandbox.
-pub fn evaluate(
-    path: &Path,
-    task: &str,
-    episodes: usize,
-    sampling: &Sampling,
-) -> Result<(f64, f64)> {
+fn evaluate(path: &Path, task: &str, episodes: usize, sampling: &Sampling) -> Result<(f64, f64)> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
     let (policy, mut session) = sampling.session(path)?;
-    let info = tasks::info(task).with_context(|| {
+    tasks::info(task).with_context(|| {
         format!(
             "unknown task `{task}`; the tasks are {}",
             tasks::names().join(", ")
@@ -169,30 +163,11 @@ pub fn evaluate(
         None => JobSpec::from_json(&format!(r#"{{"task": "{task}"}}"#))
             .map_err(|e| anyhow::anyhow!("{e}"))?,
     };
-    if session.obs_dim() != info.obs_dim() || session.action_dim() != info.action_dim() {
-        bail!(
-            "the module takes {} observations and gives {} actions; `{task}` has {} and {}",
-            session.obs_dim(),
-            session.action_dim(),
-            info.obs_dim(),
-            info.action_dim()
-        );
-    }
-    let mode = sampling.mode();
-    let bounds = info.all_action_bounds();
-    let mut action = vec![0.0; info.action_dim()];
-    evaluate_with(&spec, episodes, sampling.seed, |obs| -> Result<Vec<f32>> {
-        let mut out = Vec::with_capacity(obs.len() / info.obs_dim() * bounds.len());
-        for row in obs.chunks(info.obs_dim()) {
-            session.act_into(row, mode, &mut action)?;
-            // The module acts in task units; the environments take policy units.
-            out.extend(
-                action
-                    .iter()
-                    .zip(&bounds)
-                    .map(|(&a, &b)| tasks::to_policy_units(a, b)),
-            );
-        }
-        Ok(out)
-    })
+    Ok(engine::export::evaluate(
+        &spec,
+        &mut session,
+        episodes,
+        sampling.seed,
+        sampling.mode(),
+    )?)
 }

@@ -14,7 +14,6 @@ use anyhow::{bail, Context, Result};
 use engine::spec::JobSpec;
 use engine::sweep::stats::{final_value, mean, sd};
 use engine::tasks::{self, RewardModel};
-use plotters::prelude::*;
 
 #[derive(clap::Args)]
 pub struct ReportArgs {
@@ -198,88 +197,33 @@ fn write_summary(args: &ReportArgs, groups: &BTreeMap<(String, String), Group>) 
     Ok(())
 }
 
-const COLORS: [RGBColor; 4] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-];
-
-/// Mean and standard deviation over seeds at each logged iteration that every seed reached
-/// (seeds with no finished episode yet are left out of that point).
-fn band(runs: &[Run], f: Curve) -> Vec<(f64, f64, f64)> {
-    let n = runs.iter().map(|r| f(r).len()).min().unwrap_or(0);
-    (0..n)
-        .map(|i| {
-            let xs: Vec<f64> = runs.iter().map(|r| f(r)[i]).collect();
-            let (m, sd) = mean_sd(&xs);
-            (runs[0].steps[i], m, sd)
-        })
-        .filter(|p| p.1.is_finite())
-        .collect()
+/// Each config's band of one curve over its seeds, as a panel.
+fn panel(label: &str, configs: &[(&str, &Group)], f: Curve) -> charts::Panel {
+    charts::Panel {
+        y_label: label.into(),
+        series: configs
+            .iter()
+            .map(|(name, g)| charts::Series {
+                label: name.to_string(),
+                points: charts::band(
+                    &g.runs
+                        .iter()
+                        .map(|r| r.steps.iter().copied().zip(f(r).iter().copied()).collect())
+                        .collect::<Vec<_>>(),
+                ),
+            })
+            .collect(),
+    }
 }
 
 fn plot_task(path: &Path, task: &str, configs: &[(&str, &Group)]) -> Result<()> {
-    let root = SVGBackend::new(path, (900, 1000)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (title, body) = root.split_vertically(40);
-    title.titled(task, ("sans-serif", 24))?;
-    let panels = body.split_evenly((3, 1));
-    let metrics: [(&str, Curve); 3] = [
-        ("episode return", |r| &r.ret),
-        ("goal achievement", |r| &r.goal),
-        ("mean sigma", |r| &r.sigma),
+    let panels = [
+        panel("episode return", configs, |r| &r.ret),
+        panel("goal achievement", configs, |r| &r.goal),
+        panel("mean sigma", configs, |r| &r.sigma),
     ];
-    for (panel, (label, f)) in panels.iter().zip(metrics) {
-        let bands: Vec<Vec<(f64, f64, f64)>> =
-            configs.iter().map(|(_, g)| band(&g.runs, f)).collect();
-        let x_max = bands.iter().flatten().map(|p| p.0).fold(1.0, f64::max);
-        let (lo, hi) = bands
-            .iter()
-            .flatten()
-            .fold((f64::MAX, f64::MIN), |(lo, hi), p| {
-                (lo.min(p.1 - p.2), hi.max(p.1 + p.2))
-            });
-        let (lo, hi) = if lo < hi { (lo, hi) } else { (0.0, 1.0) };
-        let pad = 0.05 * (hi - lo).max(1e-6);
-        let mut chart = ChartBuilder::on(panel)
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))?;
-        chart
-            .configure_mesh()
-            .x_desc("env steps")
-            .y_desc(label)
-            .x_label_formatter(&|x| format!("{:.0}k", x / 1000.0))
-            .draw()?;
-        for (k, ((name, _), b)) in configs.iter().zip(&bands).enumerate() {
-            let color = COLORS[k % COLORS.len()];
-            let mut outline: Vec<(f64, f64)> = b.iter().map(|p| (p.0, p.1 + p.2)).collect();
-            outline.extend(b.iter().rev().map(|p| (p.0, p.1 - p.2)));
-            chart.draw_series(std::iter::once(Polygon::new(
-                outline,
-                color.mix(0.2).filled(),
-            )))?;
-            chart
-                .draw_series(LineSeries::new(
-                    b.iter().map(|p| (p.0, p.1)),
-                    color.stroke_width(2),
-                ))?
-                .label(*name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()?;
-    }
-    root.present()?;
-    Ok(())
+    fs::write(path, charts::svg(task, &panels)?)
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 fn sorted_dirs(dir: &Path) -> Result<Vec<PathBuf>> {

@@ -429,6 +429,7 @@ async fn the_served_openapi_document_matches_the_code() {
         let body = match (method, path) {
             ("POST", "/v1/jobs") => Some(small_job(10).to_string()),
             ("POST", "/v1/jobs/{id}/act") => Some(r#"{"observations": [[0, 0, 0]]}"#.into()),
+            ("POST", "/v1/sweeps") => Some(tiny_sweep().to_string()),
             _ => None,
         };
         let reply = app
@@ -461,6 +462,23 @@ async fn the_served_openapi_document_matches_the_code() {
     assert_eq!(doc.properties("Job"), sorted_keys(&job));
     let limits = app.get("/v1/limits").await.json();
     assert_eq!(doc.properties("Limits"), sorted_keys(&limits));
+    let sweep = app.post("/v1/sweeps", &tiny_sweep()).await.json();
+    assert_eq!(doc.properties("Sweep"), sorted_keys(&sweep));
+    assert_eq!(
+        doc.properties("Configuration"),
+        sorted_keys(&sweep["configurations"][0])
+    );
+    assert_eq!(
+        doc.properties("MetricSummary"),
+        sorted_keys(&sweep["configurations"][0]["metrics"][0])
+    );
+    assert_eq!(doc.properties("SweepSpec"), sorted_keys(&tiny_sweep()));
+}
+
+/// A sweep of two children with every field set.
+fn tiny_sweep() -> Value {
+    json!({"name": "t", "base": small_job(10), "grid": {"ppo.lam": [0.9, 0.95]}, "seeds": 1,
+           "success": {"metric": "goal_achievement", "at_least": 0.5}})
 }
 
 /// A tenant at its cap on queued plus running jobs gets a 429 with Retry-After, and the

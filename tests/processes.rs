@@ -242,7 +242,7 @@ fn python_venv() -> PathBuf {
 }
 
 #[tokio::test(flavor = "multi_thread")]
-async fn a_client_generated_from_openapi_yaml_submits_and_reads_a_job() {
+async fn a_client_generated_from_openapi_yaml_submits_and_reads_a_job_and_a_sweep() {
     let venv = python_venv();
     let app = App::start(0).await;
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));

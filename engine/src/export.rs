@@ -5,7 +5,9 @@
 
 use thiserror::Error;
 use wasm_policy::abi::{self, Component, Floor, Metadata};
-use wasm_policy::{Dense, Head, Normalization, PolicyModel, Smoothing};
+use wasm_policy::{
+    Dense, Head, Host, HostConfig, Mode, Normalization, PolicyModel, Session, Smoothing,
+};
 
 use crate::nn::Activation;
 use crate::rl::gage;
@@ -13,7 +15,7 @@ use crate::rl::normalizer;
 use crate::rl::squashed::{LOG_STD_MAX, LOG_STD_MIN};
 use crate::spec::{ActionSpace, Algorithm, Exploration, JobSpec};
 use crate::tasks::{self, TaskInfo};
-use crate::train::{Checkpoint, Tensors, TrainError};
+use crate::train::{evaluate_with, Checkpoint, Tensors, TrainError};
 
 #[derive(Debug, Error)]
 pub enum ExportError {
@@ -27,6 +29,10 @@ pub enum ExportError {
     Compile(#[from] wasm_policy::CompileError),
     #[error("spec: {0}")]
     Spec(#[from] serde_json::Error),
+    #[error("sandbox: {0}")]
+    Host(#[from] wasm_policy::HostError),
+    #[error("{0}")]
+    Mismatch(String),
 }
 
 /// A compiled policy module and what its `gage.policy` section says.
@@ -49,6 +55,67 @@ pub fn compile_checkpoint(
     let metadata = metadata(spec, &info, g, job_id)?;
     let wasm = wasm_policy::compile(&model, &metadata)?;
     Ok(Exported { wasm, metadata })
+}
+
+/// Mean return and goal achievement of a policy module's `session` over `episodes` fresh
+/// episodes of `spec`'s task (initial states seeded by `seed`), acting in `mode`: the
+/// module acts in the sandbox, in task units, for every environment's observation.
+pub fn evaluate(
+    spec: &JobSpec,
+    session: &mut Session,
+    episodes: usize,
+    seed: u64,
+    mode: Mode,
+) -> Result<(f64, f64), ExportError> {
+    let info =
+        tasks::info(&spec.task).ok_or_else(|| ExportError::UnknownTask(spec.task.clone()))?;
+    if session.obs_dim() != info.obs_dim() || session.action_dim() != info.action_dim() {
+        return Err(ExportError::Mismatch(format!(
+            "the module takes {} observations and gives {} actions; `{}` has {} and {}",
+            session.obs_dim(),
+            session.action_dim(),
+            spec.task,
+            info.obs_dim(),
+            info.action_dim()
+        )));
+    }
+    let bounds = info.all_action_bounds();
+    let mut action = vec![0.0; info.action_dim()];
+    evaluate_with(
+        spec,
+        episodes,
+        seed,
+        |obs| -> Result<Vec<f32>, ExportError> {
+            let mut out = Vec::with_capacity(obs.len() / info.obs_dim() * bounds.len());
+            for row in obs.chunks(info.obs_dim()) {
+                session.act_into(row, mode, &mut action)?;
+                // The module acts in task units; the environments take policy units.
+                out.extend(
+                    action
+                        .iter()
+                        .zip(&bounds)
+                        .map(|(&a, &b)| tasks::to_policy_units(a, b)),
+                );
+            }
+            Ok(out)
+        },
+    )
+}
+
+/// [`evaluate`] of the module `wasm` acting deterministically, in a sandbox of its own,
+/// on the episodes every sweep child is judged on.
+pub fn evaluate_final(spec: &JobSpec, wasm: &[u8]) -> Result<(f64, f64), ExportError> {
+    use crate::sweep::summary::{EVAL_EPISODES, EVAL_SEED};
+    let policy = Host::new(HostConfig::default())?.load(wasm)?;
+    let mut session = policy.instantiate()?;
+    session.seed(EVAL_SEED)?;
+    evaluate(
+        spec,
+        &mut session,
+        EVAL_EPISODES,
+        EVAL_SEED,
+        Mode::Deterministic,
+    )
 }
 
 fn values(tensors: &Tensors, name: &str) -> Result<Vec<f32>, ExportError> {

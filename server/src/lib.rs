@@ -1,10 +1,13 @@
-//! The HTTP API under /v1: jobs, their metrics and events, the task catalog, health.
+//! The HTTP API under /v1: jobs, their metrics, events and curves, sweeps, the task
+//! catalog, health.
 
 mod auth;
+mod curves;
 mod policy;
 mod problem;
 mod prometheus;
 mod stream;
+mod sweeps;
 
 use std::time::Duration;
 
@@ -64,6 +67,12 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/jobs/{id}/policy.wasm", get(policy::download))
         .route("/v1/jobs/{id}/policy", get(policy::describe))
         .route("/v1/jobs/{id}/act", post(policy::act))
+        .route("/v1/jobs/{id}/curves.svg", get(curves::job))
+        .route("/v1/sweeps", post(sweeps::create).get(sweeps::list))
+        .route("/v1/sweeps/{id}", get(sweeps::get))
+        .route("/v1/sweeps/{id}/cancel", post(sweeps::cancel))
+        .route("/v1/sweeps/{id}/summary.csv", get(sweeps::summary_csv))
+        .route("/v1/sweeps/{id}/curves.svg", get(curves::sweep))
         .route("/v1/limits", get(limits))
         .route("/v1/tasks", get(list_tasks))
         .route("/v1/tasks/{name}", get(get_task))
@@ -113,13 +122,13 @@ async fn tenant_job(store: &Store, tenant: &str, id: &str) -> Result<Job, Proble
         .ok_or_else(|| Problem::not_found("such job"))
 }
 
-async fn create_job(
-    State(s): State<AppState>,
-    Tenant(tenant): Tenant,
-    headers: HeaderMap,
-    body: Result<axum::body::Bytes, BytesRejection>,
-) -> Result<Response, Problem> {
-    let body = body.map_err(|e| {
+/// The request body as JSON text: a body over the limit, another content type or bytes
+/// that are not UTF-8 are refused.
+fn json_text<'a>(
+    headers: &HeaderMap,
+    body: &'a Result<axum::body::Bytes, BytesRejection>,
+) -> Result<&'a str, Problem> {
+    let body = body.as_ref().map_err(|e| {
         Problem::new(
             e.status(),
             "body-rejected",
@@ -133,75 +142,117 @@ async fn create_job(
                 StatusCode::UNSUPPORTED_MEDIA_TYPE,
                 "unsupported-media-type",
                 "Unsupported media type",
-                "send the job spec as application/json",
+                "send the body as application/json",
             ));
         }
     }
-    let text = std::str::from_utf8(&body)
-        .map_err(|_| Problem::invalid("the body is not UTF-8", vec![]))?;
+    std::str::from_utf8(body).map_err(|_| Problem::invalid("the body is not UTF-8", vec![]))
+}
+
+/// What an `Idempotency-Key` lets a creation do.
+enum Idempotent {
+    /// Go ahead (with the key reserved, if there is one).
+    Create(Option<String>),
+    /// The same request already created this resource.
+    Replay(String),
+}
+
+/// Reserves the request's `Idempotency-Key` for `request_hash`.
+async fn reserve_key(
+    s: &AppState,
+    tenant: &str,
+    headers: &HeaderMap,
+    request_hash: &str,
+) -> Result<Idempotent, Problem> {
+    let Some(key) = idempotency_key(headers)? else {
+        return Ok(Idempotent::Create(None));
+    };
+    match s
+        .store
+        .reserve_idempotency(tenant, &key, request_hash)
+        .await?
+    {
+        Reservation::New => Ok(Idempotent::Create(Some(key))),
+        Reservation::InFlight => Err(Problem::new(
+            StatusCode::CONFLICT,
+            "idempotency-in-flight",
+            "The same request is in progress",
+            "a request with this Idempotency-Key is being handled; retry shortly",
+        )),
+        Reservation::OtherRequest => Err(bad_query(
+            "Idempotency-Key",
+            "already used with a different request",
+        )),
+        Reservation::Done(id) => Ok(Idempotent::Replay(id)),
+    }
+}
+
+/// Refuses `more` new active jobs when the tenant would go over its cap, freeing the
+/// reserved key so that the client's retry is not refused as in flight.
+async fn admit_active(
+    s: &AppState,
+    tenant: &str,
+    more: usize,
+    key: Option<&str>,
+) -> Result<(), Problem> {
+    let active = s.store.active_jobs(tenant).await?;
+    let cap = s.limits.max_active_jobs_per_tenant;
+    if active + more as i64 <= cap {
+        return Ok(());
+    }
+    if let Some(key) = key {
+        s.store.abandon_idempotency(tenant, key).await?;
+    }
+    Err(Problem::new(
+        StatusCode::TOO_MANY_REQUESTS,
+        "too-many-jobs",
+        "Too many active jobs",
+        format!(
+            "this tenant has {active} queued or running jobs and the request adds {more}; \
+             the limit is {cap}; retry when some have finished"
+        ),
+    )
+    .retry_after(ACTIVE_JOBS_RETRY_SECONDS))
+}
+
+/// Frees the reserved key of a creation that failed, then passes its error on.
+async fn abandon_on_error<T>(
+    s: &AppState,
+    tenant: &str,
+    key: Option<&str>,
+    r: Result<T, jobs::store::StoreError>,
+) -> Result<T, Problem> {
+    if r.is_err() {
+        if let Some(key) = key {
+            // Free the key so that the client's retry is not refused as in flight.
+            let _ = s.store.abandon_idempotency(tenant, key).await;
+        }
+    }
+    Ok(r?)
+}
+
+async fn create_job(
+    State(s): State<AppState>,
+    Tenant(tenant): Tenant,
+    headers: HeaderMap,
+    body: Result<axum::body::Bytes, BytesRejection>,
+) -> Result<Response, Problem> {
+    let text = json_text(&headers, &body)?;
     let spec = JobSpec::from_json(text).map_err(|e| Problem::invalid(e.to_string(), e.problems))?;
     s.limits
         .admit(&spec)
         .map_err(|problems| Problem::invalid(field_list(&problems), problems))?;
-    let key = idempotency_key(&headers)?;
-    if let Some(key) = &key {
-        match s
-            .store
-            .reserve_idempotency(&tenant, key, &sha256_hex(&body))
-            .await?
-        {
-            Reservation::New => {}
-            Reservation::InFlight => {
-                return Err(Problem::new(
-                    StatusCode::CONFLICT,
-                    "idempotency-in-flight",
-                    "The same request is in progress",
-                    "a request with this Idempotency-Key is being handled; retry shortly",
-                ))
-            }
-            Reservation::OtherRequest => {
-                return Err(bad_query(
-                    "Idempotency-Key",
-                    "already used with a different request body",
-                ))
-            }
-            Reservation::Done(id) => {
-                let job = tenant_job(&s.store, &tenant, &id).await?;
-                return Ok(created(&job));
-            }
-        }
-    }
-    let active = s.store.active_jobs(&tenant).await?;
-    if active >= s.limits.max_active_jobs_per_tenant {
-        if let Some(key) = &key {
-            s.store.abandon_idempotency(&tenant, key).await?;
-        }
-        return Err(Problem::new(
-            StatusCode::TOO_MANY_REQUESTS,
-            "too-many-jobs",
-            "Too many active jobs",
-            format!(
-                "this tenant has {active} queued or running jobs, the limit is {}; \
-                 retry when some have finished",
-                s.limits.max_active_jobs_per_tenant
-            ),
-        )
-        .retry_after(ACTIVE_JOBS_RETRY_SECONDS));
-    }
+    let key = match reserve_key(&s, &tenant, &headers, &sha256_hex(text.as_bytes())).await? {
+        Idempotent::Create(key) => key,
+        Idempotent::Replay(id) => return Ok(created(&tenant_job(&s.store, &tenant, &id).await?)),
+    };
+    admit_active(&s, &tenant, 1, key.as_deref()).await?;
     let id = uuid::Uuid::new_v4().to_string();
     let max_attempts = spec
         .max_attempts
         .map_or(s.limits.default_max_attempts, i64::from);
-    let job = match s.store.create_job(&tenant, &id, &spec, max_attempts).await {
-        Ok(job) => job,
-        Err(e) => {
-            if let Some(key) = &key {
-                // Free the key so that the client's retry is not refused as in flight.
-                let _ = s.store.abandon_idempotency(&tenant, key).await;
-            }
-            return Err(e.into());
-        }
-    };
+    let made = s.store.create_job(&tenant, &id, &spec, max_attempts).await;
+    let job = abandon_on_error(&s, &tenant, key.as_deref(), made).await?;
     if let Some(key) = &key {
         s.store.complete_idempotency(&tenant, key, &id).await?;
     }

@@ -162,6 +162,7 @@ pub async fn describe(
         "size_bytes": p.wasm.len(),
         "created_at": p.created_at,
         "metadata": metadata,
+        "evaluation": p.evaluation,
     })))
 }
 

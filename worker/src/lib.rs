@@ -259,8 +259,13 @@ fn train_job(
         Err(RunError::Checkpoint(e)) => return fail(error("checkpoint_failed", e)),
         Err(RunError::Sink(e)) => return Err(e),
     };
-    // The trained policy as a sandboxed module, stored before the job is marked done.
-    let policy = match jobs::policy::compile(&claim.spec, &last, id) {
+    // The trained policy as a sandboxed module with its deterministic evaluation, stored
+    // before the job is marked done.
+    let policy = jobs::policy::compile(&claim.spec, &last, id).and_then(|mut p| {
+        p.evaluation = Some(jobs::policy::evaluate(&claim.spec, &p.wasm)?);
+        Ok(p)
+    });
+    let policy = match policy {
         Ok(p) => p,
         Err(e) => return fail(error("export_failed", e)),
     };

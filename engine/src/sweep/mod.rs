@@ -8,6 +8,7 @@
 //! entry varies fastest.
 
 pub mod stats;
+pub mod summary;
 
 use serde::de::{MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -235,7 +236,7 @@ impl SweepSpec {
     }
 
     /// A child's problem under the grid entry that set its field, or under `base`.
-    fn attribute(&self, c: &Configuration, p: Problem) -> Problem {
+    pub fn attribute(&self, c: &Configuration, p: Problem) -> Problem {
         let entry = c.values.iter().find(|(path, _)| {
             p.field == *path
                 || p.field.starts_with(&format!("{path}."))

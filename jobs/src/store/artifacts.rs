@@ -1,6 +1,7 @@
 //! What a job produces: its latest checkpoint (typed, decoded here once) and its
 //! compiled policy.
 
+use serde::{Deserialize, Serialize};
 use sqlx::sqlite::SqliteRow;
 use sqlx::Row;
 
@@ -8,18 +9,34 @@ use engine::train::Checkpoint;
 
 use super::{now_ms, Result, Store, StoreError, LIVE_ATTEMPT};
 
-/// A compiled policy module with its sha256 and metadata (JSON).
+/// A compiled policy module with its sha256 and metadata (JSON), and for a job's final
+/// policy its deterministic evaluation.
 pub struct StoredPolicy {
     pub sha256: String,
     pub wasm: Vec<u8>,
     pub metadata: String,
     pub created_at: i64,
+    pub evaluation: Option<Evaluation>,
+}
+
+/// A policy module run deterministically in the sandbox on fixed episodes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    pub episodes: usize,
+    pub seed: u64,
+    pub mean_return: f64,
+    pub mean_goal_achievement: f64,
 }
 
 fn checkpoint_row(r: &SqliteRow) -> Result<Checkpoint> {
     let weights: Vec<u8> = r.try_get("weights")?;
     let state: String = r.try_get("state")?;
     Checkpoint::decode(weights, &state).map_err(StoreError::BadCheckpoint)
+}
+
+fn evaluation(r: &SqliteRow) -> Result<Option<Evaluation>> {
+    let text: Option<String> = r.try_get("evaluation")?;
+    Ok(text.map(|t| serde_json::from_str(&t)).transpose()?)
 }
 
 impl Store {
@@ -100,13 +117,14 @@ impl Store {
     /// stale. A later attempt's policy replaces an earlier one.
     pub async fn save_policy(&self, id: &str, attempt: i64, p: &StoredPolicy) -> Result<bool> {
         let done = sqlx::query(&format!(
-            "INSERT OR REPLACE INTO policies (job_id, sha256, wasm, metadata, created_at) \
-             SELECT id, ?, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}",
+            "INSERT OR REPLACE INTO policies (job_id, sha256, wasm, metadata, created_at, evaluation) \
+             SELECT id, ?, ?, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}",
         ))
         .bind(&p.sha256)
         .bind(&p.wasm)
         .bind(&p.metadata)
         .bind(now_ms())
+        .bind(p.evaluation.map(|e| serde_json::to_string(&e)).transpose()?)
         .bind(id)
         .bind(attempt)
         .execute(&self.pool)
@@ -117,7 +135,7 @@ impl Store {
     /// The tenant's job's compiled policy, if it has one.
     pub async fn policy(&self, tenant: &str, id: &str) -> Result<Option<StoredPolicy>> {
         let row = sqlx::query(
-            "SELECT p.sha256, p.wasm, p.metadata, p.created_at FROM policies p \
+            "SELECT p.sha256, p.wasm, p.metadata, p.created_at, p.evaluation FROM policies p \
              JOIN jobs j ON j.id = p.job_id WHERE p.job_id = ? AND j.tenant = ?",
         )
         .bind(id)
@@ -130,8 +148,28 @@ impl Store {
                 wasm: r.try_get("wasm")?,
                 metadata: r.try_get("metadata")?,
                 created_at: r.try_get("created_at")?,
+                evaluation: evaluation(&r)?,
             }),
             None => None,
         })
+    }
+
+    /// The evaluations of a sweep's children's final policies, by job id.
+    pub async fn sweep_evaluations(&self, sweep_id: &str) -> Result<Vec<(String, Evaluation)>> {
+        let rows = sqlx::query(
+            "SELECT p.job_id, p.evaluation FROM policies p JOIN jobs j ON j.id = p.job_id \
+             WHERE j.sweep_id = ? AND p.evaluation IS NOT NULL",
+        )
+        .bind(sweep_id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .filter_map(|r| match (r.try_get("job_id"), evaluation(r)) {
+                (Ok(id), Ok(Some(e))) => Some(Ok((id, e))),
+                (Err(e), _) => Some(Err(e.into())),
+                (_, Err(e)) => Some(Err(e)),
+                (Ok(_), Ok(None)) => None,
+            })
+            .collect()
     }
 }

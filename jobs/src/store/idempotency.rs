@@ -1,4 +1,4 @@
-//! `Idempotency-Key` reservations for job creation.
+//! `Idempotency-Key` reservations for creating a job or a sweep.
 
 use sqlx::Row;
 
@@ -13,7 +13,7 @@ pub enum Reservation {
     InFlight,
     /// The key was used for a different request.
     OtherRequest,
-    /// The same request created this job.
+    /// The same request created this job (or sweep).
     Done(String),
 }
 
@@ -39,14 +39,15 @@ impl Store {
             return Ok(Reservation::New);
         }
         let row = sqlx::query(
-            "SELECT request_hash, job_id FROM idempotency WHERE tenant = ? AND key = ?",
+            "SELECT request_hash, COALESCE(job_id, sweep_id) AS created FROM idempotency \
+             WHERE tenant = ? AND key = ?",
         )
         .bind(tenant)
         .bind(key)
         .fetch_one(&self.pool)
         .await?;
         let hash: String = row.try_get("request_hash")?;
-        let job: Option<String> = row.try_get("job_id")?;
+        let job: Option<String> = row.try_get("created")?;
         Ok(match (hash == request_hash, job) {
             (false, _) => Reservation::OtherRequest,
             (true, None) => Reservation::InFlight,
@@ -67,11 +68,14 @@ impl Store {
 
     /// Frees a reservation whose request failed, so the client may retry with the key.
     pub async fn abandon_idempotency(&self, tenant: &str, key: &str) -> Result<()> {
-        sqlx::query("DELETE FROM idempotency WHERE tenant = ? AND key = ? AND job_id IS NULL")
-            .bind(tenant)
-            .bind(key)
-            .execute(&self.pool)
-            .await?;
+        sqlx::query(
+            "DELETE FROM idempotency WHERE tenant = ? AND key = ? AND job_id IS NULL \
+             AND sweep_id IS NULL",
+        )
+        .bind(tenant)
+        .bind(key)
+        .execute(&self.pool)
+        .await?;
         Ok(())
     }
 }

@@ -90,6 +90,9 @@ pub struct Job {
     pub spec: Box<serde_json::value::RawValue>,
     pub progress: Option<JobProgress>,
     pub error: Option<JobError>,
+    /// The sweep this job is a child of, and its configuration there.
+    pub sweep_id: Option<String>,
+    pub configuration: Option<i64>,
 }
 
 impl Job {
@@ -107,11 +110,11 @@ pub struct Claim {
     pub spec: JobSpec,
 }
 
-const JOB_COLUMNS: &str =
+pub(super) const JOB_COLUMNS: &str =
     "seq, id, tenant, status, task, spec, attempt, max_attempts, stalled_attempts, created_at, \
-     started_at, finished_at, progress, error_code, error_message";
+     started_at, finished_at, progress, error_code, error_message, sweep_id, configuration";
 
-fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<Job> {
+pub(super) fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<Job> {
     let status: String = r.try_get("status")?;
     let progress: Option<String> = r.try_get("progress")?;
     let code: Option<String> = r.try_get("error_code")?;
@@ -134,6 +137,8 @@ fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<Job> {
             code,
             message: message.unwrap_or_default(),
         }),
+        sweep_id: r.try_get("sweep_id")?,
+        configuration: r.try_get("configuration")?,
     })
 }
 
@@ -244,9 +249,10 @@ impl Store {
 
     /// Takes a runnable queued job with a lease (one statement: atomic). Fair between
     /// tenants: the tenant with the fewest jobs running goes first, then the one whose
-    /// last claim is the oldest (a tenant never served first), then the oldest job; so one
-    /// tenant's hundred queued jobs do not hold back another's one, and with one worker
-    /// the tenants take turns.
+    /// last claim is the oldest (a tenant never served first); so one tenant's hundred
+    /// queued jobs do not hold back another's one, and with one worker the tenants take
+    /// turns. Within the tenant the same between its streams, each sweep one and its lone
+    /// jobs together another: the stream served longest ago, then its oldest job.
     pub async fn claim(&self, worker: &str, lease_ms: i64) -> Result<Option<Claim>> {
         let now = now_ms();
         let row = sqlx::query(
@@ -258,6 +264,8 @@ impl Store {
                  (SELECT COUNT(*) FROM jobs r WHERE r.tenant = q.tenant \
                     AND r.status IN ('running', 'cancelling')), \
                  (SELECT COALESCE(MAX(r.claimed_seq), 0) FROM jobs r WHERE r.tenant = q.tenant), \
+                 (SELECT COALESCE(MAX(r.claimed_seq), 0) FROM jobs r WHERE r.tenant = q.tenant \
+                    AND r.sweep_id IS q.sweep_id), \
                  q.seq \
                LIMIT 1) \
              RETURNING id, attempt, spec",

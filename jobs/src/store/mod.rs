@@ -1,5 +1,5 @@
 //! The job store on SQLite: it owns every table and every fenced write. One file per
-//! concern: jobs and their queue, leases, metrics and events, artifacts (checkpoints and
+//! concern: jobs and their queue, sweeps, leases, metrics and events, artifacts (checkpoints and
 //! policies), keys, idempotency, and the queue figures for monitoring.
 //!
 //! Many processes share one database file: WAL, a busy timeout, short write transactions,
@@ -13,6 +13,7 @@ mod jobs;
 mod keys;
 mod leases;
 mod stats;
+mod sweeps;
 
 use std::str::FromStr;
 use std::time::Duration;
@@ -20,12 +21,13 @@ use std::time::Duration;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::SqlitePool;
 
-pub use artifacts::StoredPolicy;
+pub use artifacts::{Evaluation, StoredPolicy};
 pub use history::Event;
 pub use idempotency::Reservation;
 pub use jobs::{Claim, Job, JobError, JobProgress, Status};
 pub use leases::Beat;
 pub use stats::QueueStats;
+pub use sweeps::{ChildCounts, NewChild, Sweep};
 
 /// Attempts a job gets when its leases keep expiring, unless the server is told otherwise.
 pub const DEFAULT_MAX_ATTEMPTS: i64 = 3;
@@ -173,6 +175,59 @@ mod tests {
             order.push(c.id);
         }
         assert_eq!(order, ["a0", "b0", "a1", "b1"]);
+    }
+
+    /// Within a tenant, each sweep is a stream and its lone jobs another: with one worker
+    /// the streams take turns (a big sweep does not hold back the tenant's lone jobs or
+    /// its next sweep), and the tenants take turns first.
+    #[tokio::test]
+    async fn claims_take_turns_between_sweeps_and_lone_jobs() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = temp_store(dir.path()).await;
+        let spec = JobSpec::from_json(r#"{"task": "pendulum", "total_steps": 10}"#).unwrap();
+        let children = |sweep: &str, n: usize| -> Vec<NewChild> {
+            (0..n)
+                .map(|i| NewChild {
+                    id: format!("{sweep}.{i}"),
+                    configuration: i,
+                    spec: spec.clone(),
+                    max_attempts: DEFAULT_MAX_ATTEMPTS,
+                })
+                .collect()
+        };
+        store
+            .create_sweep("a", "big", "big", "{}", &children("big", 5), None)
+            .await
+            .unwrap();
+        for id in ["lone0", "lone1"] {
+            store
+                .create_job("a", id, &spec, DEFAULT_MAX_ATTEMPTS)
+                .await
+                .unwrap();
+        }
+        store
+            .create_sweep("a", "small", "small", "{}", &children("small", 2), None)
+            .await
+            .unwrap();
+        store
+            .create_job("b", "b0", &spec, DEFAULT_MAX_ATTEMPTS)
+            .await
+            .unwrap();
+        let mut order = Vec::new();
+        while let Some(c) = store.claim("w", 60_000).await.unwrap() {
+            let done = store.finish(&c.id, c.attempt, Status::Succeeded, None);
+            assert!(done.await.unwrap());
+            order.push(c.id);
+        }
+        assert_eq!(
+            order,
+            [
+                "big.0", "b0", "lone0", "small.0", "big.1", "lone1", "small.1", "big.2", "big.3",
+                "big.4"
+            ]
+        );
+        let children = store.sweep_children("big").await.unwrap();
+        assert_eq!(ChildCounts::of(&children).status(), Status::Succeeded);
     }
 
     fn tiny_checkpoint() -> (JobSpec, Checkpoint) {
