@@ -436,9 +436,9 @@ components:
         exploration:
           type: object
           required: [type]
-          description: "gage (sigma0, lambda, delta_z0, delta_z1, logit_l2, alpha_mean), entropy (coef), or none"
+          description: "gage (sigma0, lambda, delta_z0, delta_z1, logit_l2, alpha_mean), entropy (coef), rnd (PPO only: weight, extrinsic_coef, weight_schedule, state_indices, predictor_hidden, target_hidden, num_outputs, learning_rate, state_normalization, reward_normalization), or none"
           properties:
-            type: { type: string, enum: [gage, entropy, none] }
+            type: { type: string, enum: [gage, entropy, rnd, none] }
             sigma0: { type: number, exclusiveMinimum: true, minimum: 0 }
             lambda: { type: number, minimum: 0, maximum: 1 }
             delta_z0: { type: number, default: -4 }
@@ -446,6 +446,24 @@ components:
             logit_l2: { type: number, minimum: 0, default: 0.01 }
             alpha_mean: { type: number, minimum: 0, default: 0.01 }
             coef: { type: number, minimum: 0 }
+            weight: { type: number, minimum: 0, default: 1, description: "rnd: intrinsic reward weight (table 4), times the task's reward scale" }
+            extrinsic_coef: { type: number, minimum: 0, default: 2, description: "rnd: factor on the task's reward (table 4)" }
+            weight_schedule:
+              type: object
+              required: [mode]
+              description: "rnd: rsl_rl's schedule over vector steps"
+              properties:
+                mode: { type: string, enum: [constant, step, linear] }
+                initial_step: { type: integer, minimum: 0 }
+                final_step: { type: integer, minimum: 0 }
+                final_value: { type: number, minimum: 0 }
+            state_indices: { type: array, minItems: 1, items: { type: integer, minimum: 0 }, description: "rnd: the observation entries the networks see (all by default)" }
+            predictor_hidden: { type: array, minItems: 1, items: { type: integer, minimum: 1, maximum: 4096 } }
+            target_hidden: { type: array, minItems: 1, items: { type: integer, minimum: 1, maximum: 4096 } }
+            num_outputs: { type: integer, minimum: 1, maximum: 1024, default: 1 }
+            learning_rate: { type: number, exclusiveMinimum: true, minimum: 0, default: 0.001 }
+            state_normalization: { type: boolean, default: false }
+            reward_normalization: { type: boolean, default: true }
         goal:
           type: object
           required: [source]

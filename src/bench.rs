@@ -81,6 +81,7 @@ pub fn run(seconds: f64, only: Option<&str>, json: bool) -> Result<()> {
     }
     if wanted("ppo") {
         ppo_end_to_end(seconds.max(4.0), &out)?;
+        rnd_cost(seconds.max(4.0), &out)?;
         time_to_solve(&out)?;
         ppo_locomotion(seconds.max(4.0), &out)?;
     }
@@ -180,6 +181,49 @@ fn ppo_end_to_end(seconds: f64, out: &Figures) -> Result<()> {
     out.compared(name, rate, "steps/s", ("quoted.sb3_ppo.pendulum", 1400.0));
     out.plain("ppo.pendulum.rollout_share", 100.0 * sim / wall, "%");
     out.plain("ppo.pendulum.update_share", 100.0 * upd / wall, "%");
+    Ok(())
+}
+
+/// Mean update time of PPO with and without RND (whose update also trains the
+/// predictor), and of the whole iteration (RND also scores every step), on the same
+/// pendulum spec, alternating runs in this process.
+fn rnd_cost(seconds: f64, out: &Figures) -> Result<()> {
+    let spec = |exploration: &str| {
+        JobSpec::from_json(&format!(
+            r#"{{"task": "pendulum", "total_steps": 100000000, "num_envs": 32, "seed": 1,
+                "exploration": {exploration},
+                "ppo": {{"num_steps_per_env": 64, "actor_hidden": [64, 64],
+                         "critic_hidden": [64, 64]}}}}"#
+        ))
+    };
+    let mut runs = [
+        (Trainer::new(&spec(r#"{"type": "gage"}"#)?)?, 0.0, 0.0, 0u32),
+        (Trainer::new(&spec(r#"{"type": "rnd"}"#)?)?, 0.0, 0.0, 0u32),
+    ];
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < seconds {
+        for (t, update, total, n) in &mut runs {
+            let m = t.iterate()?;
+            *update += m.update_seconds;
+            *total += m.collection_seconds + m.update_seconds;
+            *n += 1;
+        }
+    }
+    let ms = |(_, update, total, n): &(Trainer, f64, f64, u32)| {
+        (1e3 * update / *n as f64, 1e3 * total / *n as f64)
+    };
+    let ((plain_update, plain_total), (rnd_update, rnd_total)) = (ms(&runs[0]), ms(&runs[1]));
+    println!("PPO-RND against PPO-GAGE, pendulum, [64, 64], 32 envs x 64 steps");
+    println!(
+        "  update {rnd_update:.2} ms vs {plain_update:.2} ms ({:.2}x); iteration {rnd_total:.2} ms \
+         vs {plain_total:.2} ms ({:.2}x); target <= 1.5x\n",
+        rnd_update / plain_update,
+        rnd_total / plain_total
+    );
+    let reference = ("ppo.gage.update_ms", plain_update);
+    out.compared("ppo.rnd.update_ms", rnd_update, "ms", reference);
+    let reference = ("ppo.gage.iteration_ms", plain_total);
+    out.compared("ppo.rnd.iteration_ms", rnd_total, "ms", reference);
     Ok(())
 }
 

@@ -24,9 +24,11 @@ use crate::report::{self, ReportArgs};
 
 #[derive(clap::Args)]
 pub struct SweepArgs {
-    /// The sweep file (JSON): name, base, grid, seeds, success.
-    pub sweep: PathBuf,
-    /// The sweep directory.
+    /// Sweep files (JSON: name, base, grid, seeds, success), run one after the other.
+    #[arg(required = true)]
+    pub sweeps: Vec<PathBuf>,
+    /// The sweep directory; with several files, one directory per file under it, named
+    /// by the file's stem.
     #[arg(long)]
     pub out: PathBuf,
     /// Children trained at the same time; the cores are shared out among them.
@@ -35,20 +37,35 @@ pub struct SweepArgs {
 }
 
 pub fn sweep(args: SweepArgs) -> Result<()> {
-    let text = fs::read_to_string(&args.sweep)
-        .with_context(|| format!("reading {}", args.sweep.display()))?;
-    let spec = SweepSpec::from_json(&text)?;
-    let expansion = spec.expand()?;
-    fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    fs::write(args.out.join("sweep.json"), &text)?;
-    run_children(&args, &expansion)?;
-    write_summary(&args.out, &spec, &expansion)?;
-    report::report(ReportArgs {
-        runs: args.out.join("runs"),
-        out: args.out.join("report"),
-        vanilla: "c0".into(),
-    })?;
-    println!("wrote {}", args.out.display());
+    // Every file is checked before the first child trains.
+    let mut sweeps = Vec::with_capacity(args.sweeps.len());
+    for path in &args.sweeps {
+        let text =
+            fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let spec = SweepSpec::from_json(&text).with_context(|| format!("in {}", path.display()))?;
+        let expansion = spec
+            .expand()
+            .with_context(|| format!("in {}", path.display()))?;
+        let out = match args.sweeps.len() {
+            1 => args.out.clone(),
+            _ => args
+                .out
+                .join(path.file_stem().context("a sweep file's name")?),
+        };
+        sweeps.push((path, text, spec, expansion, out));
+    }
+    for (path, text, spec, expansion, out) in sweeps {
+        fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+        fs::write(out.join("sweep.json"), &text)?;
+        run_children(path, &out, args.parallel, &expansion)?;
+        write_summary(&out, &spec, &expansion)?;
+        report::report(ReportArgs {
+            runs: out.join("runs"),
+            out: out.join("report"),
+            vanilla: "c0".into(),
+        })?;
+        println!("wrote {}", out.display());
+    }
     Ok(())
 }
 
@@ -61,20 +78,20 @@ fn child_dir(out: &Path, c: &Child) -> PathBuf {
 
 /// Trains every child not done yet, `parallel` at a time, each a `gage train` process
 /// with its share of the cores. A failed child is reported and the others go on.
-fn run_children(args: &SweepArgs, e: &Expansion) -> Result<()> {
-    let parallel = args.parallel.max(1);
+fn run_children(path: &Path, out: &Path, parallel: usize, e: &Expansion) -> Result<()> {
+    let parallel = parallel.max(1);
     // The threads `gage --threads` gave this process (all cores by default), shared out.
     let threads = (rayon::current_num_threads() / parallel).max(1).to_string();
     let exe = std::env::current_exe().context("finding the gage binary")?;
     let mut todo: Vec<&Child> = e
         .children
         .iter()
-        .filter(|c| !child_dir(&args.out, c).join("summary.json").exists())
+        .filter(|c| !child_dir(out, c).join("summary.json").exists())
         .collect();
     todo.reverse();
     println!(
         "{}: {} children, {} to train, {parallel} at a time",
-        args.sweep.display(),
+        path.display(),
         e.children.len(),
         todo.len()
     );
@@ -83,7 +100,7 @@ fn run_children(args: &SweepArgs, e: &Expansion) -> Result<()> {
     while !todo.is_empty() || !running.is_empty() {
         while running.len() < parallel {
             let Some(c) = todo.pop() else { break };
-            let dir = child_dir(&args.out, c);
+            let dir = child_dir(out, c);
             fs::create_dir_all(&dir)?;
             let mut cmd = Command::new(&exe);
             cmd.args(["--threads", &threads, "train", "--quiet"]);

@@ -85,13 +85,20 @@ fn ppo_gage_balances_cartpole_continuous() {
     );
     // Closing the loop: the exported module, run by `gage policy eval` in the sandbox,
     // balances as well as the engine's policy did.
-    let module = dir.path().join("policy.wasm");
+    let ret = module_return(dir.path(), "cartpole");
+    assert!(ret >= 475.0, "the module's mean return {ret} < 475");
+}
+
+/// The mean return of a run directory's `policy.wasm` over 20 episodes, run by `gage
+/// policy eval` in the sandbox.
+fn module_return(dir: &Path, task: &str) -> f64 {
+    let module = dir.join("policy.wasm");
     let out = gage(&[
         "policy",
         "eval",
         module.to_str().unwrap(),
         "--task",
-        "cartpole",
+        task,
         "--episodes",
         "20",
     ]);
@@ -101,8 +108,35 @@ fn ppo_gage_balances_cartpole_continuous() {
         String::from_utf8_lossy(&out.stderr)
     );
     let eval: Value = serde_json::from_slice(&out.stdout).unwrap();
-    let ret = eval["mean_return"].as_f64().unwrap();
-    assert!(ret >= 475.0, "the module's mean return {ret} < 475: {eval}");
+    eval["mean_return"].as_f64().unwrap()
+}
+
+/// PPO with RND (table 4: extrinsic 2, intrinsic 1, normalized) learns cartpole too, and
+/// its novelty bonus fades as the states it visits become familiar.
+#[test]
+fn ppo_rnd_balances_cartpole() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut spec = small("cartpole", 240_000, 16, 128);
+    spec["exploration"] = json!({"type": "rnd"});
+    // Seed 1 first averages 475 over its last 100 episodes at 172k steps.
+    let s = train(&spec, dir.path());
+    let ret = s["final_episode_return"].as_f64().unwrap();
+    assert!(
+        ret >= 475.0,
+        "mean return of the last 100 episodes {ret} < 475: {s}"
+    );
+    let bonus = column(dir.path(), "intrinsic_reward");
+    assert!(
+        bonus.last().unwrap() * 100.0 < bonus[0],
+        "the bonus fades: {} -> {}",
+        bonus[0],
+        bonus.last().unwrap()
+    );
+    let loss = column(dir.path(), "predictor_loss");
+    assert!(loss.last().unwrap() < &loss[0], "{loss:?}");
+    // The module carries the policy alone, and balances as well.
+    let module = module_return(dir.path(), "cartpole");
+    assert!(module >= 475.0, "the module's mean return {module} < 475");
 }
 
 #[test]

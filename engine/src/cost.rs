@@ -8,7 +8,7 @@
 
 use serde::Serialize;
 
-use crate::spec::{ActionSpace, Algorithm, JobSpec};
+use crate::spec::{ActionSpace, Algorithm, Exploration, JobSpec};
 use crate::tasks;
 
 /// Bytes of a process that trains nothing yet (the binary, the allocator, a task's
@@ -87,13 +87,25 @@ pub fn estimate(spec: &JobSpec) -> Option<Cost> {
                 ActionSpace::Continuous => ad,
                 ActionSpace::Discrete { bins } => ad * bins as u64,
             };
+            // RND's predictor and target, trained and run like the actor.
+            let rnd = match &spec.exploration {
+                Exploration::Rnd(r) => {
+                    let (predictor, target) = r.sizes(od as usize);
+                    let count = |s: &[usize]| parameters(s[0], &s[1..s.len() - 1], s[s.len() - 1]);
+                    count(&predictor) + count(&target)
+                }
+                _ => 0,
+            };
             let p = parameters(od as usize, &cfg.actor_hidden, dist as usize)
-                + parameters(od as usize, &cfg.critic_hidden, 1);
+                + parameters(od as usize, &cfg.critic_hidden, 1)
+                + rnd;
             let rows = cfg.num_steps_per_env as u64 * spec.num_envs as u64;
             let iterations = spec.total_steps.div_ceil(rows.max(1));
             // Per row: observation, action, distribution (twice for Gaussian: mean and
-            // sigma), log-probability, value, reward, done, advantage, return.
-            let row = od + ad + 2 * dist + 6;
+            // sigma), log-probability, value, reward, done, advantage, return; under RND
+            // the raw observation too.
+            let raw = if rnd > 0 { od } else { 0 };
+            let row = od + ad + 2 * dist + 6 + raw;
             let minibatch = rows / cfg.num_mini_batches.max(1) as u64;
             let act =
                 activations(&cfg.actor_hidden, dist as usize) + activations(&cfg.critic_hidden, 1);

@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::rl::ppo::PpoConfig;
+use crate::rl::rnd::RndParams;
 use crate::rl::sac::SacConfig;
 use crate::tasks::{self, TaskParams};
 
@@ -92,6 +93,9 @@ pub enum Exploration {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         coef: Option<f64>,
     },
+    /// Random Network Distillation (PPO only): a novelty bonus from a predictor trained
+    /// to match a fixed random network on the visited states (`rl::rnd`).
+    Rnd(RndParams),
     /// Neither.
     None,
 }
@@ -313,6 +317,18 @@ impl JobSpec {
                 }
                 _ => {}
             },
+            Exploration::Rnd(r) => {
+                if self.algorithm != Algorithm::Ppo {
+                    bad(
+                        "exploration.type",
+                        "rnd is PPO's novelty baseline; for sac use gage, entropy or none".into(),
+                    );
+                }
+                let obs_dim = info.as_ref().map(|i| i.obs_dim());
+                for (field, message) in r.problems(obs_dim) {
+                    bad(&format!("exploration.{field}"), message);
+                }
+            }
             Exploration::None => {}
         }
         if let Some(GoalSource::TargetReturn { g_hat }) = &self.goal {

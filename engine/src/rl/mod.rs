@@ -7,5 +7,6 @@ pub mod normalizer;
 pub mod policy;
 pub mod ppo;
 pub mod replay;
+pub mod rnd;
 pub mod sac;
 pub mod squashed;

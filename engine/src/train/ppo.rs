@@ -11,8 +11,10 @@ use super::{
 };
 use crate::env::VecEnv;
 use crate::nn::Adam;
+use crate::rl::normalizer::Normalizer;
 use crate::rl::policy::{ActorCritic, HeadKind, PolicyShape};
 use crate::rl::ppo::{self, Rollout, UpdateTerms};
+use crate::rl::rnd::{self, Rnd};
 use crate::rl::{categorical, gage, gaussian};
 use crate::spec::{ActionSpace, Exploration, JobSpec};
 use crate::tasks::TaskInfo;
@@ -24,6 +26,8 @@ pub struct PpoRun {
     env: VecEnv,
     policy: ActorCritic,
     opt: Adam,
+    /// The novelty bonus, under `exploration: rnd`.
+    rnd: Option<Rnd>,
 }
 
 /// What acting needs for one rollout: the sampling floor, fixed for the rollout, and
@@ -73,6 +77,10 @@ struct RolloutStats {
     min_prob: f64,
     /// g_e of each episode that finished during the rollout.
     finished_goal: Vec<f64>,
+    /// RND: the raw observation of every step (the predictor trains on them) and the sum
+    /// of the intrinsic rewards given.
+    raw_obs: Vec<f32>,
+    intrinsic_sum: f64,
 }
 
 impl Default for RolloutStats {
@@ -81,9 +89,15 @@ impl Default for RolloutStats {
             logit_range_sum: 0.0,
             min_prob: 1.0,
             finished_goal: Vec::new(),
+            raw_obs: Vec::new(),
+            intrinsic_sum: 0.0,
         }
     }
 }
+
+/// Seeds RND's networks apart from the policy's, so that adding RND leaves the policy's
+/// initialization as it was.
+const RND_SEED: u64 = 0x0052_4e44;
 
 impl PpoRun {
     /// `epoch` separates the environments' seed streams of a resumed run.
@@ -114,6 +128,16 @@ impl PpoRun {
         let mut init_rng = Pcg64::seed_from_u64(spec.seed);
         let policy = ActorCritic::new(shape, spec.ppo.empirical_normalization, &mut init_rng)?;
         let opt = Adam::new(policy.params.len(), spec.ppo.learning_rate);
+        let rnd = match &spec.exploration {
+            Exploration::Rnd(p) => Some(Rnd::new(
+                p,
+                info.obs_dim(),
+                spec.num_envs,
+                info.reward_scale as f64,
+                &mut Pcg64::seed_from_u64(spec.seed ^ RND_SEED),
+            )?),
+            _ => None,
+        };
         let mut t = Self {
             spec: spec.clone(),
             progress: Progress::new(spec.exploration.lambda(), super::PPO_EPISODE_WINDOW),
@@ -121,6 +145,7 @@ impl PpoRun {
             env,
             policy,
             opt,
+            rnd,
         };
         let floor = t.sigma_floor() as f32;
         t.policy.clamp_sigma(floor);
@@ -194,6 +219,7 @@ impl PpoRun {
         let (advantages, returns) = self.compute_returns(&rollout)?;
         let update_started = Instant::now();
         let update = self.update(&rollout, &advantages, &returns, acting.dz_lb, &mut rng)?;
+        let predictor = self.train_predictor(&stats.raw_obs, &mut rng)?;
         let update_seconds = update_started.elapsed().as_secs_f64();
         self.update_goal_achievement(&stats.finished_goal)?;
 
@@ -205,7 +231,14 @@ impl PpoRun {
             collection_seconds,
             update_seconds,
         };
-        let values = self.named_values(&acting, &stats, &update, rows);
+        let mut values = self.named_values(&acting, &stats, &update, rows);
+        if let (Some(rnd), Some(p)) = (&self.rnd, predictor) {
+            values.extend([
+                ("intrinsic_reward".into(), stats.intrinsic_sum / rows as f64),
+                ("intrinsic_weight".into(), rnd.weight()),
+                ("predictor_loss".into(), p.loss),
+            ]);
+        }
         Ok(self.progress.metrics(&self.info, values, timing))
     }
 
@@ -257,6 +290,9 @@ impl PpoRun {
                 r.dist.extend_from_slice(&a.probs);
             }
         }
+        if self.rnd.is_some() {
+            stats.raw_obs.extend_from_slice(self.env.obs());
+        }
         r.obs.extend_from_slice(&obs);
         r.actions.extend_from_slice(&a.actions);
         r.log_probs.extend_from_slice(&a.log_probs);
@@ -274,8 +310,20 @@ impl PpoRun {
     ) -> Result<(), TrainError> {
         let od = self.info.obs_dim();
         let gamma = self.spec.ppo.gamma as f32;
-        let step = self.env.step(env_actions);
+        self.env.step(env_actions);
+        let step = self.env.last_step();
         let mut rewards = step.rewards.clone();
+        if let Some(rnd) = &mut self.rnd {
+            // r = c_e r_ext + r_int(s'), before the time-out bootstrap, as rsl_rl adds it.
+            let next = self.env.obs();
+            rnd.observe(next, od);
+            let intrinsic = rnd.intrinsic_rewards(&rnd.states(next, od))?;
+            let c = rnd.params.extrinsic_coef as f32;
+            for (r, i) in rewards.iter_mut().zip(&intrinsic) {
+                *r = c * *r + i;
+                stats.intrinsic_sum += *i as f64;
+            }
+        }
         let truncated: Vec<usize> = (0..rewards.len()).filter(|&i| step.truncated[i]).collect();
         r.dones
             .extend((0..rewards.len()).map(|i| step.terminated[i] || step.truncated[i]));
@@ -332,7 +380,7 @@ impl PpoRun {
         let (entropy_coef, logit_l2) = match &self.spec.exploration {
             Exploration::Gage(g) => (0.0, g.logit_l2),
             Exploration::Entropy { coef } => (coef.unwrap_or(0.0), 0.0),
-            Exploration::None => (0.0, 0.0),
+            Exploration::None | Exploration::Rnd(_) => (0.0, 0.0),
         };
         let logit_l2 = if matches!(head, HeadKind::Categorical { .. }) {
             logit_l2
@@ -359,6 +407,24 @@ impl PpoRun {
             return Err(TrainError::NonFinite(self.progress.iteration));
         }
         Ok(stats)
+    }
+
+    /// RND's predictor, trained on the rollout's states with PPO's epochs and minibatches.
+    fn train_predictor(
+        &mut self,
+        raw_obs: &[f32],
+        rng: &mut Pcg64,
+    ) -> Result<Option<rnd::TrainStats>, TrainError> {
+        let Some(rnd) = &mut self.rnd else {
+            return Ok(None);
+        };
+        let states = rnd.states(raw_obs, self.info.obs_dim());
+        let cfg = &self.spec.ppo;
+        let s = rnd.train(&states, cfg.num_learning_epochs, cfg.num_mini_batches, rng)?;
+        if !s.loss.is_finite() {
+            return Err(TrainError::NonFinite(self.progress.iteration));
+        }
+        Ok(Some(s))
     }
 
     /// g_k+1 = lambda g_k + (1 - lambda) R over this iteration's episodes (alg. 2 line 9),
@@ -421,7 +487,8 @@ impl PpoRun {
             .collect()
     }
 
-    /// Weights, normalizer, Adam moments and the loop's state.
+    /// Weights, normalizer, Adam moments and the loop's state; RND's networks, moments
+    /// and running statistics.
     pub fn checkpoint(&self) -> Result<Checkpoint, TrainError> {
         let p = &self.policy;
         let (m, v) = self.opt.moments();
@@ -430,19 +497,32 @@ impl PpoRun {
         tensors.extend(p.named("adam.m.", m)?);
         tensors.extend(p.named("adam.v.", v)?);
         if let Some(n) = &p.normalizer {
-            tensors.push_f64("obs_norm.mean", n.mean.clone());
-            tensors.push_f64("obs_norm.var", n.var.clone());
-            tensors.push_f64("obs_norm.count", vec![n.count as f64]);
+            save_normalizer(&mut tensors, "obs_norm", n);
+        }
+        let mut optimizers = vec![OptimizerState {
+            name: "adam".into(),
+            step: self.opt.step,
+            learning_rate: self.opt.lr,
+        }];
+        if let Some(rnd) = &self.rnd {
+            tensors.extend(rnd.named()?);
+            if let Some(n) = &rnd.state_norm {
+                save_normalizer(&mut tensors, "rnd.state_norm", n);
+            }
+            save_normalizer(&mut tensors, "rnd.reward_norm", &rnd.reward_norm);
+            tensors.push_f64("rnd.discounted", rnd.discounted.clone());
+            tensors.push_f64("rnd.steps", vec![rnd.steps as f64]);
+            optimizers.push(OptimizerState {
+                name: "rnd_adam".into(),
+                step: rnd.opt.step,
+                learning_rate: rnd.opt.lr,
+            });
         }
         Ok(Checkpoint {
             weights: tensors.encode()?,
             state: TrainState {
                 progress: self.progress.clone(),
-                optimizers: vec![OptimizerState {
-                    name: "adam".into(),
-                    step: self.opt.step,
-                    learning_rate: self.opt.lr,
-                }],
+                optimizers,
             },
         })
     }
@@ -458,23 +538,33 @@ impl PpoRun {
         p.load_named("adam.m.", &saved.f32, m)?;
         p.load_named("adam.v.", &saved.f32, v)?;
         if let Some(n) = &mut p.normalizer {
-            let get = |k: &str| {
-                saved
-                    .get_f64(k)
-                    .map(<[f64]>::to_vec)
-                    .ok_or_else(|| TrainError::Checkpoint(format!("lacks `{k}`")))
-            };
-            n.mean = get("obs_norm.mean")?;
-            n.var = get("obs_norm.var")?;
-            n.count = get("obs_norm.count")?.first().copied().unwrap_or(0.0) as u64;
+            load_normalizer(&saved, "obs_norm", n)?;
         }
-        let o = ck
-            .state
-            .optimizers
-            .first()
-            .ok_or_else(|| TrainError::Checkpoint("no optimizer state".into()))?;
+        let optimizer = |name: &str| {
+            ck.state
+                .optimizers
+                .iter()
+                .find(|o| o.name == name)
+                .ok_or_else(|| TrainError::Checkpoint(format!("no optimizer state `{name}`")))
+        };
+        let o = optimizer("adam")?;
         t.opt.step = o.step;
         t.opt.lr = o.learning_rate;
+        if let Some(rnd) = &mut t.rnd {
+            rnd.load_named(&saved.f32)?;
+            if let Some(n) = &mut rnd.state_norm {
+                load_normalizer(&saved, "rnd.state_norm", n)?;
+            }
+            load_normalizer(&saved, "rnd.reward_norm", &mut rnd.reward_norm)?;
+            rnd.discounted = saved_f64(&saved, "rnd.discounted")?;
+            rnd.steps = saved_f64(&saved, "rnd.steps")?
+                .first()
+                .copied()
+                .unwrap_or(0.0) as u64;
+            let o = optimizer("rnd_adam")?;
+            rnd.opt.step = o.step;
+            rnd.opt.lr = o.learning_rate;
+        }
         t.progress = ck.state.progress.clone();
         Ok(t)
     }
@@ -497,12 +587,109 @@ impl PpoRun {
     }
 }
 
+/// A running normalizer as `<prefix>.mean`, `.var` and `.count`.
+fn save_normalizer(tensors: &mut Tensors, prefix: &str, n: &Normalizer) {
+    tensors.push_f64(&format!("{prefix}.mean"), n.mean.clone());
+    tensors.push_f64(&format!("{prefix}.var"), n.var.clone());
+    tensors.push_f64(&format!("{prefix}.count"), vec![n.count as f64]);
+}
+
+fn saved_f64(saved: &Tensors, name: &str) -> Result<Vec<f64>, TrainError> {
+    saved
+        .get_f64(name)
+        .map(<[f64]>::to_vec)
+        .ok_or_else(|| TrainError::Checkpoint(format!("lacks `{name}`")))
+}
+
+fn load_normalizer(saved: &Tensors, prefix: &str, n: &mut Normalizer) -> Result<(), TrainError> {
+    n.mean = saved_f64(saved, &format!("{prefix}.mean"))?;
+    n.var = saved_f64(saved, &format!("{prefix}.var"))?;
+    n.count = saved_f64(saved, &format!("{prefix}.count"))?
+        .first()
+        .copied()
+        .unwrap_or(0.0) as u64;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn spec(text: &str) -> JobSpec {
         JobSpec::from_json(text).unwrap()
+    }
+
+    /// RND adds its bonus and trains its predictor with the update, logs its columns,
+    /// and everything it holds survives a checkpoint: resuming and checkpointing again
+    /// gives the same bytes.
+    #[test]
+    fn rnd_rewards_novelty_logs_it_and_checkpoints_whole() {
+        let s = spec(
+            r#"{"task": "pendulum", "total_steps": 4096, "num_envs": 8, "seed": 2,
+                "exploration": {"type": "rnd", "state_normalization": true,
+                                "weight_schedule": {"mode": "step", "final_step": 200,
+                                                    "final_value": 0.5}},
+                "ppo": {"num_steps_per_env": 128, "actor_hidden": [16], "critic_hidden": [16]}}"#,
+        );
+        let mut t = PpoRun::new(&s, 0).unwrap();
+        let first = t.iterate().unwrap();
+        let second = t.iterate().unwrap();
+        let get = |m: &Metrics, k: &str| {
+            m.values
+                .iter()
+                .find(|(n, _)| n == k)
+                .map(|(_, v)| *v)
+                .unwrap_or_else(|| panic!("no {k}"))
+        };
+        assert!(get(&first, "intrinsic_reward") > 0.0);
+        // 128 vector steps per iteration: the step schedule switches during the second.
+        assert_eq!(get(&first, "intrinsic_weight"), 1.0);
+        assert_eq!(get(&second, "intrinsic_weight"), 0.5);
+        assert!(
+            get(&second, "predictor_loss") < get(&first, "predictor_loss"),
+            "the predictor learns the states it sees"
+        );
+        let ck = t.checkpoint().unwrap();
+        let again = PpoRun::resume(&s, &ck).unwrap().checkpoint().unwrap();
+        assert_eq!(again, ck);
+        // The checkpoint holds the networks and the running sums.
+        let names = Tensors::decode(&ck.weights).unwrap();
+        assert!(names.get("rnd.predictor.0.weight").is_some());
+        assert!(names.get_f64("rnd.discounted").is_some());
+    }
+
+    #[test]
+    fn rnd_is_refused_for_sac_and_its_fields_are_checked() {
+        let bad = |text: &str| -> Vec<String> {
+            JobSpec::from_json(text)
+                .unwrap_err()
+                .problems
+                .into_iter()
+                .map(|p| p.field)
+                .collect()
+        };
+        assert_eq!(
+            bad(
+                r#"{"task": "pendulum", "total_steps": 10, "algorithm": "sac",
+                    "exploration": {"type": "rnd"}}"#
+            ),
+            ["exploration.type"]
+        );
+        assert_eq!(
+            bad(r#"{"task": "pendulum", "total_steps": 10,
+                    "exploration": {"type": "rnd", "state_indices": [0, 3], "weight": -1,
+                                    "learning_rate": 0}}"#),
+            [
+                "exploration.weight",
+                "exploration.learning_rate",
+                "exploration.state_indices"
+            ]
+        );
+        assert_eq!(
+            bad(r#"{"task": "pendulum", "total_steps": 10,
+                    "exploration": {"type": "rnd", "predictor_hidden": []}}"#),
+            ["exploration.predictor_hidden"]
+        );
     }
 
     /// Algorithm 2, line 10: after every update sigma >= sigma0 (1 - g), and g in [0, 1].
