@@ -8,11 +8,15 @@ info:
     trained policy as a sandboxed WebAssembly module. Sweeps run a grid of specs x seeds
     as one resource and summarize it per configuration.
     Errors are application/problem+json (RFC 9457) with a stable `type`.
-    With API keys configured, send `Authorization: Bearer <key>`; another tenant's job is a 404.
+    With API keys configured, send `Authorization: Bearer <key>` (401 without a valid one);
+    another tenant's job or sweep is a 404. Without keys the server runs one open tenant.
 servers:
   - url: http://127.0.0.1:8080
+# Once the server has API keys every request needs one; without keys (one open tenant,
+# loopback only) none is needed: hence the empty alternative.
 security:
   - bearer: []
+  - {}
 paths:
   /v1/jobs:
     post:
@@ -29,6 +33,7 @@ paths:
           application/json:
             schema: { $ref: "#/components/schemas/JobSpec" }
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "201":
           description: Created
           headers:
@@ -36,6 +41,15 @@ paths:
           content:
             application/json:
               schema: { $ref: "#/components/schemas/Job" }
+          links:
+            GetJob: { operationId: getJob, parameters: { id: "$response.body#/id" } }
+            CancelJob: { operationId: cancelJob, parameters: { id: "$response.body#/id" } }
+            GetJobMetrics: { operationId: getJobMetrics, parameters: { id: "$response.body#/id" } }
+            GetJobEvents: { operationId: getJobEvents, parameters: { id: "$response.body#/id" } }
+            GetJobPolicyWasm: { operationId: getJobPolicyWasm, parameters: { id: "$response.body#/id" } }
+            GetJobPolicy: { operationId: getJobPolicy, parameters: { id: "$response.body#/id" } }
+            ActWithJobPolicy: { operationId: actWithJobPolicy, parameters: { id: "$response.body#/id" } }
+            GetJobCurves: { operationId: getJobCurves, parameters: { id: "$response.body#/id" } }
         "409": { $ref: "#/components/responses/Problem" }
         "413": { $ref: "#/components/responses/Problem" }
         "422":
@@ -54,11 +68,12 @@ paths:
       operationId: listJobs
       summary: List jobs, newest first
       parameters:
-        - { name: after, in: query, required: false, schema: { type: string } }
+        - { name: after, in: query, required: false, description: "The previous page's next_cursor", schema: { type: string, pattern: "^c[0-9a-f]{1,15}$" } }
         - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 100, default: 20 } }
         - { name: status, in: query, required: false, schema: { $ref: "#/components/schemas/Status" } }
         - { name: task, in: query, required: false, schema: { type: string } }
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: A page of jobs
           content:
@@ -70,6 +85,7 @@ paths:
       operationId: getJob
       parameters: [{ $ref: "#/components/parameters/JobId" }]
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: The job
           content:
@@ -81,6 +97,7 @@ paths:
       operationId: cancelJob
       parameters: [{ $ref: "#/components/parameters/JobId" }]
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "202":
           description: Cancellation accepted
           content:
@@ -93,10 +110,11 @@ paths:
       operationId: getJobMetrics
       parameters:
         - { $ref: "#/components/parameters/JobId" }
-        - { name: after_step, in: query, required: false, schema: { type: integer } }
+        - { name: after_step, in: query, required: false, description: "Rows after this env step", schema: { type: integer, format: int64, minimum: -1 } }
         - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 10000, default: 1000 } }
         - { name: format, in: query, required: false, schema: { type: string, enum: [json, csv] } }
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: One row per iteration (PPO) or per log_every steps (SAC)
           content:
@@ -109,14 +127,16 @@ paths:
             text/csv:
               schema: { type: string }
         "404": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
   /v1/jobs/{id}/events:
     get:
       operationId: getJobEvents
       parameters:
         - { $ref: "#/components/parameters/JobId" }
-        - { name: after, in: query, required: false, schema: { type: integer } }
+        - { name: after, in: query, required: false, description: "Events after this event number", schema: { type: integer, format: int64, minimum: 0 } }
         - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 1000, default: 100 } }
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: State changes, retries and errors
           content:
@@ -127,6 +147,7 @@ paths:
                 properties:
                   events: { type: array, items: { $ref: "#/components/schemas/Event" } }
         "404": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
   /v1/jobs/{id}/events/stream:
     get:
       operationId: streamJobEvents
@@ -135,6 +156,7 @@ paths:
         - { $ref: "#/components/parameters/JobId" }
         - { name: Last-Event-ID, in: header, required: false, schema: { type: string } }
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: An event stream
           content:
@@ -154,6 +176,7 @@ paths:
         - { $ref: "#/components/parameters/PolicySource" }
         - { name: If-None-Match, in: header, required: false, schema: { type: string } }
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: The module
           headers:
@@ -174,6 +197,7 @@ paths:
         - { $ref: "#/components/parameters/JobId" }
         - { $ref: "#/components/parameters/PolicySource" }
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: The policy's metadata
           content:
@@ -196,6 +220,7 @@ paths:
           application/json:
             schema: { $ref: "#/components/schemas/ActRequest" }
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: One action row per observation row
           content:
@@ -210,6 +235,7 @@ paths:
       description: "The job's learning curves against env steps: episode return, goal achievement, g, and (for Gaussian policies) mean sigma with its floor sigma_LB."
       parameters: [{ $ref: "#/components/parameters/JobId" }]
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: An SVG document
           content:
@@ -236,6 +262,7 @@ paths:
           application/json:
             schema: { $ref: "#/components/schemas/SweepSpec" }
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "201":
           description: Created
           headers:
@@ -243,6 +270,11 @@ paths:
           content:
             application/json:
               schema: { $ref: "#/components/schemas/Sweep" }
+          links:
+            GetSweep: { operationId: getSweep, parameters: { id: "$response.body#/id" } }
+            CancelSweep: { operationId: cancelSweep, parameters: { id: "$response.body#/id" } }
+            GetSweepSummaryCsv: { operationId: getSweepSummaryCsv, parameters: { id: "$response.body#/id" } }
+            GetSweepCurves: { operationId: getSweepCurves, parameters: { id: "$response.body#/id" } }
         "409": { $ref: "#/components/responses/Problem" }
         "413": { $ref: "#/components/responses/Problem" }
         "422":
@@ -261,9 +293,10 @@ paths:
       operationId: listSweeps
       summary: List sweeps, newest first
       parameters:
-        - { name: after, in: query, required: false, schema: { type: string } }
+        - { name: after, in: query, required: false, description: "The previous page's next_cursor", schema: { type: string, pattern: "^c[0-9a-f]{1,15}$" } }
         - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 100, default: 20 } }
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: A page of sweeps
           content:
@@ -276,6 +309,7 @@ paths:
       description: The sweep's children per configuration and its summary over the children that succeeded.
       parameters: [{ $ref: "#/components/parameters/SweepId" }]
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: The sweep
           content:
@@ -288,6 +322,7 @@ paths:
       description: Cancels every child not yet ended (queued ones at once, running ones at their next iteration).
       parameters: [{ $ref: "#/components/parameters/SweepId" }]
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "202":
           description: Cancellation accepted
           content:
@@ -301,6 +336,7 @@ paths:
       description: "The summary as CSV, one row per configuration and metric: configuration,values,metric,seeds,mean,sd,ci_low,ci_high,success_fraction,u_vs_c0,p_vs_c0 (empty cells where a value is absent). `gage sweep` writes the same file."
       parameters: [{ $ref: "#/components/parameters/SweepId" }]
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: The summary
           content:
@@ -315,6 +351,7 @@ paths:
         - { $ref: "#/components/parameters/SweepId" }
         - { name: metric, in: query, required: false, description: "A logged column (goal_achievement, episode_return, g, sigma_mean, ...)", schema: { type: string, default: goal_achievement } }
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: An SVG document
           content:
@@ -327,6 +364,7 @@ paths:
       operationId: getLimits
       summary: What this server admits, and the tenant's active jobs
       responses:
+        "401": { $ref: "#/components/responses/Problem" }
         "200":
           description: The limits
           content:
@@ -419,12 +457,12 @@ components:
       required: [task, total_steps]
       additionalProperties: false
       properties:
-        task: { type: string, description: "A name from /v1/tasks" }
+        task: { type: string, enum: [cartpole, cartpole_swingup, pendulum, ant_beam, ant_ball_pole, biped_tightrope, ant_dribble, cheetah_flip], description: "A name from /v1/tasks" }
         task_params:
           type: object
           additionalProperties: false
           properties:
-            episode_length: { type: integer, minimum: 1 }
+            episode_length: { type: integer, minimum: 1, nullable: true }
             weights: { type: object, additionalProperties: { type: number } }
         algorithm: { type: string, enum: [ppo, sac], default: ppo }
         action_space:
@@ -439,17 +477,18 @@ components:
           description: "gage (sigma0, lambda, delta_z0, delta_z1, logit_l2, alpha_mean), entropy (coef), rnd (PPO only: weight, extrinsic_coef, weight_schedule, state_indices, predictor_hidden, target_hidden, num_outputs, learning_rate, state_normalization, reward_normalization), or none"
           properties:
             type: { type: string, enum: [gage, entropy, rnd, none] }
-            sigma0: { type: number, exclusiveMinimum: true, minimum: 0 }
+            sigma0: { type: number, exclusiveMinimum: true, minimum: 0, nullable: true }
             lambda: { type: number, minimum: 0, maximum: 1 }
             delta_z0: { type: number, default: -4 }
             delta_z1: { type: number, default: -15 }
             logit_l2: { type: number, minimum: 0, default: 0.01 }
             alpha_mean: { type: number, minimum: 0, default: 0.01 }
-            coef: { type: number, minimum: 0 }
+            coef: { type: number, minimum: 0, nullable: true }
             weight: { type: number, minimum: 0, default: 1, description: "rnd: intrinsic reward weight (table 4), times the task's reward scale" }
             extrinsic_coef: { type: number, minimum: 0, default: 2, description: "rnd: factor on the task's reward (table 4)" }
             weight_schedule:
               type: object
+              nullable: true
               required: [mode]
               description: "rnd: rsl_rl's schedule over vector steps"
               properties:
@@ -457,15 +496,16 @@ components:
                 initial_step: { type: integer, minimum: 0 }
                 final_step: { type: integer, minimum: 0 }
                 final_value: { type: number, minimum: 0 }
-            state_indices: { type: array, minItems: 1, items: { type: integer, minimum: 0 }, description: "rnd: the observation entries the networks see (all by default)" }
-            predictor_hidden: { type: array, minItems: 1, items: { type: integer, minimum: 1, maximum: 4096 } }
-            target_hidden: { type: array, minItems: 1, items: { type: integer, minimum: 1, maximum: 4096 } }
+            state_indices: { type: array, nullable: true, minItems: 1, items: { type: integer, minimum: 0 }, description: "rnd: the observation entries the networks see (all by default)" }
+            predictor_hidden: { type: array, nullable: true, minItems: 1, items: { type: integer, minimum: 1, maximum: 4096 } }
+            target_hidden: { type: array, nullable: true, minItems: 1, items: { type: integer, minimum: 1, maximum: 4096 } }
             num_outputs: { type: integer, minimum: 1, maximum: 1024, default: 1 }
             learning_rate: { type: number, exclusiveMinimum: true, minimum: 0, default: 0.001 }
             state_normalization: { type: boolean, default: false }
             reward_normalization: { type: boolean, default: true }
         goal:
           type: object
+          nullable: true
           required: [source]
           properties:
             source: { type: string, enum: [goal_terms, target_return] }
@@ -477,6 +517,7 @@ components:
         sac: { type: object, description: "SAC hyper-parameters (paper table 5 defaults); see the README" }
         max_attempts:
           type: integer
+          nullable: true
           minimum: 1
           maximum: 100
           description: "Attempts in a row that may die (lease expired) before storing a checkpoint, after which the job fails; an attempt that stores one does not count. The server's default (--max-attempts, 3) when absent."
@@ -542,6 +583,7 @@ components:
             - { type: integer, minimum: 1, maximum: 100 }
         success:
           type: object
+          nullable: true
           required: [metric, at_least]
           additionalProperties: false
           description: What counts as a success for one child (its final value of the metric), for the success fraction

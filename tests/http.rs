@@ -458,6 +458,8 @@ async fn the_served_openapi_document_matches_the_code() {
     )
     .unwrap();
     assert_eq!(doc.properties("JobSpec"), sorted_keys(&spec));
+    // The task names the validator accepts are the schema's enum.
+    assert_eq!(doc.property_enum("JobSpec", "task"), engine::tasks::names());
     let job = app.get(&format!("/v1/jobs/{id}")).await.json();
     assert_eq!(doc.properties("Job"), sorted_keys(&job));
     let limits = app.get("/v1/limits").await.json();

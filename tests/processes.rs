@@ -1,9 +1,9 @@
 //! What needs real processes: `gage worker` processes killed, stopped and sharing one
 //! SQLite file with the API in the test process; `gage serve` stopped with SIGTERM and
 //! asked to listen on a public address; a database locked by another process; the
-//! Python client generated from openapi.yaml.
+//! Python client generated from openapi.yaml; schemathesis against a served API.
 
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -273,6 +273,96 @@ async fn a_client_generated_from_openapi_yaml_submits_and_reads_a_job_and_a_swee
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.starts_with("ok "), "{stdout}");
+}
+
+/// schemathesis (in `target/py-venv`, which scripts/test makes) against a real `gage
+/// serve`: every check and every phase (its configuration, tests/schemathesis/, says
+/// what it leaves out and why), first without keys, then with one; any failure fails.
+#[test]
+fn the_api_holds_its_contract_under_schemathesis() {
+    let st = python_venv().join("bin/st");
+    assert!(
+        st.exists(),
+        "{} is missing: run scripts/test, which installs schemathesis",
+        st.display()
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let database = format!("sqlite://{}", dir.path().join("gage.db").display());
+    let mut server = Proc(
+        Command::new(env!("CARGO_BIN_EXE_gage"))
+            .args(["serve", "--listen", "127.0.0.1:0", "--workers", "0"])
+            .args(["--database", &database])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let mut line = String::new();
+    BufReader::new(server.0.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let url = line
+        .trim()
+        .strip_prefix("listening on ")
+        .unwrap_or_else(|| panic!("{line:?}"))
+        .to_string();
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/schemathesis/schemathesis.toml");
+    let fuzz = |extra: &[&str]| {
+        let out = Command::new(&st)
+            .arg("--config-file")
+            .arg(&config)
+            .args(["run", &format!("{url}/openapi.yaml"), "--checks", "all"])
+            .args([
+                "--max-examples",
+                "30",
+                "--seed",
+                "1",
+                "--request-timeout",
+                "10",
+            ])
+            .args(extra)
+            .output()
+            .expect("schemathesis runs");
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(
+            out.status.success(),
+            "{stdout}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(
+            stdout.contains("Stateful"),
+            "the stateful phase ran: {stdout}"
+        );
+    };
+    fuzz(&[]);
+    let created = gage(&[
+        "keys",
+        "create",
+        "--tenant",
+        "fuzz",
+        "--database",
+        &database,
+    ]);
+    let key = String::from_utf8(created.stdout)
+        .unwrap()
+        .trim()
+        .to_string();
+    // The server re-asks whether any key exists at most once a second.
+    std::thread::sleep(Duration::from_millis(1100));
+    let host = url.trim_start_matches("http://");
+    let mut anonymous = std::net::TcpStream::connect(host).unwrap();
+    write!(
+        anonymous,
+        "GET /v1/jobs HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut status = String::new();
+    BufReader::new(anonymous).read_line(&mut status).unwrap();
+    assert!(
+        status.starts_with("HTTP/1.1 401"),
+        "keys are in force: {status}"
+    );
+    fuzz(&["--header", &format!("Authorization: Bearer {key}")]);
 }
 
 /// The worker process named in the job's latest `running` event, with that attempt.

@@ -84,7 +84,7 @@ pub fn estimate(spec: &JobSpec) -> Option<Cost> {
         Algorithm::Ppo => {
             let cfg = &spec.ppo;
             let dist = match spec.action_space {
-                ActionSpace::Continuous => ad,
+                ActionSpace::Continuous {} => ad,
                 ActionSpace::Discrete { bins } => ad * bins as u64,
             };
             // RND's predictor and target, trained and run like the actor.

@@ -172,7 +172,7 @@ pub fn policy_model(
     let (activation, head, normalization) = match spec.algorithm {
         Algorithm::Ppo => {
             let head = match spec.action_space {
-                ActionSpace::Continuous => Head::Gaussian {
+                ActionSpace::Continuous {} => Head::Gaussian {
                     sigma: values(tensors, "std")?,
                     sigma0: sigma0(spec),
                 },
@@ -249,7 +249,7 @@ pub fn metadata(
         min_probability: None,
     };
     match (&spec.exploration, &spec.action_space) {
-        (Exploration::Gage(p), ActionSpace::Continuous) => {
+        (Exploration::Gage(p), ActionSpace::Continuous {}) => {
             floor.sigma_lb = Some(gage::sigma_lb(p.sigma0(spec.algorithm), g) as f32);
         }
         (Exploration::Gage(p), ActionSpace::Discrete { bins }) => {

@@ -65,15 +65,22 @@ pub enum Algorithm {
 
 /// Continuous Gaussian actions, or each dimension discretized into `bins` evenly spaced
 /// values over its bounds with one categorical per dimension (Tang & Agrawal 2020).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ActionSpace {
-    #[default]
-    Continuous,
+    /// (Braces, not a unit variant: serde lets a tagged unit variant ignore unknown
+    /// fields.)
+    Continuous {},
     Discrete {
         #[serde(default = "default_bins")]
         bins: usize,
     },
+}
+
+impl Default for ActionSpace {
+    fn default() -> Self {
+        ActionSpace::Continuous {}
+    }
 }
 
 fn default_bins() -> usize {
@@ -97,7 +104,7 @@ pub enum Exploration {
     /// to match a fixed random network on the visited states (`rl::rnd`).
     Rnd(RndParams),
     /// Neither.
-    None,
+    None {},
 }
 
 impl Default for Exploration {
@@ -185,8 +192,9 @@ impl Default for GageParams {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "source", rename_all = "snake_case", deny_unknown_fields)]
 pub enum GoalSource {
-    /// The task's goal reward terms over their maximum for the full episode.
-    GoalTerms,
+    /// The task's goal reward terms over their maximum for the full episode. (Braces, not
+    /// a unit variant: serde lets a tagged unit variant ignore unknown fields.)
+    GoalTerms {},
     /// The episode's total return over an estimated best return (paper 4.1).
     TargetReturn { g_hat: f64 },
 }
@@ -225,7 +233,7 @@ impl JobSpec {
 
     /// The goal-achievement source in force: the spec's, else the task's goal terms.
     pub fn goal_source(&self) -> GoalSource {
-        self.goal.clone().unwrap_or(GoalSource::GoalTerms)
+        self.goal.clone().unwrap_or(GoalSource::GoalTerms {})
     }
 
     /// Checks everything serde cannot, and returns all problems found.
@@ -258,7 +266,8 @@ impl JobSpec {
                         );
                     }
                 }
-                if matches!(self.goal_source(), GoalSource::GoalTerms) && !info.has_goal_terms() {
+                if matches!(self.goal_source(), GoalSource::GoalTerms {}) && !info.has_goal_terms()
+                {
                     bad(
                         "goal",
                         "the task declares no goal terms: give `target_return` with `g_hat`".into(),
@@ -329,7 +338,7 @@ impl JobSpec {
                     bad(&format!("exploration.{field}"), message);
                 }
             }
-            Exploration::None => {}
+            Exploration::None {} => {}
         }
         if let Some(GoalSource::TargetReturn { g_hat }) = &self.goal {
             if !(*g_hat > 0.0 && g_hat.is_finite()) {
@@ -399,7 +408,7 @@ mod tests {
         assert_eq!(s.ppo.learning_rate, 5e-4);
         assert_eq!(s.ppo.actor_hidden, vec![400, 200, 400]);
         assert_eq!(s.exploration, Exploration::Gage(GageParams::default()));
-        assert_eq!(s.goal_source(), GoalSource::GoalTerms);
+        assert_eq!(s.goal_source(), GoalSource::GoalTerms {});
     }
 
     #[test]

@@ -335,11 +335,16 @@ fn query<T>(q: Result<Query<T>, QueryRejection>) -> Result<T, Problem> {
         .map_err(|e| Problem::invalid(e.body_text(), vec![]))
 }
 
-/// Cursors are opaque to clients: `c` + the last job's sequence number in hex.
+/// Cursors are opaque to clients: `c` + the last item's sequence number in hex, at most
+/// 15 digits (the schema's pattern `^c[0-9a-f]{1,15}$`).
 fn decode_cursor(c: &str) -> Option<i64> {
     c.strip_prefix('c')
+        .filter(|h| {
+            (1..=15).contains(&h.len())
+                && h.bytes()
+                    .all(|b| b.is_ascii_hexdigit() && !b.is_ascii_uppercase())
+        })
         .and_then(|h| i64::from_str_radix(h, 16).ok())
-        .filter(|&v| v > 0)
 }
 
 /// One page of `GET /v1/jobs`.
@@ -438,10 +443,11 @@ async fn job_metrics(
     if !(1..=10_000).contains(&limit) {
         return Err(bad_query("limit", "must be in 1..=10000"));
     }
-    let rows = s
-        .store
-        .metrics(&id, q.after_step.unwrap_or(-1), limit)
-        .await?;
+    let after_step = q.after_step.unwrap_or(-1);
+    if after_step < -1 {
+        return Err(bad_query("after_step", "must be >= -1"));
+    }
+    let rows = s.store.metrics(&id, after_step, limit).await?;
     match q.format.as_deref() {
         None | Some("json") => Ok(Json(MetricsPage { metrics: rows }).into_response()),
         Some("csv") => Ok((
@@ -468,8 +474,15 @@ async fn job_events(
 ) -> Result<Json<serde_json::Value>, Problem> {
     let q = query(q)?;
     tenant_job(&s.store, &tenant, &id).await?;
-    let limit = q.limit.unwrap_or(100).clamp(1, 1000);
-    let events = s.store.events(&id, q.after.unwrap_or(0), limit).await?;
+    let limit = q.limit.unwrap_or(100);
+    if !(1..=1000).contains(&limit) {
+        return Err(bad_query("limit", "must be in 1..=1000"));
+    }
+    let after = q.after.unwrap_or(0);
+    if after < 0 {
+        return Err(bad_query("after", "must be >= 0"));
+    }
+    let events = s.store.events(&id, after, limit).await?;
     Ok(Json(json!({ "events": events })))
 }
 

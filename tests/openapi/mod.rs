@@ -1,5 +1,6 @@
 //! The parts of the committed openapi.yaml that the tests hold the code to: its
-//! operations with their documented statuses, and the properties of its schemas.
+//! operations with their documented statuses, and the properties of its schemas and
+//! their enums.
 
 use std::collections::BTreeMap;
 
@@ -43,7 +44,13 @@ struct Components {
 #[derive(Deserialize)]
 struct Schema {
     #[serde(default)]
-    properties: BTreeMap<String, IgnoredAny>,
+    properties: BTreeMap<String, Property>,
+}
+
+#[derive(Deserialize)]
+struct Property {
+    #[serde(default, rename = "enum")]
+    values: Vec<String>,
 }
 
 impl Document {
@@ -72,5 +79,14 @@ impl Document {
             .get(schema)
             .unwrap_or_else(|| panic!("no schema {schema}"));
         schema.properties.keys().cloned().collect()
+    }
+
+    /// The `enum` of one property of a schema (empty when it has none).
+    pub fn property_enum(&self, schema: &str, property: &str) -> Vec<String> {
+        self.components.schemas[schema]
+            .properties
+            .get(property)
+            .map(|p| p.values.clone())
+            .unwrap_or_default()
     }
 }

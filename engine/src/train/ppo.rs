@@ -113,7 +113,7 @@ impl PpoRun {
         .ok_or_else(unknown)?;
         let info = env.info().clone();
         let head = match spec.action_space {
-            ActionSpace::Continuous => HeadKind::Gaussian,
+            ActionSpace::Continuous {} => HeadKind::Gaussian,
             ActionSpace::Discrete { bins } => HeadKind::Categorical { bins },
         };
         let shape = PolicyShape {
@@ -380,7 +380,7 @@ impl PpoRun {
         let (entropy_coef, logit_l2) = match &self.spec.exploration {
             Exploration::Gage(g) => (0.0, g.logit_l2),
             Exploration::Entropy { coef } => (coef.unwrap_or(0.0), 0.0),
-            Exploration::None | Exploration::Rnd(_) => (0.0, 0.0),
+            Exploration::None {} | Exploration::Rnd(_) => (0.0, 0.0),
         };
         let logit_l2 = if matches!(head, HeadKind::Categorical { .. }) {
             logit_l2

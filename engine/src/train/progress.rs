@@ -102,7 +102,7 @@ pub(super) struct Timing {
 /// g_e of one episode: goal terms over their maximum, or return over G_hat (paper 4.1).
 pub fn episode_goal(e: &Episode, source: &GoalSource) -> f64 {
     match source {
-        GoalSource::GoalTerms => e.goal_achievement as f64,
+        GoalSource::GoalTerms {} => e.goal_achievement as f64,
         GoalSource::TargetReturn { g_hat } => e.ret as f64 / g_hat,
     }
 }

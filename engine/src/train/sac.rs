@@ -93,7 +93,7 @@ impl SacRun {
             Exploration::Entropy { coef: None } => (true, true, 0.0, false),
             Exploration::Entropy { coef: Some(c) } => (*c > 0.0, false, 0.0, false),
             // Validation refuses rnd for SAC.
-            Exploration::None | Exploration::Rnd(_) => (false, false, 0.0, false),
+            Exploration::None {} | Exploration::Rnd(_) => (false, false, 0.0, false),
         };
         SacTerms {
             sigma_lb: self.sigma_lb(),
