@@ -13,7 +13,7 @@ mod common;
 mod openapi;
 
 use app::{request, small_job, App};
-use common::{action_bits, without_wall_clock};
+use common::{action_bits, sse_events, without_wall_clock};
 use openapi::Document;
 
 fn succeeded(job: &jobs::store::Job) -> bool {
@@ -338,35 +338,6 @@ async fn an_idempotency_key_replays_the_original_job() {
     assert_eq!(refused.json()["errors"][0]["field"], "Idempotency-Key");
     let list = app.get("/v1/jobs").await.json();
     assert_eq!(list["jobs"].as_array().unwrap().len(), 1);
-}
-
-/// (id, event, data) of each event in an SSE body.
-fn sse_events(body: &str) -> Vec<(Option<i64>, String, String)> {
-    body.split("\n\n")
-        .filter(|block| !block.trim().is_empty())
-        .filter_map(|block| {
-            let (mut id, mut event, mut data) = (None, None, String::new());
-            for line in block.lines() {
-                if let Some(v) = line
-                    .strip_prefix("id: ")
-                    .or_else(|| line.strip_prefix("id:"))
-                {
-                    id = v.trim().parse().ok();
-                } else if let Some(v) = line
-                    .strip_prefix("event: ")
-                    .or_else(|| line.strip_prefix("event:"))
-                {
-                    event = Some(v.trim().to_string());
-                } else if let Some(v) = line
-                    .strip_prefix("data: ")
-                    .or_else(|| line.strip_prefix("data:"))
-                {
-                    data.push_str(v);
-                }
-            }
-            event.map(|e| (id, e, data))
-        })
-        .collect()
 }
 
 #[tokio::test(flavor = "multi_thread")]

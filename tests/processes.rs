@@ -16,7 +16,7 @@ mod app;
 mod common;
 
 use app::{small_job, App, CHECKPOINT_EVERY, LEASE};
-use common::{gage, require};
+use common::{gage, require, sse_events};
 
 /// A child process, killed when the test ends however it ends.
 struct Proc(Child);
@@ -363,6 +363,106 @@ fn the_api_holds_its_contract_under_schemathesis() {
         "keys are in force: {status}"
     );
     fuzz(&["--header", &format!("Authorization: Bearer {key}")]);
+}
+
+/// The SSE events a job's stream delivers over a plain HTTP/1.0 connection (so the body
+/// is the stream itself, not chunks of it), from after `last_event_id`, until `enough`
+/// holds of them or the server ends the stream.
+fn read_stream(
+    host: &str,
+    job: &str,
+    last_event_id: Option<i64>,
+    enough: impl Fn(&[(Option<i64>, String, String)]) -> bool,
+) -> Vec<(Option<i64>, String, String)> {
+    let mut conn = std::net::TcpStream::connect(host).expect("the server listens");
+    let resume = last_event_id.map_or(String::new(), |id| format!("Last-Event-ID: {id}\r\n"));
+    write!(
+        conn,
+        "GET /v1/jobs/{job}/events/stream HTTP/1.0\r\nHost: {host}\r\n{resume}\r\n"
+    )
+    .unwrap();
+    let mut reader = BufReader::new(conn);
+    let mut line = String::new();
+    reader.read_line(&mut line).unwrap();
+    assert!(
+        line.starts_with("HTTP/1.0 200") || line.starts_with("HTTP/1.1 200"),
+        "{line}"
+    );
+    // The headers end at the first empty line.
+    while reader.read_line(&mut line).unwrap() > 0 && !line.ends_with("\r\n\r\n") {}
+    let mut body = String::new();
+    loop {
+        line.clear();
+        if reader.read_line(&mut line).unwrap() == 0 {
+            return sse_events(&body);
+        }
+        body.push_str(&line);
+        if line == "\n" && enough(&sse_events(&body)) {
+            return sse_events(&body);
+        }
+    }
+}
+
+/// `gage serve --workers 0` on the app's database at `listen`; returns it and its address.
+fn serve_process(app: &App, listen: &str) -> (Proc, String) {
+    let mut server = Proc(
+        Command::new(env!("CARGO_BIN_EXE_gage"))
+            .args(["serve", "--listen", listen, "--workers", "0"])
+            .args(["--database", &app.database()])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let mut line = String::new();
+    BufReader::new(server.0.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let host = line
+        .trim()
+        .strip_prefix("listening on http://")
+        .unwrap_or_else(|| panic!("{line:?}"))
+        .to_string();
+    (server, host)
+}
+
+/// The API server stops (SIGTERM) and starts again while a worker process trains: the
+/// worker goes on with the same attempt, and an SSE client that reconnects with
+/// `Last-Event-ID` gets every state change once, in order, across the two connections.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_server_restart_mid_job_loses_no_training_and_no_event() {
+    let app = App::start(0).await;
+    let _worker = worker_process(&app);
+    let id = app.submit(&small_job(60 * 1024)).await;
+    let (server, host) = serve_process(&app, "127.0.0.1:0");
+    let (h, j) = (host.clone(), id.clone());
+    let running = |ev: &[(Option<i64>, String, String)]| ev.iter().any(|e| e.1 == "progress");
+    let first = tokio::task::spawn_blocking(move || read_stream(&h, &j, None, running))
+        .await
+        .unwrap();
+    signal(&server, "-TERM");
+    drop(server);
+    assert_eq!(
+        app.job(&id).await.status,
+        Status::Running,
+        "training went on"
+    );
+    let (_server, again) = serve_process(&app, &host);
+    assert_eq!(again, host);
+    let last = first.iter().filter_map(|e| e.0).max();
+    let (h, j) = (host.clone(), id.clone());
+    let done = |ev: &[(Option<i64>, String, String)]| ev.iter().any(|e| e.1 == "done");
+    let rest = tokio::task::spawn_blocking(move || read_stream(&h, &j, last, done))
+        .await
+        .unwrap();
+    let job = app.wait_for(&id, succeeded, 120).await;
+    let stored: Vec<i64> = app.events(&id).await.iter().map(|e| e.seq).collect();
+    let seen: Vec<i64> = first.iter().chain(&rest).filter_map(|e| e.0).collect();
+    assert_eq!(seen, stored, "every state change once, in order");
+    assert_eq!(
+        job.attempt, 1,
+        "the worker kept its lease through the restart"
+    );
 }
 
 /// The worker process named in the job's latest `running` event, with that attempt.

@@ -60,3 +60,32 @@ pub fn without_wall_clock(csv: &str) -> Vec<Vec<String>> {
         })
         .collect()
 }
+
+/// (id, event, data) of each event in an SSE body.
+pub fn sse_events(body: &str) -> Vec<(Option<i64>, String, String)> {
+    body.split("\n\n")
+        .filter(|block| !block.trim().is_empty())
+        .filter_map(|block| {
+            let (mut id, mut event, mut data) = (None, None, String::new());
+            for line in block.lines() {
+                if let Some(v) = line
+                    .strip_prefix("id: ")
+                    .or_else(|| line.strip_prefix("id:"))
+                {
+                    id = v.trim().parse().ok();
+                } else if let Some(v) = line
+                    .strip_prefix("event: ")
+                    .or_else(|| line.strip_prefix("event:"))
+                {
+                    event = Some(v.trim().to_string());
+                } else if let Some(v) = line
+                    .strip_prefix("data: ")
+                    .or_else(|| line.strip_prefix("data:"))
+                {
+                    data.push_str(v);
+                }
+            }
+            event.map(|e| (id, e, data))
+        })
+        .collect()
+}
