@@ -266,7 +266,7 @@ fn time_to_solve(out: &Figures) -> Result<()> {
 
 /// PPO-GAGE on the locomotion tasks against simulation alone, both with 32 environments on
 /// all cores: the share of the simulation's rate that training keeps. The networks and
-/// normalization of experiments/local_optima.sh ([128, 128], running statistics).
+/// normalization of the local-optima experiment ([128, 128], running statistics).
 fn ppo_locomotion(seconds: f64, out: &Figures) -> Result<()> {
     println!("PPO-GAGE on the locomotion tasks, 32 envs, [128, 128], 24 steps per env");
     println!(

@@ -1,7 +1,7 @@
 //! `gage report`: the summary table and the learning curves of a set of runs.
 //!
 //! Reads `RUNS/<task>/<config>/<seed>/{spec.json,metrics.csv}` (the layout that
-//! `experiments/local_optima.sh` writes) and writes `summary.md`, `summary.csv` and one
+//! `gage sweep` writes under its `runs/`) and writes `summary.md`, `summary.csv` and one
 //! `<task>.svg` per task: episode return, goal achievement and mean sigma against env steps,
 //! the mean over seeds with one standard deviation shaded, as the paper's figure 2 shows.
 
