@@ -184,9 +184,9 @@ fn ppo_end_to_end(seconds: f64, out: &Figures) -> Result<()> {
     Ok(())
 }
 
-/// Mean update time of PPO with and without RND (whose update also trains the
-/// predictor), and of the whole iteration (RND also scores every step), on the same
-/// pendulum spec, alternating runs in this process.
+/// Mean update time of plain PPO (no exploration term) and of PPO with RND (whose update
+/// also trains the predictor), and of the whole iteration (RND also scores every step),
+/// on the same pendulum spec, alternating runs in this process.
 fn rnd_cost(seconds: f64, out: &Figures) -> Result<()> {
     let spec = |exploration: &str| {
         JobSpec::from_json(&format!(
@@ -197,7 +197,7 @@ fn rnd_cost(seconds: f64, out: &Figures) -> Result<()> {
         ))
     };
     let mut runs = [
-        (Trainer::new(&spec(r#"{"type": "gage"}"#)?)?, 0.0, 0.0, 0u32),
+        (Trainer::new(&spec(r#"{"type": "none"}"#)?)?, 0.0, 0.0, 0u32),
         (Trainer::new(&spec(r#"{"type": "rnd"}"#)?)?, 0.0, 0.0, 0u32),
     ];
     let start = Instant::now();
@@ -213,16 +213,16 @@ fn rnd_cost(seconds: f64, out: &Figures) -> Result<()> {
         (1e3 * update / *n as f64, 1e3 * total / *n as f64)
     };
     let ((plain_update, plain_total), (rnd_update, rnd_total)) = (ms(&runs[0]), ms(&runs[1]));
-    println!("PPO-RND against PPO-GAGE, pendulum, [64, 64], 32 envs x 64 steps");
+    println!("PPO-RND against plain PPO, pendulum, [64, 64], 32 envs x 64 steps");
     println!(
         "  update {rnd_update:.2} ms vs {plain_update:.2} ms ({:.2}x); iteration {rnd_total:.2} ms \
          vs {plain_total:.2} ms ({:.2}x); target <= 1.5x\n",
         rnd_update / plain_update,
         rnd_total / plain_total
     );
-    let reference = ("ppo.gage.update_ms", plain_update);
+    let reference = ("ppo.plain.update_ms", plain_update);
     out.compared("ppo.rnd.update_ms", rnd_update, "ms", reference);
-    let reference = ("ppo.gage.iteration_ms", plain_total);
+    let reference = ("ppo.plain.iteration_ms", plain_total);
     out.compared("ppo.rnd.iteration_ms", rnd_total, "ms", reference);
     Ok(())
 }

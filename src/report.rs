@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use engine::spec::JobSpec;
-use engine::sweep::stats::{final_value, mean, sd};
+use engine::sweep::stats::{final_value, finite_mean_sd};
 use engine::tasks::{self, RewardModel};
 
 #[derive(clap::Args)]
@@ -87,12 +87,6 @@ fn read_run(dir: &Path) -> Result<(String, f64, Run)> {
     Ok((spec.task, standing, run))
 }
 
-/// Mean and sample standard deviation of the finite values (NaN when there are none).
-fn mean_sd(xs: &[f64]) -> (f64, f64) {
-    let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
-    (mean(&finite), sd(&finite))
-}
-
 /// Picks one curve of a run.
 type Curve = fn(&Run) -> &Vec<f64>;
 
@@ -150,15 +144,16 @@ fn write_summary(args: &ReportArgs, groups: &BTreeMap<(String, String), Group>) 
          auxiliary_mean,auxiliary_sd,standing_auxiliary,sigma_mean,sigma_sd,trap\n",
     );
     for ((task, config), g) in groups {
-        let finals =
-            |f: Curve| mean_sd(&g.runs.iter().map(|r| final_value(f(r))).collect::<Vec<_>>());
+        let finals = |f: Curve| {
+            finite_mean_sd(&g.runs.iter().map(|r| final_value(f(r))).collect::<Vec<_>>())
+        };
         let (ret, ret_sd) = finals(|r| &r.ret);
         let (goal, goal_sd) = finals(|r| &r.goal);
         let (aux, aux_sd) = finals(|r| &r.auxiliary);
-        let (sigma, sigma_sd) = mean_sd(
+        let (sigma, sigma_sd) = finite_mean_sd(
             &g.runs
                 .iter()
-                .map(|r| mean_sd(&r.sigma).0)
+                .map(|r| finite_mean_sd(&r.sigma).0)
                 .collect::<Vec<_>>(),
         );
         let steps = g

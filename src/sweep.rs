@@ -5,8 +5,9 @@
 //! each a `gage train` directory with `job.json`, the child's spec), `summary.csv` and
 //! `summary.md` (per configuration: final values over seeds with intervals, the success
 //! fraction, the test against configuration 0; for training's last tenth and for the
-//! policy module run deterministically), and `report/` (`gage report` on `runs/`:
-//! one SVG per task, mean with a one-sd band per configuration).
+//! policy module run deterministically), `curves_<metric>.svg` (the service's
+//! `curves.svg` of the same sweep), and `report/` (`gage report` on `runs/`: one SVG per
+//! task, return, goal achievement and sigma, mean with a one-sd band per configuration).
 //!
 //! Resumable: a child with a `summary.json` is done and skipped, one with a checkpoint
 //! continues from it, any other starts afresh.
@@ -58,7 +59,13 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
         fs::write(out.join("sweep.json"), &text)?;
         run_children(path, &out, args.parallel, &expansion)?;
-        write_summary(&out, &spec, &expansion)?;
+        let tables = expansion
+            .children
+            .iter()
+            .map(|c| MetricsTable::read(&child_dir(&out, c)))
+            .collect::<Result<Vec<_>>>()?;
+        write_summary(&out, &spec, &expansion, &tables)?;
+        write_curves(&out, &spec, &expansion, &tables)?;
         report::report(ReportArgs {
             runs: out.join("runs"),
             out: out.join("report"),
@@ -171,11 +178,15 @@ impl MetricsTable {
 
 /// `summary.csv` (a row per configuration and metric) and `summary.md` (the same as a
 /// table, with the definitions), from every child's metrics.csv and policy module.
-fn write_summary(out: &Path, spec: &SweepSpec, e: &Expansion) -> Result<()> {
+fn write_summary(
+    out: &Path,
+    spec: &SweepSpec,
+    e: &Expansion,
+    tables: &[MetricsTable],
+) -> Result<()> {
     let mut outcomes = Vec::with_capacity(e.children.len());
-    for c in &e.children {
+    for (c, metrics) in e.children.iter().zip(tables) {
         let dir = child_dir(out, c);
-        let metrics = MetricsTable::read(&dir)?;
         let wasm = fs::read(dir.join("policy.wasm"))
             .with_context(|| format!("reading {}/policy.wasm", dir.display()))?;
         let policy = engine::export::evaluate_final(&c.spec, &wasm)?;
@@ -186,5 +197,41 @@ fn write_summary(out: &Path, spec: &SweepSpec, e: &Expansion) -> Result<()> {
     let s = summary::summarize(spec, e, &outcomes);
     fs::write(out.join("summary.csv"), summary::to_csv(&s))?;
     fs::write(out.join("summary.md"), summary::to_markdown(&spec.name, &s))?;
+    Ok(())
+}
+
+/// The metrics whose curves a sweep directory gets, as `curves_<metric>.svg`.
+const CURVE_METRICS: [&str; 2] = ["goal_achievement", "episode_return"];
+
+/// Per metric, the picture `GET /v1/sweeps/{id}/curves.svg?metric=...` draws for the same
+/// sweep: per configuration the mean over its children with a one-sd band.
+fn write_curves(
+    out: &Path,
+    spec: &SweepSpec,
+    e: &Expansion,
+    tables: &[MetricsTable],
+) -> Result<()> {
+    for metric in CURVE_METRICS {
+        let configurations: Vec<charts::Configuration> = e
+            .configurations
+            .iter()
+            .map(|conf| {
+                let runs = e
+                    .children
+                    .iter()
+                    .zip(tables)
+                    .filter(|(c, _)| c.configuration == conf.index)
+                    .map(|(_, t)| {
+                        let steps = t.column("env_steps").unwrap_or_default();
+                        let values = t.column(metric).unwrap_or_default();
+                        steps.into_iter().zip(values).collect()
+                    })
+                    .collect();
+                (conf.label(), runs)
+            })
+            .collect();
+        let svg = charts::sweep_svg(&spec.name, metric, &configurations)?;
+        fs::write(out.join(format!("curves_{metric}.svg")), svg)?;
+    }
     Ok(())
 }

@@ -278,34 +278,18 @@ async fn a_client_generated_from_openapi_yaml_submits_and_reads_a_job_and_a_swee
 /// schemathesis (in `target/py-venv`, which scripts/test makes) against a real `gage
 /// serve`: every check and every phase (its configuration, tests/schemathesis/, says
 /// what it leaves out and why), first without keys, then with one; any failure fails.
-#[test]
-fn the_api_holds_its_contract_under_schemathesis() {
+#[tokio::test(flavor = "multi_thread")]
+async fn the_api_holds_its_contract_under_schemathesis() {
     let st = python_venv().join("bin/st");
     assert!(
         st.exists(),
         "{} is missing: run scripts/test, which installs schemathesis",
         st.display()
     );
-    let dir = tempfile::tempdir().unwrap();
-    let database = format!("sqlite://{}", dir.path().join("gage.db").display());
-    let mut server = Proc(
-        Command::new(env!("CARGO_BIN_EXE_gage"))
-            .args(["serve", "--listen", "127.0.0.1:0", "--workers", "0"])
-            .args(["--database", &database])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let mut line = String::new();
-    BufReader::new(server.0.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let url = line
-        .trim()
-        .strip_prefix("listening on ")
-        .unwrap_or_else(|| panic!("{line:?}"))
-        .to_string();
+    let app = App::start(0).await;
+    let (_server, host) = serve_process(&app, "127.0.0.1:0");
+    let url = format!("http://{host}");
+    let database = app.database();
     let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/schemathesis/schemathesis.toml");
     let fuzz = |extra: &[&str]| {
         let out = Command::new(&st)
@@ -349,8 +333,7 @@ fn the_api_holds_its_contract_under_schemathesis() {
         .to_string();
     // The server re-asks whether any key exists at most once a second.
     std::thread::sleep(Duration::from_millis(1100));
-    let host = url.trim_start_matches("http://");
-    let mut anonymous = std::net::TcpStream::connect(host).unwrap();
+    let mut anonymous = std::net::TcpStream::connect(&host).unwrap();
     write!(
         anonymous,
         "GET /v1/jobs HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
@@ -433,7 +416,8 @@ fn serve_process(app: &App, listen: &str) -> (Proc, String) {
 async fn a_server_restart_mid_job_loses_no_training_and_no_event() {
     let app = App::start(0).await;
     let _worker = worker_process(&app);
-    let id = app.submit(&small_job(60 * 1024)).await;
+    // Long enough (a few seconds here) to be running after the restart on a fast machine.
+    let id = app.submit(&small_job(300 * 1024)).await;
     let (server, host) = serve_process(&app, "127.0.0.1:0");
     let (h, j) = (host.clone(), id.clone());
     let running = |ev: &[(Option<i64>, String, String)]| ev.iter().any(|e| e.1 == "progress");

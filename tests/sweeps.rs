@@ -174,6 +174,11 @@ async fn a_sweep_summarizes_its_children_as_gage_sweep_does_locally() {
     );
     let local_csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
     assert_eq!(local_csv, csv.text());
+    let local_curves = std::fs::read_to_string(out.join("curves_goal_achievement.svg")).unwrap();
+    assert!(
+        local_curves == curves.text(),
+        "the local and the service curves differ"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread")]

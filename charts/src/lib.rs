@@ -2,7 +2,7 @@
 //! `curves.svg` endpoints: stacked panels against env steps, each a line per series with
 //! its one-sd band shaded (the paper's figures: the mean over seeds, one sd around it).
 
-use engine::sweep::stats::{mean, sd};
+use engine::sweep::stats::finite_mean_sd;
 use plotters::prelude::*;
 
 #[derive(Debug, thiserror::Error)]
@@ -28,25 +28,49 @@ const COLORS: [RGBColor; 4] = [
     RGBColor(148, 103, 189),
 ];
 
-/// Mean and sample standard deviation of the finite values (NaN when there are none).
-fn mean_sd(xs: &[f64]) -> (f64, f64) {
-    let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
-    (mean(&finite), sd(&finite))
+/// The band of several runs' curves (`(env steps, value)` per logged iteration): mean and
+/// sd at each iteration over the runs that reached it and have a value there (early
+/// rows have none: no episode finished yet); points where no run has one are dropped.
+pub fn band(runs: &[Curve]) -> Vec<(f64, f64, f64)> {
+    let n = runs.iter().map(Vec::len).max().unwrap_or(0);
+    (0..n)
+        .filter_map(|i| {
+            let here: Vec<(f64, f64)> = runs.iter().filter_map(|r| r.get(i).copied()).collect();
+            let xs: Vec<f64> = here.iter().map(|p| p.1).collect();
+            let (m, sd) = finite_mean_sd(&xs);
+            m.is_finite().then(|| (here[0].0, m, sd))
+        })
+        .collect()
 }
 
-/// The band of several runs' curves (`(env steps, value)` per logged iteration): mean and
-/// sd over the runs at each iteration every run reached, leaving out of a point the runs
-/// that have no value there (no episode finished yet); points with no value are dropped.
-pub fn band(runs: &[Vec<(f64, f64)>]) -> Vec<(f64, f64, f64)> {
-    let n = runs.iter().map(Vec::len).min().unwrap_or(0);
-    (0..n)
-        .map(|i| {
-            let xs: Vec<f64> = runs.iter().map(|r| r[i].1).collect();
-            let (m, sd) = mean_sd(&xs);
-            (runs[0][i].0, m, sd)
+/// One run's curve: `(env steps, value)` per logged iteration.
+pub type Curve = Vec<(f64, f64)>;
+
+/// A configuration's label and its runs' curves.
+pub type Configuration = (String, Vec<Curve>);
+
+/// A sweep's curves of one metric, the picture `gage sweep` and the service both draw:
+/// per configuration (its label, and its runs' `(env steps, value)` curves) the mean
+/// with a one-sd band.
+pub fn sweep_svg(
+    title: &str,
+    metric: &str,
+    configurations: &[Configuration],
+) -> Result<String, ChartError> {
+    let series = configurations
+        .iter()
+        .map(|(label, runs)| Series {
+            label: format!("{label}, {} runs", runs.len()),
+            points: band(runs),
         })
-        .filter(|p| p.1.is_finite())
-        .collect()
+        .collect();
+    svg(
+        title,
+        &[Panel {
+            y_label: metric.replace('_', " "),
+            series,
+        }],
+    )
 }
 
 fn draw_error<E: std::fmt::Display>(e: E) -> ChartError {
@@ -136,10 +160,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_band_is_mean_and_sd_over_runs_where_every_run_reached() {
+    fn the_band_is_mean_and_sd_over_the_runs_that_reached_each_point() {
         let a = vec![(10.0, f64::NAN), (20.0, 1.0), (30.0, 2.0)];
         let b = vec![(10.0, f64::NAN), (20.0, 3.0)];
-        assert_eq!(band(&[a, b]), vec![(20.0, 2.0, 2f64.sqrt())]);
+        assert_eq!(
+            band(&[a, b]),
+            vec![(20.0, 2.0, 2f64.sqrt()), (30.0, 2.0, 0.0)]
+        );
     }
 
     #[test]

@@ -24,8 +24,8 @@ fn curve(rows: &[MetricsRow], name: &str) -> Vec<(f64, f64)> {
         .collect()
 }
 
-fn svg(title: &str, panels: &[charts::Panel]) -> Result<Response, Problem> {
-    let svg = charts::svg(title, panels).map_err(|e| Problem::internal(e.to_string()))?;
+fn svg_response(svg: Result<String, charts::ChartError>) -> Result<Response, Problem> {
+    let svg = svg.map_err(|e| Problem::internal(e.to_string()))?;
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg).into_response())
 }
 
@@ -63,35 +63,20 @@ pub async fn sweep(
             ));
         }
     }
-    let series = e
+    let configurations: Vec<charts::Configuration> = e
         .configurations
         .iter()
         .map(|c| {
-            let runs: Vec<Vec<(f64, f64)>> = children
+            let runs = children
                 .iter()
                 .zip(&rows)
                 .filter(|(j, r)| j.configuration == Some(c.index as i64) && !r.is_empty())
                 .map(|(_, r)| curve(r, metric))
                 .collect();
-            let values = c
-                .values
-                .iter()
-                .map(|(k, v)| format!("{k} = {v}"))
-                .collect::<Vec<_>>()
-                .join(", ");
-            charts::Series {
-                label: format!("c{} ({values}), {} runs", c.index, runs.len()),
-                points: charts::band(&runs),
-            }
+            (c.label(), runs)
         })
         .collect();
-    svg(
-        &sweep.name,
-        &[charts::Panel {
-            y_label: metric.replace('_', " "),
-            series,
-        }],
-    )
+    svg_response(charts::sweep_svg(&sweep.name, metric, &configurations))
 }
 
 /// A job's curves: return, goal achievement, g, and sigma with its floor (a policy
@@ -134,5 +119,5 @@ pub async fn job(
             ],
         });
     }
-    svg(&format!("{} ({})", job.task, job.id), &panels)
+    svg_response(charts::svg(&format!("{} ({})", job.task, job.id), &panels))
 }

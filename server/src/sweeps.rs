@@ -199,6 +199,10 @@ async fn view(store: &Store, sweep: Sweep) -> Result<SweepView, Problem> {
         }
     }
     let counts = ChildCounts::of(&children);
+    // 10,000 bootstrap resamples per configuration and metric: off the async threads.
+    let summaries = tokio::task::spawn_blocking(move || summary::summarize(&spec, &e, &outcomes))
+        .await
+        .map_err(|err| Problem::internal(format!("summarizing sweep {}: {err}", sweep.id)))?;
     Ok(SweepView {
         id: sweep.id,
         name: sweep.name,
@@ -206,7 +210,7 @@ async fn view(store: &Store, sweep: Sweep) -> Result<SweepView, Problem> {
         created_at: sweep.created_at,
         children: counts,
         definitions: summary::DEFINITIONS,
-        configurations: summary::summarize(&spec, &e, &outcomes)
+        configurations: summaries
             .into_iter()
             .zip(jobs_of)
             .map(|(summary, jobs)| ConfigurationView { summary, jobs })

@@ -261,14 +261,16 @@ fn train_job(
     };
     // The trained policy as a sandboxed module with its deterministic evaluation, stored
     // before the job is marked done.
-    let policy = jobs::policy::compile(&claim.spec, &last, id).and_then(|mut p| {
-        p.evaluation = Some(jobs::policy::evaluate(&claim.spec, &p.wasm)?);
-        Ok(p)
-    });
-    let policy = match policy {
+    let mut policy = match jobs::policy::compile(&claim.spec, &last, id) {
         Ok(p) => p,
         Err(e) => return fail(error("export_failed", e)),
     };
+    // The evaluation is a summary's extra: a module that traps or runs out of fuel in it
+    // still leaves a trained job (its sweep summary then lacks the policy's figures).
+    match jobs::policy::evaluate(&claim.spec, &policy.wasm) {
+        Ok(e) => policy.evaluation = Some(e),
+        Err(e) => tracing::warn!(job = id, error = %e, "the final policy's evaluation failed"),
+    }
     if !handle.block_on(store.save_policy(id, attempt, &policy))? {
         return Ok(());
     }

@@ -1,11 +1,14 @@
 //! Random Network Distillation (Burda et al., 2019) with PPO, with the behaviour of
 //! rsl_rl's `RandomNetworkDistillation`: a fixed, randomly initialized target network
-//! f and a predictor f^ trained to match it on the states the agent visits. The
-//! intrinsic reward of reaching s' is the prediction error ||f(s') - f^(s')||, divided by
-//! a running sd of its discounted sum (the reward normalization of Pathak et al.'s
-//! large-scale study), times a weight (optionally scheduled) and the task's reward scale
-//! (rsl_rl scales its weight by the control dt, as IsaacLab does its rewards). PPO then
-//! learns from `extrinsic_coef r + r_int`.
+//! f and a predictor f^ trained to match it on the states the agent visits (the
+//! rollout's observations s_t, with PPO's epochs and minibatches, normalized by the
+//! statistics at training time, as rsl_rl's update does). The intrinsic reward of a step
+//! is the prediction error ||f(s') - f^(s')|| on the observation the step leaves (for an
+//! episode that ended, the next one's first, as in rsl_rl), divided by a running sd of
+//! its discounted sum (the reward normalization of Pathak et al.'s large-scale study),
+//! times a weight (optionally scheduled) and the task's reward scale (rsl_rl scales its
+//! weight by the control dt, as IsaacLab does its rewards). PPO then learns from
+//! `extrinsic_coef r + r_int`.
 //!
 //! Defaults: the paper's table 4 for what it gives (intrinsic coefficient 1, extrinsic
 //! coefficient 2, intrinsic reward normalization on), rsl_rl's for the rest (predictor
@@ -284,12 +287,16 @@ impl Rnd {
         })
     }
 
+    /// The chosen entries of each row of `obs`.
+    fn gather(&self, obs: &[f32], obs_dim: usize) -> Vec<f32> {
+        obs.chunks(obs_dim)
+            .flat_map(|row| self.indices.iter().map(move |&i| row[i]))
+            .collect()
+    }
+
     /// The RND state of each row of `obs`: the chosen entries, normalized if asked.
     pub fn states(&self, obs: &[f32], obs_dim: usize) -> Vec<f32> {
-        let mut s: Vec<f32> = obs
-            .chunks(obs_dim)
-            .flat_map(|row| self.indices.iter().map(move |&i| row[i]))
-            .collect();
+        let mut s = self.gather(obs, obs_dim);
         if let Some(n) = &self.state_norm {
             let raw = s.clone();
             n.apply(&raw, &mut s);
@@ -300,13 +307,11 @@ impl Rnd {
     /// Folds a batch of raw observations into the state normalizer (rsl_rl updates it
     /// with every step's observations).
     pub fn observe(&mut self, obs: &[f32], obs_dim: usize) {
-        let indices = &self.indices;
-        if let Some(n) = &mut self.state_norm {
-            let s: Vec<f32> = obs
-                .chunks(obs_dim)
-                .flat_map(|row| indices.iter().map(move |&i| row[i]))
-                .collect();
-            n.update(&s);
+        if self.state_norm.is_some() {
+            let s = self.gather(obs, obs_dim);
+            if let Some(n) = &mut self.state_norm {
+                n.update(&s);
+            }
         }
     }
 

@@ -82,6 +82,23 @@ pub struct Expansion {
     pub children: Vec<Child>,
 }
 
+impl Configuration {
+    /// `c<i> (path = value, ...)`, or `c<i> (base)` without grid values: how summaries
+    /// and curves name it.
+    pub fn label(&self) -> String {
+        let values: Vec<String> = self
+            .values
+            .iter()
+            .map(|(k, v)| format!("{k} = {v}"))
+            .collect();
+        if values.is_empty() {
+            format!("c{} (base)", self.index)
+        } else {
+            format!("c{} ({})", self.index, values.join(", "))
+        }
+    }
+}
+
 impl Seeds {
     pub fn list(&self) -> Vec<u64> {
         match self {
@@ -186,15 +203,29 @@ impl SweepSpec {
                 p.push(problem(field, "needs at least one value"));
             }
         }
-        let seeds = self.seeds.list();
-        if seeds.is_empty() || seeds.len() > MAX_SEEDS {
+        let count = match &self.seeds {
+            Seeds::List(v) => v.len(),
+            Seeds::Count(n) => *n,
+        };
+        if !(1..=MAX_SEEDS).contains(&count) {
+            // Checked before the list is built: a count of 10^12 must not allocate it.
             p.push(problem("seeds", format!("1 to {MAX_SEEDS} seeds")));
+            return p;
         }
+        let seeds = self.seeds.list();
         let mut sorted = seeds.clone();
         sorted.sort_unstable();
         sorted.dedup();
         if sorted.len() != seeds.len() {
             p.push(problem("seeds", "seeds must differ"));
+        }
+        if let Some(rule) = &self.success {
+            if rule.metric.trim().is_empty() {
+                p.push(problem("success.metric", "name a logged metric"));
+            }
+            if !rule.at_least.is_finite() {
+                p.push(problem("success.at_least", "must be a finite number"));
+            }
         }
         let children = self
             .grid
@@ -411,6 +442,11 @@ mod tests {
         assert_eq!(seed.problems[0].field, "grid.seed");
         let dup = sweep(json!({}), json!([3, 3])).expand().unwrap_err();
         assert_eq!(dup.problems[0].field, "seeds");
+        // A count far past the limit is refused before any list of seeds is built.
+        let huge = sweep(json!({}), json!(1_000_000_000_000u64))
+            .expand()
+            .unwrap_err();
+        assert_eq!(huge.problems[0].field, "seeds");
         let many = sweep(json!({"ppo.lam": vec![0.9; 26]}), json!(20))
             .expand()
             .unwrap_err();

@@ -37,6 +37,13 @@ pub fn sd(xs: &[f64]) -> f64 {
     (xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (xs.len() - 1) as f64).sqrt()
 }
 
+/// Mean and sample sd of the finite values (NaN when there are none): a curve's point
+/// over seeds, some of which may have no value there yet.
+pub fn finite_mean_sd(xs: &[f64]) -> (f64, f64) {
+    let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    (mean(&finite), sd(&finite))
+}
+
 /// Resamples of the bootstrap, and the seed that makes an interval reproducible.
 pub const BOOTSTRAP_RESAMPLES: usize = 10_000;
 pub const BOOTSTRAP_SEED: u64 = 0x5eed_b007;

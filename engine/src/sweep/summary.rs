@@ -59,11 +59,11 @@ impl Outcome {
                 .map(|c| final_value(&c))
                 .ok_or_else(|| format!("the child's metrics have no `{name}`"))
         };
+        // A child that does not log the rule's metric does not meet the rule.
         let success_value = spec
             .success
             .as_ref()
-            .map(|rule| last(&rule.metric))
-            .transpose()?;
+            .and_then(|rule| column(&rule.metric).map(|c| final_value(&c)));
         Ok(Self {
             configuration,
             finals: [
@@ -314,6 +314,12 @@ mod tests {
             "{csv}"
         );
         let missing = Outcome::new(&spec, 0, |_| None, (0.0, 0.0)).unwrap_err();
-        assert!(missing.contains("goal_achievement"), "{missing}");
+        assert!(missing.contains("episode_return"), "{missing}");
+        // A rule on a metric the child does not log is not met, and is no error.
+        let mut typo = spec.clone();
+        typo.success.as_mut().unwrap().metric = "goal_achievment".into();
+        let logged = |name: &str| (name != "goal_achievment").then(|| vec![1.0]);
+        let o = Outcome::new(&typo, 0, logged, (0.0, 0.0)).unwrap();
+        assert_eq!(o.success_value, None);
     }
 }

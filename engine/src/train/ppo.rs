@@ -650,8 +650,16 @@ mod tests {
             "the predictor learns the states it sees"
         );
         let ck = t.checkpoint().unwrap();
-        let again = PpoRun::resume(&s, &ck).unwrap().checkpoint().unwrap();
-        assert_eq!(again, ck);
+        let resumed = PpoRun::resume(&s, &ck).unwrap();
+        let (a, b) = (t.rnd.as_ref().unwrap(), resumed.rnd.as_ref().unwrap());
+        assert_eq!(a.predictor_params, b.predictor_params);
+        assert_eq!(a.target_params, b.target_params);
+        assert_eq!(a.opt.moments(), b.opt.moments());
+        assert_eq!((a.opt.step, a.opt.lr), (b.opt.step, b.opt.lr));
+        assert_eq!(a.state_norm, b.state_norm);
+        assert_eq!(a.reward_norm, b.reward_norm);
+        assert_eq!((&a.discounted, a.steps), (&b.discounted, b.steps));
+        assert_eq!(resumed.checkpoint().unwrap(), ck);
         // The checkpoint holds the networks and the running sums.
         let names = Tensors::decode(&ck.weights).unwrap();
         assert!(names.get("rnd.predictor.0.weight").is_some());
