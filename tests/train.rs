@@ -549,6 +549,10 @@ fn the_experiment_sweep_files_expand() {
     let mut files = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
+        // Beside the files: `results/`, what `gage sweep` made of them.
+        if path.extension().is_none_or(|x| x != "json") {
+            continue;
+        }
         let sweep = engine::sweep::SweepSpec::from_json(&std::fs::read_to_string(&path).unwrap())
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let e = sweep
