@@ -187,19 +187,8 @@ fn a_server_without_keys_refuses_a_public_address() {
     );
     let key = String::from_utf8(created.stdout).unwrap();
     assert!(key.trim().starts_with("gage_"), "{key}");
-    let mut server = Proc(
-        Command::new(env!("CARGO_BIN_EXE_gage"))
-            .args(serve)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let mut line = String::new();
-    BufReader::new(server.0.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    assert!(line.starts_with("listening on http://0.0.0.0:"), "{line:?}");
+    let (_server, host) = serve_process(&database, "0.0.0.0:0");
+    assert!(host.starts_with("0.0.0.0:"), "{host}");
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -287,7 +276,7 @@ async fn the_api_holds_its_contract_under_schemathesis() {
         st.display()
     );
     let app = App::start(0).await;
-    let (_server, host) = serve_process(&app, "127.0.0.1:0");
+    let (_server, host) = serve_process(&app.database(), "127.0.0.1:0");
     let url = format!("http://{host}");
     let database = app.database();
     let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/schemathesis/schemathesis.toml");
@@ -313,9 +302,10 @@ async fn the_api_holds_its_contract_under_schemathesis() {
             "{stdout}{}",
             String::from_utf8_lossy(&out.stderr)
         );
+        // The summary marks each phase: passed, failed or skipped.
         assert!(
-            stdout.contains("Stateful"),
-            "the stateful phase ran: {stdout}"
+            stdout.contains("✅ Stateful"),
+            "the stateful phase ran and passed: {stdout}"
         );
     };
     fuzz(&[]);
@@ -386,12 +376,13 @@ fn read_stream(
     }
 }
 
-/// `gage serve --workers 0` on the app's database at `listen`; returns it and its address.
-fn serve_process(app: &App, listen: &str) -> (Proc, String) {
+/// `gage serve --workers 0` on `database` at `listen`; returns it and the address it
+/// says it listens on.
+fn serve_process(database: &str, listen: &str) -> (Proc, String) {
     let mut server = Proc(
         Command::new(env!("CARGO_BIN_EXE_gage"))
             .args(["serve", "--listen", listen, "--workers", "0"])
-            .args(["--database", &app.database()])
+            .args(["--database", database])
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
@@ -418,7 +409,7 @@ async fn a_server_restart_mid_job_loses_no_training_and_no_event() {
     let _worker = worker_process(&app);
     // Long enough (a few seconds here) to be running after the restart on a fast machine.
     let id = app.submit(&small_job(300 * 1024)).await;
-    let (server, host) = serve_process(&app, "127.0.0.1:0");
+    let (server, host) = serve_process(&app.database(), "127.0.0.1:0");
     let (h, j) = (host.clone(), id.clone());
     let running = |ev: &[(Option<i64>, String, String)]| ev.iter().any(|e| e.1 == "progress");
     let first = tokio::task::spawn_blocking(move || read_stream(&h, &j, None, running))
@@ -431,7 +422,7 @@ async fn a_server_restart_mid_job_loses_no_training_and_no_event() {
         Status::Running,
         "training went on"
     );
-    let (_server, again) = serve_process(&app, &host);
+    let (_server, again) = serve_process(&app.database(), &host);
     assert_eq!(again, host);
     let last = first.iter().filter_map(|e| e.0).max();
     let (h, j) = (host.clone(), id.clone());

@@ -80,7 +80,6 @@ async fn a_sweep_summarizes_its_children_as_gage_sweep_does_locally() {
     assert_eq!(listed["sweeps"][0]["children"]["succeeded"], 4);
 
     // The summary, recomputed here from each child's own metric rows and policy module.
-    let host = wasm_policy::Host::new(wasm_policy::HostConfig::default()).unwrap();
     for conf in sweep["configurations"].as_array().unwrap() {
         let mut goals = Vec::new();
         let mut policy_returns = Vec::new();
@@ -94,7 +93,6 @@ async fn a_sweep_summarizes_its_children_as_gage_sweep_does_locally() {
                 .collect();
             goals.push(final_value(&column));
             let wasm = app.get(&format!("/v1/jobs/{job}/policy.wasm")).await.body;
-            host.load(&wasm).expect("a valid module");
             let spec = app.job(job).await.job_spec().unwrap();
             let (ret, _) = engine::export::evaluate_final(&spec, &wasm).unwrap();
             policy_returns.push(ret);

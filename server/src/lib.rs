@@ -238,10 +238,8 @@ async fn create_job(
     body: Result<axum::body::Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
     let text = json_text(&headers, &body)?;
-    let spec = JobSpec::from_json(text).map_err(|e| Problem::invalid(e.to_string(), e.problems))?;
-    s.limits
-        .admit(&spec)
-        .map_err(|problems| Problem::invalid(field_list(&problems), problems))?;
+    let spec = JobSpec::from_json(text)?;
+    s.limits.admit(&spec).map_err(Problem::fields)?;
     let key = match reserve_key(&s, &tenant, &headers, &sha256_hex(text.as_bytes())).await? {
         Idempotent::Create(key) => key,
         Idempotent::Replay(id) => return Ok(created(&tenant_job(&s.store, &tenant, &id).await?)),
@@ -261,15 +259,6 @@ async fn create_job(
 
 /// Seconds a client over its active-job cap is told to wait.
 const ACTIVE_JOBS_RETRY_SECONDS: u64 = 30;
-
-/// `field: message; ...`, the detail of a problem with several fields.
-fn field_list(problems: &[engine::spec::Problem]) -> String {
-    problems
-        .iter()
-        .map(|p| format!("{}: {}", p.field, p.message))
-        .collect::<Vec<_>>()
-        .join("; ")
-}
 
 /// `GET /v1/limits`: what this server admits, and how many active jobs the tenant has.
 async fn limits(
@@ -361,37 +350,68 @@ async fn list_jobs(
     q: Result<Query<ListQuery>, QueryRejection>,
 ) -> Result<Json<JobPage>, Problem> {
     let q = query(q)?;
-    let limit = q.limit.unwrap_or(20);
-    if !(1..=100).contains(&limit) {
-        return Err(bad_query("limit", "must be in 1..=100"));
-    }
-    let before = match &q.after {
-        Some(c) => Some(
-            decode_cursor(c)
-                .ok_or_else(|| bad_query("after", "not a cursor this server issued"))?,
-        ),
-        None => None,
-    };
+    let page = PageRequest::new(q.after.as_deref(), q.limit)?;
     let status = match &q.status {
         Some(st) => Some(Status::parse(st).ok_or_else(|| bad_query("status", "unknown status"))?),
         None => None,
     };
-    let mut jobs = s
+    let jobs = s
         .store
-        .list_jobs(&tenant, before, limit + 1, status, q.task.as_deref())
+        .list_jobs(
+            &tenant,
+            page.before,
+            page.limit + 1,
+            status,
+            q.task.as_deref(),
+        )
         .await?;
-    let has_more = jobs.len() as i64 > limit;
-    jobs.truncate(limit as usize);
-    let next = if has_more {
-        jobs.last().map(|j| format!("c{:x}", j.seq))
-    } else {
-        None
-    };
+    let (jobs, has_more, next_cursor) = page.split(jobs, |j| j.seq);
     Ok(Json(JobPage {
         jobs,
         has_more,
-        next_cursor: next,
+        next_cursor,
     }))
+}
+
+/// A page asked for by `after` (a cursor) and `limit` (1..=100, 20 by default).
+struct PageRequest {
+    /// The `seq` the page starts below.
+    before: Option<i64>,
+    limit: i64,
+}
+
+impl PageRequest {
+    fn new(after: Option<&str>, limit: Option<i64>) -> Result<Self, Problem> {
+        let limit = limit.unwrap_or(20);
+        if !(1..=100).contains(&limit) {
+            return Err(bad_query("limit", "must be in 1..=100"));
+        }
+        let before = match after {
+            Some(c) => Some(
+                decode_cursor(c)
+                    .ok_or_else(|| bad_query("after", "not a cursor this server issued"))?,
+            ),
+            None => None,
+        };
+        Ok(Self { before, limit })
+    }
+
+    /// Items fetched with `limit + 1` as the page, whether more follow, and the cursor
+    /// of the next page.
+    fn split<T>(
+        &self,
+        mut items: Vec<T>,
+        seq: impl Fn(&T) -> i64,
+    ) -> (Vec<T>, bool, Option<String>) {
+        let has_more = items.len() as i64 > self.limit;
+        items.truncate(self.limit as usize);
+        let next = if has_more {
+            items.last().map(|i| format!("c{:x}", seq(i)))
+        } else {
+            None
+        };
+        (items, has_more, next)
+    }
 }
 
 async fn cancel_job(

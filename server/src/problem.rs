@@ -76,6 +76,25 @@ impl Problem {
     }
 }
 
+/// A job spec or sweep file that does not parse or validate: a 422 listing every field.
+impl Problem {
+    /// A 422 for several bad fields, its detail `field: message; ...`.
+    pub fn fields(problems: Vec<FieldProblem>) -> Self {
+        let detail = problems
+            .iter()
+            .map(|p| format!("{}: {}", p.field, p.message))
+            .collect::<Vec<_>>()
+            .join("; ");
+        Problem::invalid(detail, problems)
+    }
+}
+
+impl From<engine::spec::SpecError> for Problem {
+    fn from(e: engine::spec::SpecError) -> Self {
+        Problem::fields(e.problems)
+    }
+}
+
 impl From<StoreError> for Problem {
     fn from(e: StoreError) -> Self {
         tracing::error!(error = %e, "store failure");

@@ -17,8 +17,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::auth::Tenant;
 use crate::{
-    abandon_on_error, admit_active, bad_query, decode_cursor, field_list, json_text, query,
-    reserve_key, AppState, Idempotent, Problem,
+    abandon_on_error, admit_active, json_text, query, reserve_key, AppState, Idempotent,
+    PageRequest, Problem,
 };
 
 /// Metric rows read per child: more than any job logs (a row per iteration).
@@ -43,10 +43,6 @@ pub(crate) fn expansion(sweep: &Sweep) -> Result<(SweepSpec, Expansion), Problem
     Ok((spec, e))
 }
 
-fn invalid(e: engine::spec::SpecError) -> Problem {
-    Problem::invalid(field_list(&e.problems), e.problems)
-}
-
 pub async fn create(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
@@ -54,20 +50,24 @@ pub async fn create(
     body: Result<axum::body::Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
     let text = json_text(&headers, &body)?;
-    let spec = SweepSpec::from_json(text).map_err(invalid)?;
-    let e = spec.expand().map_err(invalid)?;
+    let spec = SweepSpec::from_json(text)?;
+    let e = spec.expand()?;
     // Every child within this server's limits, each problem under the grid entry (or the
     // base field) that sizes it.
     let mut problems: Vec<engine::spec::Problem> = Vec::new();
-    for c in &e.children {
-        if let Err(ps) = s.limits.admit(&c.spec) {
-            let conf = &e.configurations[c.configuration];
+    // A configuration's seeds cost the same: its first child stands for them all.
+    for seeds in e
+        .children
+        .chunk_by(|a, b| a.configuration == b.configuration)
+    {
+        if let Err(ps) = s.limits.admit(&seeds[0].spec) {
+            let conf = &e.configurations[seeds[0].configuration];
             problems.extend(ps.into_iter().map(|p| spec.attribute(conf, p)));
         }
     }
     problems.dedup();
     if !problems.is_empty() {
-        return Err(Problem::invalid(field_list(&problems), problems));
+        return Err(Problem::fields(problems));
     }
     // The route is part of the hash: a key used for a job is not replayed as a sweep.
     let hash = sha256_hex(format!("POST /v1/sweeps\n{text}").as_bytes());
@@ -264,25 +264,12 @@ pub async fn list(
     q: Result<Query<ListQuery>, QueryRejection>,
 ) -> Result<Json<SweepPage>, Problem> {
     let q = query(q)?;
-    let limit = q.limit.unwrap_or(20);
-    if !(1..=100).contains(&limit) {
-        return Err(bad_query("limit", "must be in 1..=100"));
-    }
-    let before = match &q.after {
-        Some(c) => Some(
-            decode_cursor(c)
-                .ok_or_else(|| bad_query("after", "not a cursor this server issued"))?,
-        ),
-        None => None,
-    };
-    let mut sweeps = s.store.list_sweeps(&tenant, before, limit + 1).await?;
-    let has_more = sweeps.len() as i64 > limit;
-    sweeps.truncate(limit as usize);
-    let next_cursor = if has_more {
-        sweeps.last().map(|w| format!("c{:x}", w.seq))
-    } else {
-        None
-    };
+    let page = PageRequest::new(q.after.as_deref(), q.limit)?;
+    let sweeps = s
+        .store
+        .list_sweeps(&tenant, page.before, page.limit + 1)
+        .await?;
+    let (sweeps, has_more, next_cursor) = page.split(sweeps, |w| w.seq);
     let mut items = Vec::with_capacity(sweeps.len());
     for w in sweeps {
         let counts = ChildCounts::of(&s.store.sweep_children(&w.id).await?);
@@ -307,18 +294,17 @@ pub async fn cancel(
     Path(id): Path<String>,
 ) -> Result<Response, Problem> {
     let sweep = tenant_sweep(&s.store, &tenant, &id).await?;
-    if s.store.cancel_sweep(&tenant, &id).await? == 0 {
-        let status = ChildCounts::of(&s.store.sweep_children(&id).await?).status();
-        if status.is_final() {
-            return Err(Problem::new(
-                StatusCode::CONFLICT,
-                "sweep-finished",
-                "The sweep has already finished",
-                format!("sweep {id} is {}", status.as_str()),
-            ));
-        }
+    let reached = s.store.cancel_sweep(&tenant, &id).await?;
+    let v = view(&s.store, sweep).await?;
+    if reached == 0 && v.status.is_final() {
+        return Err(Problem::new(
+            StatusCode::CONFLICT,
+            "sweep-finished",
+            "The sweep has already finished",
+            format!("sweep {id} is {}", v.status.as_str()),
+        ));
     }
-    Ok((StatusCode::ACCEPTED, Json(view(&s.store, sweep).await?)).into_response())
+    Ok((StatusCode::ACCEPTED, Json(v)).into_response())
 }
 
 pub async fn summary_csv(

@@ -287,16 +287,9 @@ impl Rnd {
         })
     }
 
-    /// The chosen entries of each row of `obs`.
-    fn gather(&self, obs: &[f32], obs_dim: usize) -> Vec<f32> {
-        obs.chunks(obs_dim)
-            .flat_map(|row| self.indices.iter().map(move |&i| row[i]))
-            .collect()
-    }
-
     /// The RND state of each row of `obs`: the chosen entries, normalized if asked.
     pub fn states(&self, obs: &[f32], obs_dim: usize) -> Vec<f32> {
-        let mut s = self.gather(obs, obs_dim);
+        let mut s = gather(&self.indices, obs, obs_dim);
         if let Some(n) = &self.state_norm {
             let raw = s.clone();
             n.apply(&raw, &mut s);
@@ -307,11 +300,8 @@ impl Rnd {
     /// Folds a batch of raw observations into the state normalizer (rsl_rl updates it
     /// with every step's observations).
     pub fn observe(&mut self, obs: &[f32], obs_dim: usize) {
-        if self.state_norm.is_some() {
-            let s = self.gather(obs, obs_dim);
-            if let Some(n) = &mut self.state_norm {
-                n.update(&s);
-            }
+        if let Some(n) = &mut self.state_norm {
+            n.update(&gather(&self.indices, obs, obs_dim));
         }
     }
 
@@ -443,6 +433,13 @@ impl Rnd {
         pred.load_named("rnd.adam.m", tensors, m)?;
         pred.load_named("rnd.adam.v", tensors, v)
     }
+}
+
+/// The entries `indices` of each row of `obs`.
+fn gather(indices: &[usize], obs: &[f32], obs_dim: usize) -> Vec<f32> {
+    obs.chunks(obs_dim)
+        .flat_map(|row| indices.iter().map(move |&i| row[i]))
+        .collect()
 }
 
 #[cfg(test)]

@@ -557,10 +557,7 @@ impl PpoRun {
             }
             load_normalizer(&saved, "rnd.reward_norm", &mut rnd.reward_norm)?;
             rnd.discounted = saved_f64(&saved, "rnd.discounted")?;
-            rnd.steps = saved_f64(&saved, "rnd.steps")?
-                .first()
-                .copied()
-                .unwrap_or(0.0) as u64;
+            rnd.steps = saved_count(&saved, "rnd.steps")?;
             let o = optimizer("rnd_adam")?;
             rnd.opt.step = o.step;
             rnd.opt.lr = o.learning_rate;
@@ -604,11 +601,13 @@ fn saved_f64(saved: &Tensors, name: &str) -> Result<Vec<f64>, TrainError> {
 fn load_normalizer(saved: &Tensors, prefix: &str, n: &mut Normalizer) -> Result<(), TrainError> {
     n.mean = saved_f64(saved, &format!("{prefix}.mean"))?;
     n.var = saved_f64(saved, &format!("{prefix}.var"))?;
-    n.count = saved_f64(saved, &format!("{prefix}.count"))?
-        .first()
-        .copied()
-        .unwrap_or(0.0) as u64;
+    n.count = saved_count(saved, &format!("{prefix}.count"))?;
     Ok(())
+}
+
+/// A count saved as a one-value f64 tensor.
+fn saved_count(saved: &Tensors, name: &str) -> Result<u64, TrainError> {
+    Ok(saved_f64(saved, name)?.first().copied().unwrap_or(0.0) as u64)
 }
 
 #[cfg(test)]
