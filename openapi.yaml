@@ -474,9 +474,9 @@ components:
         exploration:
           type: object
           required: [type]
-          description: "gage (sigma0, lambda, delta_z0, delta_z1, logit_l2, alpha_mean), entropy (coef), rnd (PPO only: weight, extrinsic_coef, weight_schedule, state_indices, predictor_hidden, target_hidden, num_outputs, learning_rate, state_normalization, reward_normalization), or none"
+          description: "gage (sigma0, lambda, delta_z0, delta_z1, logit_l2, alpha_mean), entropy (coef), rnd (PPO only: weight, extrinsic_coef, weight_schedule, state_indices, predictor_hidden, target_hidden, num_outputs, learning_rate, state_normalization, reward_normalization), maxinfo (SAC only: ensemble_size, ensemble_hidden, learning_rate, temperature_lr, initial_temperature, temperature, learn_rewards, normalize_info_gain), or none"
           properties:
-            type: { type: string, enum: [gage, entropy, rnd, none] }
+            type: { type: string, enum: [gage, entropy, rnd, maxinfo, none] }
             sigma0: { type: number, exclusiveMinimum: true, minimum: 0, nullable: true }
             lambda: { type: number, minimum: 0, maximum: 1 }
             delta_z0: { type: number, default: -4 }
@@ -500,9 +500,16 @@ components:
             predictor_hidden: { type: array, nullable: true, minItems: 1, items: { type: integer, minimum: 1, maximum: 4096 } }
             target_hidden: { type: array, nullable: true, minItems: 1, items: { type: integer, minimum: 1, maximum: 4096 } }
             num_outputs: { type: integer, minimum: 1, maximum: 1024, default: 1 }
-            learning_rate: { type: number, exclusiveMinimum: true, minimum: 0, default: 0.001 }
+            learning_rate: { type: number, exclusiveMinimum: true, minimum: 0, description: "rnd: the predictor's Adam rate (default 0.001); maxinfo: the ensemble's (default 0.0005, table 5)" }
             state_normalization: { type: boolean, default: false }
             reward_normalization: { type: boolean, default: true }
+            ensemble_size: { type: integer, minimum: 2, maximum: 32, default: 5, description: "maxinfo: members of the dynamics ensemble" }
+            ensemble_hidden: { type: array, minItems: 1, items: { type: integer, minimum: 1, maximum: 4096 }, default: [256, 256], description: "maxinfo: each member's hidden layers (ReLU)" }
+            temperature_lr: { type: number, exclusiveMinimum: true, minimum: 0, default: 0.0005, description: "maxinfo: learning rate of log beta, the information-gain temperature (table 5)" }
+            initial_temperature: { type: number, exclusiveMinimum: true, minimum: 0, default: 1, description: "maxinfo: beta before tuning" }
+            temperature: { type: number, minimum: 0, nullable: true, description: "maxinfo: a fixed beta instead of the automatic trade-off" }
+            learn_rewards: { type: boolean, default: true, description: "maxinfo: the members predict the reward too" }
+            normalize_info_gain: { type: boolean, default: true, description: "maxinfo: standardize the information gain by its running mean and sd" }
         goal:
           type: object
           nullable: true

@@ -87,6 +87,7 @@ pub fn run(seconds: f64, only: Option<&str>, json: bool) -> Result<()> {
     }
     if wanted("sac") {
         sac_end_to_end(seconds.max(4.0), &out)?;
+        maxinfo_cost(seconds.max(4.0), &out)?;
     }
     if wanted("step") {
         training_step(seconds, &out)?;
@@ -184,22 +185,23 @@ fn ppo_end_to_end(seconds: f64, out: &Figures) -> Result<()> {
     Ok(())
 }
 
-/// Mean update time of plain PPO (no exploration term) and of PPO with RND (whose update
-/// also trains the predictor), and of the whole iteration (RND also scores every step),
-/// on the same pendulum spec, alternating runs in this process.
-fn rnd_cost(seconds: f64, out: &Figures) -> Result<()> {
-    let spec = |exploration: &str| {
-        JobSpec::from_json(&format!(
-            r#"{{"task": "pendulum", "total_steps": 100000000, "num_envs": 32, "seed": 1,
-                "exploration": {exploration},
-                "ppo": {{"num_steps_per_env": 64, "actor_hidden": [64, 64],
-                         "critic_hidden": [64, 64]}}}}"#
-        ))
-    };
-    let mut runs = [
-        (Trainer::new(&spec(r#"{"type": "none"}"#)?)?, 0.0, 0.0, 0u32),
-        (Trainer::new(&spec(r#"{"type": "rnd"}"#)?)?, 0.0, 0.0, 0u32),
-    ];
+/// Mean update time and whole-iteration time, in ms per iteration, of trainers that
+/// differ only in their exploration, iterating in turn in this process for about
+/// `seconds` after each has taken `warm_up` environment steps.
+fn paired_iterations<const N: usize>(
+    seconds: f64,
+    warm_up: u64,
+    specs: [JobSpec; N],
+) -> Result<[(f64, f64); N]> {
+    let mut runs = specs
+        .iter()
+        .map(|s| Ok((Trainer::new(s)?, 0.0, 0.0, 0u32)))
+        .collect::<Result<Vec<_>>>()?;
+    for (t, ..) in &mut runs {
+        while t.env_steps() < warm_up {
+            t.iterate()?;
+        }
+    }
     let start = Instant::now();
     while start.elapsed().as_secs_f64() < seconds {
         for (t, update, total, n) in &mut runs {
@@ -209,10 +211,28 @@ fn rnd_cost(seconds: f64, out: &Figures) -> Result<()> {
             *n += 1;
         }
     }
-    let ms = |(_, update, total, n): &(Trainer, f64, f64, u32)| {
+    Ok(std::array::from_fn(|i| {
+        let (_, update, total, n) = &runs[i];
         (1e3 * update / *n as f64, 1e3 * total / *n as f64)
+    }))
+}
+
+/// Plain PPO (no exploration term) against PPO with RND (whose update also trains the
+/// predictor, and whose rollout scores every step), on the same pendulum spec.
+fn rnd_cost(seconds: f64, out: &Figures) -> Result<()> {
+    let spec = |exploration: &str| {
+        JobSpec::from_json(&format!(
+            r#"{{"task": "pendulum", "total_steps": 100000000, "num_envs": 32, "seed": 1,
+                "exploration": {exploration},
+                "ppo": {{"num_steps_per_env": 64, "actor_hidden": [64, 64],
+                         "critic_hidden": [64, 64]}}}}"#
+        ))
     };
-    let ((plain_update, plain_total), (rnd_update, rnd_total)) = (ms(&runs[0]), ms(&runs[1]));
+    let [(plain_update, plain_total), (rnd_update, rnd_total)] = paired_iterations(
+        seconds,
+        0,
+        [spec(r#"{"type": "none"}"#)?, spec(r#"{"type": "rnd"}"#)?],
+    )?;
     println!("PPO-RND against plain PPO, pendulum, [64, 64], 32 envs x 64 steps");
     println!(
         "  update {rnd_update:.2} ms vs {plain_update:.2} ms ({:.2}x); iteration {rnd_total:.2} ms \
@@ -224,6 +244,40 @@ fn rnd_cost(seconds: f64, out: &Figures) -> Result<()> {
     out.compared("ppo.rnd.update_ms", rnd_update, "ms", reference);
     let reference = ("ppo.plain.iteration_ms", plain_total);
     out.compared("ppo.rnd.iteration_ms", rnd_total, "ms", reference);
+    Ok(())
+}
+
+/// SAC-v2 (tuned temperature) against MaxInfoSAC with its default ensemble (5 members of
+/// [256, 256]), both with MaxInfoRL's [256, 256] actor and critics, on pendulum: the cost
+/// of one update (batch 256), the ensemble's passes and regression step included.
+fn maxinfo_cost(seconds: f64, out: &Figures) -> Result<()> {
+    const UPDATES: f64 = 64.0;
+    let spec = |exploration: &str| {
+        JobSpec::from_json(&format!(
+            r#"{{"task": "pendulum", "algorithm": "sac", "total_steps": 100000000,
+                "num_envs": 1, "seed": 1, "exploration": {exploration},
+                "sac": {{"actor_hidden": [256, 256], "critic_hidden": [256, 256],
+                        "learning_starts": 256, "log_every": {UPDATES}}}}}"#
+        ))
+    };
+    let [(sac, _), (maxinfo, _)] = paired_iterations(
+        seconds,
+        256,
+        [
+            spec(r#"{"type": "entropy"}"#)?,
+            spec(r#"{"type": "maxinfo"}"#)?,
+        ],
+    )?;
+    let (sac, maxinfo) = (sac / UPDATES, maxinfo / UPDATES);
+    println!(
+        "MaxInfoSAC (5 x [256, 256] ensemble) against SAC-v2, pendulum, [256, 256], batch 256"
+    );
+    println!(
+        "  update {maxinfo:.2} ms vs {sac:.2} ms ({:.2}x); target <= 3x\n",
+        maxinfo / sac
+    );
+    let reference = ("sac.entropy.update_ms", sac);
+    out.compared("sac.maxinfo.update_ms", maxinfo, "ms", reference);
     Ok(())
 }
 

@@ -92,6 +92,17 @@ fn ppo_gage_balances_cartpole_continuous() {
 /// The mean return of a run directory's `policy.wasm` over 20 episodes, run by `gage
 /// policy eval` in the sandbox.
 fn module_return(dir: &Path, task: &str) -> f64 {
+    module_eval(dir, task)["mean_return"].as_f64().unwrap()
+}
+
+fn module_goal_achievement(dir: &Path, task: &str) -> f64 {
+    module_eval(dir, task)["mean_goal_achievement"]
+        .as_f64()
+        .unwrap()
+}
+
+/// `gage policy eval` of a run directory's `policy.wasm` over 20 episodes, in the sandbox.
+fn module_eval(dir: &Path, task: &str) -> Value {
     let module = dir.join("policy.wasm");
     let out = gage(&[
         "policy",
@@ -107,8 +118,7 @@ fn module_return(dir: &Path, task: &str) -> f64 {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let eval: Value = serde_json::from_slice(&out.stdout).unwrap();
-    eval["mean_return"].as_f64().unwrap()
+    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 /// PPO with RND (table 4: extrinsic 2, intrinsic 1, normalized) learns cartpole too, and
@@ -206,6 +216,33 @@ fn sac_gage_swings_up_pendulum() {
     assert!(lb.last().unwrap() < &0.3 && lb[0] > 0.9, "{lb:?}");
 }
 
+/// MaxInfoSAC (5 members, the code's defaults but for the members' width, small for a
+/// small task) swings pendulum up: its information-gain bonus is traded off and its
+/// ensemble learns the dynamics, and the exported module, which carries the actor alone,
+/// swings up as well.
+#[test]
+fn maxinfo_sac_swings_up_pendulum() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut spec = small_sac("pendulum", 16_000);
+    spec["exploration"] = json!({"type": "maxinfo", "ensemble_hidden": [32, 32]});
+    // Seed 1 first passes 0.8 at 13k steps and holds 0.86-0.90 from there to 16k.
+    let s = train(&spec, dir.path());
+    let ge = s["final_goal_achievement"].as_f64().unwrap();
+    assert!(
+        ge >= 0.85,
+        "goal achievement of the last 10 episodes {ge} < 0.85: {s}"
+    );
+    let beta = column(dir.path(), "intrinsic_weight");
+    assert!(beta.last().unwrap() < &0.8, "beta was traded off: {beta:?}");
+    let loss = column(dir.path(), "ensemble_loss");
+    assert!(loss.last().unwrap() * 10.0 < loss[0], "{loss:?}");
+    let module = module_goal_achievement(dir.path(), "pendulum");
+    assert!(
+        module >= 0.85,
+        "the module's goal achievement {module} < 0.85"
+    );
+}
+
 #[test]
 fn same_spec_seed_and_threads_give_identical_metrics() {
     let a = tempfile::tempdir().unwrap();
@@ -224,14 +261,19 @@ fn same_spec_seed_and_threads_give_identical_metrics() {
     let mut sac = small_sac("pendulum", 1600);
     sac["sac"]["learning_starts"] = json!(400);
     sac["sac"]["log_every"] = json!(400);
-    train(&sac, a.path());
-    train(&sac, b.path());
-    assert_eq!(metric_rows(a.path()).len(), 1 + 4);
-    assert_eq!(
-        metric_rows(a.path()),
-        metric_rows(b.path()),
-        "sac: metrics differ"
-    );
+    // MaxInfoSAC computes its ensemble's gradient on another thread.
+    let mut maxinfo = sac.clone();
+    maxinfo["exploration"] = json!({"type": "maxinfo", "ensemble_hidden": [32, 32]});
+    for (name, spec) in [("sac", sac), ("maxinfo", maxinfo)] {
+        train(&spec, a.path());
+        train(&spec, b.path());
+        assert_eq!(metric_rows(a.path()).len(), 1 + 4);
+        assert_eq!(
+            metric_rows(a.path()),
+            metric_rows(b.path()),
+            "{name}: metrics differ"
+        );
+    }
 }
 
 /// Trains `spec` for `iterations` (checkpointing every `every`), then resumes to the end.

@@ -148,8 +148,14 @@ pub fn estimate(spec: &JobSpec) -> Option<Cost> {
             let cfg = &spec.sac;
             let actor = parameters(od as usize, &cfg.actor_hidden, 2 * ad as usize);
             let critic = parameters((od + ad) as usize, &cfg.critic_hidden, 1);
+            // MaxInfoSAC's ensemble, trained like the critics, and its target policy.
+            let ensemble = match &spec.exploration {
+                Exploration::Maxinfo(m) => m.parameter_count(od as usize, ad as usize) as u64,
+                _ => 0,
+            };
+            let target_actor = if ensemble > 0 { actor } else { 0 };
             // The actor, two critics and their two targets (targets keep no moments).
-            let p = actor + 2 * critic;
+            let p = actor + 2 * critic + ensemble;
             let stored = (cfg.replay_size as u64).min(spec.total_steps);
             let transition = 2 * od + ad + 2;
             let batch = cfg.batch_size as u64;
@@ -165,7 +171,7 @@ pub fn estimate(spec: &JobSpec) -> Option<Cost> {
                 (
                     "sac.critic_hidden",
                     "networks, targets and optimizer state",
-                    f32s(p) * PARAMETER_COPIES + f32s(2 * critic),
+                    f32s(p) * PARAMETER_COPIES + f32s(2 * critic + target_actor),
                 ),
                 (
                     "sac.batch_size",
@@ -177,10 +183,15 @@ pub fn estimate(spec: &JobSpec) -> Option<Cost> {
             let updates =
                 spec.total_steps.saturating_sub(cfg.learning_starts) as f64 * cfg.updates_per_step;
             // Per update and sample: the critics' step (forward and backward of both, the
-            // targets' forward), then the actor's through both critics.
+            // targets' forward), then the actor's through both critics. MaxInfoSAC adds the
+            // ensemble's passes: forward on the next states, forward and backward with the
+            // actor, forward on the target policy's actions (and that policy's forward),
+            // and its own regression step.
             let per_sample = FLOPS_PER_PARAMETER * (2 * critic) as f64
                 + 2.0 * (2 * critic) as f64
-                + FLOPS_PER_PARAMETER * (actor + 2 * critic) as f64;
+                + FLOPS_PER_PARAMETER * (actor + 2 * critic) as f64
+                + 2.0 * FLOPS_PER_PARAMETER * ensemble as f64
+                + 2.0 * (2 * ensemble + target_actor) as f64;
             Cost {
                 memory_bytes,
                 memory,

@@ -6,6 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::rl::maxinfo::MaxInfoParams;
 use crate::rl::ppo::PpoConfig;
 use crate::rl::rnd::RndParams;
 use crate::rl::sac::SacConfig;
@@ -103,6 +104,10 @@ pub enum Exploration {
     /// Random Network Distillation (PPO only): a novelty bonus from a predictor trained
     /// to match a fixed random network on the visited states (`rl::rnd`).
     Rnd(RndParams),
+    /// MaxInfoSAC (SAC only): an information-gain bonus from the disagreement of an
+    /// ensemble of dynamics models, traded off against the entropy automatically
+    /// (`rl::maxinfo`).
+    Maxinfo(MaxInfoParams),
     /// Neither.
     None {},
 }
@@ -330,11 +335,24 @@ impl JobSpec {
                 if self.algorithm != Algorithm::Ppo {
                     bad(
                         "exploration.type",
-                        "rnd is PPO's novelty baseline; for sac use gage, entropy or none".into(),
+                        "rnd is PPO's novelty baseline; for sac use gage, entropy, maxinfo or none"
+                            .into(),
                     );
                 }
                 let obs_dim = info.as_ref().map(|i| i.obs_dim());
                 for (field, message) in r.problems(obs_dim) {
+                    bad(&format!("exploration.{field}"), message);
+                }
+            }
+            Exploration::Maxinfo(m) => {
+                if self.algorithm != Algorithm::Sac {
+                    bad(
+                        "exploration.type",
+                        "maxinfo is SAC's information-gain baseline; for ppo use gage, entropy, rnd or none"
+                            .into(),
+                    );
+                }
+                for (field, message) in m.problems() {
                     bad(&format!("exploration.{field}"), message);
                 }
             }

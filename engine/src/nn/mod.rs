@@ -28,6 +28,13 @@ pub use adam::Adam;
 pub use mlp::{load_tensor, Mlp, NamedTensor};
 pub use workspace::CHUNK_ROWS;
 
+/// Work (rows x parameters) above which independent networks' passes (twin critics,
+/// ensemble members) run side by side on the rayon pool: [64, 64] critics on a batch of
+/// 256 (about 1.2M) stay sequential, since the hand-off would cost more than the work;
+/// [256, 256] and up (17M and more) split. Each network's arithmetic is the same either
+/// way, so the bits are too.
+pub const PARALLEL_WORK: usize = 1 << 22;
+
 /// What the network calls reject: lengths and names that do not fit the network.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum NnError {

@@ -3,6 +3,7 @@
 pub mod categorical;
 pub mod gage;
 pub mod gaussian;
+pub mod maxinfo;
 pub mod normalizer;
 pub mod policy;
 pub mod ppo;

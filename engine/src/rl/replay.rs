@@ -100,6 +100,17 @@ impl ReplayBuffer {
     }
 }
 
+/// Rows of `a` (`a_width` wide) and of `b` (`b_width` wide) side by side: the
+/// (state, action) inputs of the critics and of the dynamics ensemble.
+pub fn side_by_side(a: &[f32], a_width: usize, b: &[f32], b_width: usize) -> Vec<f32> {
+    let mut x = Vec::with_capacity(a.len() + b.len());
+    for (ra, rb) in a.chunks(a_width).zip(b.chunks(b_width)) {
+        x.extend_from_slice(ra);
+        x.extend_from_slice(rb);
+    }
+    x
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

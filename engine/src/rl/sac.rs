@@ -3,16 +3,18 @@
 //! A tanh-squashed Gaussian actor with a state-dependent sigma head, twin Q critics with
 //! Polyak-averaged targets, and an automatically tuned temperature. Under GAGE the
 //! temperature is 0 everywhere, sigma is floored at sigma_LB in every forward pass, and an
-//! L2 penalty keeps the actor's pre-tanh mean small. Each update step is a plain function
+//! L2 penalty keeps the actor's pre-tanh mean small. Under MaxInfoSAC an information-gain
+//! bonus joins the entropy term (see `maxinfo`). Each update step is a plain function
 //! over a batch; the gradients are written out by hand (see `squashed`) and run through
 //! `nn`'s kernels.
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::replay::Batch;
+use super::maxinfo::{MaxInfo, PolicyInfo, Scoring};
+use super::replay::{side_by_side, Batch};
 use super::squashed::Sample;
-use crate::nn::{Activation, Adam, Mlp, NamedTensor, NnError};
+use crate::nn::{Activation, Adam, Mlp, NamedTensor, NnError, PARALLEL_WORK};
 use crate::validate::Checks;
 
 /// SAC hyper-parameters; defaults are the paper's table 5 where it gives them.
@@ -186,6 +188,18 @@ impl SacNets {
         Ok(Sample::draw(&out, self.action_dim, sigma_lb, rng))
     }
 
+    /// Samples of the actor under other parameters laid out like its own (MaxInfoSAC's
+    /// target policy), without the sigma floor; keeps nothing for a backward pass.
+    pub fn sample_with(
+        &self,
+        params: &[f32],
+        obs: &[f32],
+        rng: &mut impl Rng,
+    ) -> Result<Sample, NnError> {
+        let out = self.actor.predict(params, obs)?;
+        Ok(Sample::draw(&out, self.action_dim, 0.0, rng))
+    }
+
     /// The actor's output (pre-tanh mean, then raw log sigma) from a shared reference.
     pub fn predict(&self, obs: &[f32]) -> Result<Vec<f32>, NnError> {
         self.actor.predict(&self.actor_params, obs)
@@ -199,13 +213,8 @@ impl SacNets {
         obs: &[f32],
         action: &[f32],
     ) -> Result<(Vec<f32>, Vec<f32>), NnError> {
-        let (od, ad) = (self.obs_dim, self.action_dim);
-        let rows = obs.len() / od;
-        let mut x = Vec::with_capacity(rows * (od + ad));
-        for (o, a) in obs.chunks(od).zip(action.chunks(ad)) {
-            x.extend_from_slice(o);
-            x.extend_from_slice(a);
-        }
+        let rows = obs.len() / self.obs_dim;
+        let x = side_by_side(obs, self.obs_dim, action, self.action_dim);
         let params = if target {
             &self.target_params
         } else {
@@ -320,16 +329,12 @@ impl SacNets {
 }
 
 /// Runs the twin critics' passes side by side on the rayon pool when there is enough work
-/// (`work`: rows x parameters) to pay for the hand-off, else one after the other. Each
-/// critic's arithmetic is the same either way, so the bits are too.
+/// (`work`: rows x parameters, see [`PARALLEL_WORK`]), else one after the other.
 fn both<A: Send, B: Send>(
     work: usize,
     a: impl FnOnce() -> A + Send,
     b: impl FnOnce() -> B + Send,
 ) -> (A, B) {
-    // [64, 64] critics on a batch of 256 (about 1.2M) stay sequential; [256, 256] and up
-    // (17M and more) split.
-    const PARALLEL_WORK: usize = 1 << 22;
     if work >= PARALLEL_WORK {
         rayon::join(a, b)
     } else {
@@ -379,6 +384,20 @@ pub struct SacStats {
     /// -E[log pi], the policy's entropy estimate.
     pub entropy: f64,
     pub sigma_mean: f64,
+    /// MaxInfoSAC's terms (zero without it).
+    pub info: InfoStats,
+}
+
+/// Means of one MaxInfoSAC update's terms.
+#[derive(Clone, Debug, Default)]
+pub struct InfoStats {
+    /// c beta I_n(s, a) of the actor's actions.
+    pub intrinsic_reward: f64,
+    /// I(s, a) of the actor's actions, raw.
+    pub info_gain: f64,
+    /// The members' sd on the actor's actions.
+    pub disagreement: f64,
+    pub ensemble_loss: f64,
 }
 
 fn alpha(nets: &SacNets, terms: &SacTerms) -> f64 {
@@ -390,24 +409,30 @@ fn alpha(nets: &SacNets, terms: &SacTerms) -> f64 {
 }
 
 /// Critic step (algorithm 1, lines 11-17): y = r + gamma (1 - d) (min Q'(s', a') -
-/// alpha log pi(a'|s')), L_Q = mean((Q_1(s, a) - y)^2) + mean((Q_2(s, a) - y)^2), so
-/// dL/dQ_j = 2 (Q_j - y) / B. Returns the loss and the mean Q.
+/// alpha log pi(a'|s') [+ beta I_n(s', a') under MaxInfoSAC]), L_Q = mean((Q_1(s, a) -
+/// y)^2) + mean((Q_2(s, a) - y)^2), so dL/dQ_j = 2 (Q_j - y) / B. Returns the loss and
+/// the mean Q.
 pub fn critic_step(
     nets: &mut SacNets,
     opt: &mut Adam,
     cfg: &SacConfig,
     batch: &Batch,
     terms: &SacTerms,
+    maxinfo: Option<&mut Scoring>,
     rng: &mut impl Rng,
 ) -> Result<(f64, f64), NnError> {
     let b = batch.rewards.len();
     let alpha = alpha(nets, terms) as f32;
     let next = nets.sample(&batch.next_obs, terms.sigma_lb, rng)?;
     let (t1, t2) = nets.q(true, &batch.next_obs, &next.action)?;
+    let bonus = match maxinfo {
+        Some(mi) => mi.bonus(&batch.next_obs, &next.action)?,
+        None => vec![0.0; b],
+    };
     let gamma = cfg.gamma as f32;
     let y: Vec<f32> = (0..b)
         .map(|i| {
-            let mut next_v = t1[i].min(t2[i]);
+            let mut next_v = t1[i].min(t2[i]) + bonus[i];
             if cfg.backup_entropy && alpha != 0.0 {
                 next_v -= alpha * next.log_prob[i];
             }
@@ -432,18 +457,29 @@ pub fn critic_step(
     Ok((loss, q_sum / b as f64))
 }
 
+/// What the actor's loss reports besides its gradient.
+pub struct ActorOutcome {
+    pub loss: f64,
+    /// log pi(a|s) of the sampled actions, for the temperature.
+    pub log_prob: Vec<f32>,
+    pub sigma_mean: f64,
+    /// Under MaxInfoSAC, what the ensemble made of the sampled actions.
+    pub info: Option<PolicyInfo>,
+}
+
 /// The actor's loss on a batch (lines 18-21): L_pi = mean(alpha log pi(a|s) - min_k
-/// Q_k(s, a)) with reparameterized a, plus alpha_mean mean_b sum_j mu_j^2 under GAGE;
-/// dL_pi/d(actor parameters) into `grads`. The min passes its gradient to the smaller
-/// critic (half to each on a tie, as autograd does). Returns the loss, the
-/// log-probabilities (for the temperature) and the mean sigma.
+/// Q_k(s, a)) with reparameterized a, plus alpha_mean mean_b sum_j mu_j^2 under GAGE,
+/// minus mean(beta I_n(s, a)) under MaxInfoSAC; dL_pi/d(actor parameters) into `grads`.
+/// The min passes its gradient to the smaller critic (half to each on a tie, as autograd
+/// does).
 pub fn actor_gradient(
     nets: &mut SacNets,
     batch: &Batch,
     terms: &SacTerms,
+    maxinfo: Option<&mut Scoring>,
     rng: &mut impl Rng,
     grads: &mut [f32],
-) -> Result<(f64, Vec<f32>, f64), NnError> {
+) -> Result<ActorOutcome, NnError> {
     let b = batch.rewards.len();
     let ad = nets.action_dim;
     let n = b as f32;
@@ -462,6 +498,14 @@ pub fn actor_gradient(
     }
     let mut daction = vec![0.0; b * ad];
     nets.critics_backward(&dq1, &dq2, None, Some(&mut daction))?;
+    let info = match maxinfo {
+        Some(mi) => {
+            let info = mi.actor_bonus(&batch.obs, &s.action, -1.0 / n, &mut daction)?;
+            loss -= info.bonus.iter().map(|&x| x as f64).sum::<f64>() / b as f64;
+            Some(info)
+        }
+        None => None,
+    };
     let dlog_prob = vec![alpha / n; b];
     let mut dout = vec![0.0; b * 2 * ad];
     s.backward(&dlog_prob, &daction, &mut dout);
@@ -478,20 +522,26 @@ pub fn actor_gradient(
     nets.actor
         .backward(&nets.actor_params, &dout, Some(grads), None)?;
     let sigma_mean = s.sigma.iter().map(|&x| x as f64).sum::<f64>() / s.sigma.len() as f64;
-    Ok((loss, s.log_prob, sigma_mean))
+    Ok(ActorOutcome {
+        loss,
+        log_prob: s.log_prob,
+        sigma_mean,
+        info,
+    })
 }
 
 /// Actor step: [`actor_gradient`], then Adam on the actor alone (the gradient reached the
-/// critics' inputs, never their parameters).
+/// critics' and the ensemble's inputs, never their parameters).
 pub fn actor_step(
     nets: &mut SacNets,
     opt: &mut Adam,
     batch: &Batch,
     terms: &SacTerms,
+    maxinfo: Option<&mut Scoring>,
     rng: &mut impl Rng,
-) -> Result<(f64, Vec<f32>, f64), NnError> {
+) -> Result<ActorOutcome, NnError> {
     let mut grads = std::mem::take(&mut nets.actor_grads);
-    let out = actor_gradient(nets, batch, terms, rng, &mut grads)?;
+    let out = actor_gradient(nets, batch, terms, maxinfo, rng, &mut grads)?;
     opt.step_clipped(&mut nets.actor_params, &grads, terms.max_grad_norm)?;
     nets.actor_grads = grads;
     Ok(out)
@@ -522,29 +572,92 @@ pub fn soft_update(nets: &mut SacNets, tau: f64) {
 }
 
 /// One full SAC update on a batch: critics, actor, temperature (baseline only), targets.
+/// Under MaxInfoSAC the ensemble's statistics take in the batch first (as the code does),
+/// its regression gradient is computed on the other core while the SAC steps and the
+/// target policy's information gain read the ensemble as it was, and then come its Adam
+/// step, the information-gain trade-off and the target policy's Polyak step. No random
+/// number is drawn off the calling thread, so the run is the same on any thread count.
 pub fn update(
     nets: &mut SacNets,
     opts: &mut SacOptimizers,
     cfg: &SacConfig,
     batch: &Batch,
     terms: &SacTerms,
-    rng: &mut impl Rng,
+    maxinfo: Option<&mut MaxInfo>,
+    rng: &mut (impl Rng + Send),
 ) -> Result<SacStats, NnError> {
-    let (critic_loss, mean_q) = critic_step(nets, &mut opts.critic, cfg, batch, terms, rng)?;
-    let (actor_loss, log_prob, sigma_mean) = actor_step(nets, &mut opts.actor, batch, terms, rng)?;
+    let Some(mi) = maxinfo else {
+        return Ok(sac_steps(nets, opts, cfg, batch, terms, None, rng)?.0);
+    };
+    let (x, y) = mi.regression_data(batch);
+    let (mut scoring, mut regression) = mi.split();
+    let (steps, loss) = rayon::join(
+        || -> Result<_, NnError> {
+            let (stats, policy) =
+                sac_steps(nets, opts, cfg, batch, terms, Some(&mut scoring), rng)?;
+            let target = nets.sample_with(scoring.target_actor, &batch.obs, rng)?;
+            let target_info = scoring.info_gain(&batch.obs, &target.action)?;
+            Ok((stats, policy, target_info))
+        },
+        || regression.gradient(&x, &y),
+    );
+    let (mut stats, policy, target_info) = steps?;
+    mi.step()?;
+    mi.trade_off(&policy.info_gain, &target_info)?;
+    mi.follow_actor(&nets.actor_params, cfg.tau);
+    stats.info = InfoStats {
+        intrinsic_reward: mean(&policy.bonus),
+        info_gain: mean(&policy.info_gain),
+        disagreement: policy.disagreement,
+        ensemble_loss: loss?,
+    };
+    Ok(stats)
+}
+
+/// SAC's own steps on a batch: critics, actor, temperature (baseline only), targets; with
+/// MaxInfoSAC's bonus when given, whose view of the actor's actions it also returns.
+fn sac_steps(
+    nets: &mut SacNets,
+    opts: &mut SacOptimizers,
+    cfg: &SacConfig,
+    batch: &Batch,
+    terms: &SacTerms,
+    mut maxinfo: Option<&mut Scoring>,
+    rng: &mut impl Rng,
+) -> Result<(SacStats, PolicyInfo), NnError> {
+    let (critic_loss, mean_q) = critic_step(
+        nets,
+        &mut opts.critic,
+        cfg,
+        batch,
+        terms,
+        maxinfo.as_deref_mut(),
+        rng,
+    )?;
+    let actor = actor_step(nets, &mut opts.actor, batch, terms, maxinfo, rng)?;
     if terms.use_temperature && terms.tune_temperature {
-        temperature_step(nets, &mut opts.temperature, &log_prob, terms.target_entropy)?;
+        temperature_step(
+            nets,
+            &mut opts.temperature,
+            &actor.log_prob,
+            terms.target_entropy,
+        )?;
     }
     soft_update(nets, cfg.tau);
-    let mean_lp = log_prob.iter().map(|&l| l as f64).sum::<f64>() / log_prob.len() as f64;
-    Ok(SacStats {
+    let stats = SacStats {
         critic_loss,
-        actor_loss,
+        actor_loss: actor.loss,
         temperature: alpha(nets, terms),
         mean_q,
-        entropy: -mean_lp,
-        sigma_mean,
-    })
+        entropy: -mean(&actor.log_prob),
+        sigma_mean: actor.sigma_mean,
+        info: InfoStats::default(),
+    };
+    Ok((stats, actor.info.unwrap_or_default()))
+}
+
+fn mean(v: &[f32]) -> f64 {
+    v.iter().map(|&x| x as f64).sum::<f64>() / v.len().max(1) as f64
 }
 
 #[cfg(test)]
@@ -596,8 +709,17 @@ mod tests {
         let terms = baseline_terms();
         let before = nets.target_params.clone();
         let b = batch(&mut rng, 32);
-        critic_step(&mut nets, &mut opts.critic, &cfg, &b, &terms, &mut rng).unwrap();
-        actor_step(&mut nets, &mut opts.actor, &b, &terms, &mut rng).unwrap();
+        critic_step(
+            &mut nets,
+            &mut opts.critic,
+            &cfg,
+            &b,
+            &terms,
+            None,
+            &mut rng,
+        )
+        .unwrap();
+        actor_step(&mut nets, &mut opts.actor, &b, &terms, None, &mut rng).unwrap();
         assert_eq!(
             nets.target_params, before,
             "only the soft update writes targets"
@@ -631,7 +753,7 @@ mod tests {
             let mut sigmas = Vec::new();
             for _ in 0..5 {
                 let b = batch(&mut rng, 64);
-                let s = update(&mut nets, &mut opts, &cfg, &b, &terms, &mut rng).unwrap();
+                let s = update(&mut nets, &mut opts, &cfg, &b, &terms, None, &mut rng).unwrap();
                 let sample = nets.sample(&b.obs, terms.sigma_lb, &mut rng).unwrap();
                 sigmas.extend(sample.sigma);
                 assert_eq!(s.temperature, 0.0);
@@ -646,19 +768,22 @@ mod tests {
     }
 
     /// The whole actor loss, through the squashed head, both critics' input gradients and
-    /// their minimum, the GAGE floor and the mean penalty, against difference quotients in
-    /// the actor's parameters (the noise fixed by reseeding).
+    /// their minimum, the GAGE floor and the mean penalty, and MaxInfoSAC's bonus through
+    /// the ensemble, against difference quotients in the actor's parameters (the noise
+    /// fixed by reseeding).
     #[test]
     fn actor_gradient_matches_finite_differences() {
         let cfg = small();
-        for terms in [
-            baseline_terms(),
-            SacTerms {
-                sigma_lb: 0.5,
-                use_temperature: false,
-                alpha_mean: 0.3,
-                ..baseline_terms()
-            },
+        let gage = SacTerms {
+            sigma_lb: 0.5,
+            use_temperature: false,
+            alpha_mean: 0.3,
+            ..baseline_terms()
+        };
+        for (terms, with_maxinfo) in [
+            (baseline_terms(), false),
+            (gage, false),
+            (baseline_terms(), true),
         ] {
             let mut rng = Pcg64::seed_from_u64(9);
             let mut nets = SacNets::new(3, 2, &cfg, &mut rng).unwrap();
@@ -667,11 +792,31 @@ mod tests {
                 actions: vec![0.0; 2 * 24],
                 ..batch(&mut rng, 24)
             };
+            let mut maxinfo = with_maxinfo.then(|| {
+                let params = crate::rl::maxinfo::MaxInfoParams {
+                    ensemble_size: 3,
+                    ensemble_hidden: vec![8],
+                    initial_temperature: 0.7,
+                    ..Default::default()
+                };
+                let mut mi =
+                    MaxInfo::new(&params, 3, 2, 0.5, &nets.actor_params, &mut rng).unwrap();
+                // Trained statistics, so the normalizations' slopes count.
+                let moved = Batch {
+                    actions: b.obs.iter().step_by(3).flat_map(|&x| [x, -x]).collect(),
+                    ..batch(&mut rng, 24)
+                };
+                mi.train(&moved).unwrap();
+                mi.trade_off(&[3.0, 5.0, 4.0], &[4.5, 2.0]).unwrap();
+                mi
+            });
+            let mut scoring = maxinfo.as_mut().map(MaxInfo::scoring);
             let mut grads = vec![0.0; nets.actor_params.len()];
             actor_gradient(
                 &mut nets,
                 &b,
                 &terms,
+                scoring.as_mut(),
                 &mut Pcg64::seed_from_u64(3),
                 &mut grads,
             )
@@ -680,15 +825,16 @@ mod tests {
             let mut loss = |p: &[f32]| {
                 nets.actor_params = p.to_vec();
                 let mut g = vec![0.0; p.len()];
-                actor_gradient(&mut nets, &b, &terms, &mut Pcg64::seed_from_u64(3), &mut g)
+                let rng = &mut Pcg64::seed_from_u64(3);
+                actor_gradient(&mut nets, &b, &terms, scoring.as_mut(), rng, &mut g)
                     .unwrap()
-                    .0
+                    .loss
             };
             for i in (0..params.len()).step_by(7) {
                 let fd = central_difference(&mut loss, &params, i, 3e-3);
                 assert!(
                     (grads[i] as f64 - fd).abs() < 5e-3 * fd.abs().max(0.05),
-                    "floor {}: param {i}: {} vs {fd}",
+                    "floor {}, maxinfo {with_maxinfo}: param {i}: {} vs {fd}",
                     terms.sigma_lb,
                     grads[i]
                 );

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{Progress, TrainError};
 use crate::nn::NamedTensor;
+use crate::rl::normalizer::Normalizer;
 
 /// The training state besides the tensors.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -78,6 +79,33 @@ impl Tensors {
             .iter()
             .find(|(n, _)| n == name)
             .map(|(_, d)| d.as_slice())
+    }
+
+    /// A running normalizer as `<prefix>.mean`, `.var` and `.count`.
+    pub fn push_normalizer(&mut self, prefix: &str, n: &Normalizer) {
+        self.push_f64(&format!("{prefix}.mean"), n.mean.clone());
+        self.push_f64(&format!("{prefix}.var"), n.var.clone());
+        self.push_f64(&format!("{prefix}.count"), vec![n.count as f64]);
+    }
+
+    /// Reads back what [`Tensors::push_normalizer`] wrote.
+    pub fn load_normalizer(&self, prefix: &str, n: &mut Normalizer) -> Result<(), TrainError> {
+        n.mean = self.f64_values(&format!("{prefix}.mean"))?;
+        n.var = self.f64_values(&format!("{prefix}.var"))?;
+        n.count = self.count(&format!("{prefix}.count"))?;
+        Ok(())
+    }
+
+    /// The f64 tensor `name`, which must be there.
+    pub fn f64_values(&self, name: &str) -> Result<Vec<f64>, TrainError> {
+        self.get_f64(name)
+            .map(<[f64]>::to_vec)
+            .ok_or_else(|| TrainError::Checkpoint(format!("lacks `{name}`")))
+    }
+
+    /// A count saved as a one-value f64 tensor.
+    pub fn count(&self, name: &str) -> Result<u64, TrainError> {
+        Ok(self.f64_values(name)?.first().copied().unwrap_or(0.0) as u64)
     }
 
     /// The safetensors bytes (little-endian, the order safetensors sorts them in).

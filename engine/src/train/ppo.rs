@@ -11,7 +11,6 @@ use super::{
 };
 use crate::env::VecEnv;
 use crate::nn::Adam;
-use crate::rl::normalizer::Normalizer;
 use crate::rl::policy::{ActorCritic, HeadKind, PolicyShape};
 use crate::rl::ppo::{self, Rollout, UpdateTerms};
 use crate::rl::rnd::{self, Rnd};
@@ -380,7 +379,8 @@ impl PpoRun {
         let (entropy_coef, logit_l2) = match &self.spec.exploration {
             Exploration::Gage(g) => (0.0, g.logit_l2),
             Exploration::Entropy { coef } => (coef.unwrap_or(0.0), 0.0),
-            Exploration::None {} | Exploration::Rnd(_) => (0.0, 0.0),
+            // Validation refuses maxinfo for PPO.
+            Exploration::None {} | Exploration::Rnd(_) | Exploration::Maxinfo(_) => (0.0, 0.0),
         };
         let logit_l2 = if matches!(head, HeadKind::Categorical { .. }) {
             logit_l2
@@ -497,7 +497,7 @@ impl PpoRun {
         tensors.extend(p.named("adam.m.", m)?);
         tensors.extend(p.named("adam.v.", v)?);
         if let Some(n) = &p.normalizer {
-            save_normalizer(&mut tensors, "obs_norm", n);
+            tensors.push_normalizer("obs_norm", n);
         }
         let mut optimizers = vec![OptimizerState {
             name: "adam".into(),
@@ -507,9 +507,9 @@ impl PpoRun {
         if let Some(rnd) = &self.rnd {
             tensors.extend(rnd.named()?);
             if let Some(n) = &rnd.state_norm {
-                save_normalizer(&mut tensors, "rnd.state_norm", n);
+                tensors.push_normalizer("rnd.state_norm", n);
             }
-            save_normalizer(&mut tensors, "rnd.reward_norm", &rnd.reward_norm);
+            tensors.push_normalizer("rnd.reward_norm", &rnd.reward_norm);
             tensors.push_f64("rnd.discounted", rnd.discounted.clone());
             tensors.push_f64("rnd.steps", vec![rnd.steps as f64]);
             optimizers.push(OptimizerState {
@@ -538,7 +538,7 @@ impl PpoRun {
         p.load_named("adam.m.", &saved.f32, m)?;
         p.load_named("adam.v.", &saved.f32, v)?;
         if let Some(n) = &mut p.normalizer {
-            load_normalizer(&saved, "obs_norm", n)?;
+            saved.load_normalizer("obs_norm", n)?;
         }
         let optimizer = |name: &str| {
             ck.state
@@ -553,11 +553,11 @@ impl PpoRun {
         if let Some(rnd) = &mut t.rnd {
             rnd.load_named(&saved.f32)?;
             if let Some(n) = &mut rnd.state_norm {
-                load_normalizer(&saved, "rnd.state_norm", n)?;
+                saved.load_normalizer("rnd.state_norm", n)?;
             }
-            load_normalizer(&saved, "rnd.reward_norm", &mut rnd.reward_norm)?;
-            rnd.discounted = saved_f64(&saved, "rnd.discounted")?;
-            rnd.steps = saved_count(&saved, "rnd.steps")?;
+            saved.load_normalizer("rnd.reward_norm", &mut rnd.reward_norm)?;
+            rnd.discounted = saved.f64_values("rnd.discounted")?;
+            rnd.steps = saved.count("rnd.steps")?;
             let o = optimizer("rnd_adam")?;
             rnd.opt.step = o.step;
             rnd.opt.lr = o.learning_rate;
@@ -582,32 +582,6 @@ impl PpoRun {
             }
         })
     }
-}
-
-/// A running normalizer as `<prefix>.mean`, `.var` and `.count`.
-fn save_normalizer(tensors: &mut Tensors, prefix: &str, n: &Normalizer) {
-    tensors.push_f64(&format!("{prefix}.mean"), n.mean.clone());
-    tensors.push_f64(&format!("{prefix}.var"), n.var.clone());
-    tensors.push_f64(&format!("{prefix}.count"), vec![n.count as f64]);
-}
-
-fn saved_f64(saved: &Tensors, name: &str) -> Result<Vec<f64>, TrainError> {
-    saved
-        .get_f64(name)
-        .map(<[f64]>::to_vec)
-        .ok_or_else(|| TrainError::Checkpoint(format!("lacks `{name}`")))
-}
-
-fn load_normalizer(saved: &Tensors, prefix: &str, n: &mut Normalizer) -> Result<(), TrainError> {
-    n.mean = saved_f64(saved, &format!("{prefix}.mean"))?;
-    n.var = saved_f64(saved, &format!("{prefix}.var"))?;
-    n.count = saved_count(saved, &format!("{prefix}.count"))?;
-    Ok(())
-}
-
-/// A count saved as a one-value f64 tensor.
-fn saved_count(saved: &Tensors, name: &str) -> Result<u64, TrainError> {
-    Ok(saved_f64(saved, name)?.first().copied().unwrap_or(0.0) as u64)
 }
 
 #[cfg(test)]

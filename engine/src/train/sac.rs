@@ -1,5 +1,6 @@
 //! The SAC run (paper algorithm 1): act, store transitions, update from the replay buffer
 //! at `updates_per_step` per environment step, update g after every finished episode.
+//! Under `exploration: maxinfo` the update also carries MaxInfoSAC's ensemble.
 
 use std::time::Instant;
 
@@ -12,6 +13,7 @@ use super::{
 use crate::env::VecEnv;
 use crate::nn::{load_tensor, Adam, NamedTensor};
 use crate::rl::gage;
+use crate::rl::maxinfo::MaxInfo;
 use crate::rl::replay::ReplayBuffer;
 use crate::rl::sac::{self, SacNets, SacOptimizers, SacStats, SacTerms};
 use crate::spec::{Exploration, JobSpec};
@@ -25,6 +27,8 @@ pub struct SacRun {
     nets: SacNets,
     opts: SacOptimizers,
     replay: ReplayBuffer,
+    /// MaxInfoSAC's ensemble, temperature and target policy, under `exploration: maxinfo`.
+    maxinfo: Option<MaxInfo>,
     /// Fractional updates owed, so that `updates_per_step` holds on average.
     owed_updates: f64,
 }
@@ -64,6 +68,17 @@ impl SacRun {
         }
         let gage = matches!(spec.exploration, Exploration::Gage(_));
         let opts = SacOptimizers::new(&nets, cfg, gage);
+        let maxinfo = match &spec.exploration {
+            Exploration::Maxinfo(p) => Some(MaxInfo::new(
+                p,
+                od,
+                ad,
+                info.reward_scale as f64,
+                &nets.actor_params,
+                &mut Pcg64::seed_from_u64(spec.seed ^ MAXINFO_SEED),
+            )?),
+            _ => None,
+        };
         Ok(Self {
             spec: spec.clone(),
             progress: Progress::new(spec.exploration.lambda(), super::SAC_EPISODE_WINDOW),
@@ -72,6 +87,7 @@ impl SacRun {
             nets,
             opts,
             replay: ReplayBuffer::new(cfg.replay_size, od, ad),
+            maxinfo,
             owed_updates: 0.0,
         })
     }
@@ -90,7 +106,9 @@ impl SacRun {
         let cfg = &self.spec.sac;
         let (use_temperature, tune_temperature, alpha_mean, gage) = match &self.spec.exploration {
             Exploration::Gage(g) => (false, false, g.alpha_mean, true),
-            Exploration::Entropy { coef: None } => (true, true, 0.0, false),
+            Exploration::Entropy { coef: None } | Exploration::Maxinfo(_) => {
+                (true, true, 0.0, false)
+            }
             Exploration::Entropy { coef: Some(c) } => (*c > 0.0, false, 0.0, false),
             // Validation refuses rnd for SAC.
             Exploration::None {} | Exploration::Rnd(_) => (false, false, 0.0, false),
@@ -202,7 +220,15 @@ impl SacRun {
         let terms = self.terms();
         while self.owed_updates >= 1.0 {
             let batch = self.replay.sample(cfg.batch_size, rng);
-            let s = sac::update(&mut self.nets, &mut self.opts, cfg, &batch, &terms, rng)?;
+            let s = sac::update(
+                &mut self.nets,
+                &mut self.opts,
+                cfg,
+                &batch,
+                &terms,
+                self.maxinfo.as_mut(),
+                rng,
+            )?;
             if !(s.critic_loss.is_finite() && s.actor_loss.is_finite()) {
                 return Err(TrainError::NonFinite(self.progress.iteration));
             }
@@ -211,6 +237,11 @@ impl SacRun {
             stats.sums.mean_q += s.mean_q;
             stats.sums.entropy += s.entropy;
             stats.sums.sigma_mean += s.sigma_mean;
+            let (sum, one) = (&mut stats.sums.info, &s.info);
+            sum.intrinsic_reward += one.intrinsic_reward;
+            sum.info_gain += one.info_gain;
+            sum.disagreement += one.disagreement;
+            sum.ensemble_loss += one.ensemble_loss;
             self.owed_updates -= 1.0;
             stats.updates += 1;
         }
@@ -238,7 +269,7 @@ impl SacRun {
         } else {
             0.0
         };
-        let values = [
+        let mut values = vec![
             ("sigma_mean", sigma_mean),
             ("sigma_lb", self.sigma_lb()),
             ("temperature", temperature),
@@ -252,6 +283,16 @@ impl SacRun {
                 updates as f64 / stats.update_seconds.max(1e-9),
             ),
         ];
+        if let Some(mi) = &self.maxinfo {
+            let info = &stats.sums.info;
+            values.extend([
+                ("intrinsic_reward", per(info.intrinsic_reward)),
+                ("intrinsic_weight", mi.beta()),
+                ("info_gain", per(info.info_gain)),
+                ("disagreement", per(info.disagreement)),
+                ("ensemble_loss", per(info.ensemble_loss)),
+            ]);
+        }
         Ok(values
             .into_iter()
             .map(|(k, v)| (k.to_string(), v))
@@ -268,17 +309,26 @@ impl SacRun {
             .collect())
     }
 
-    fn optimizers(&self) -> [(&str, &Adam); 3] {
-        [
+    fn optimizers(&self) -> Vec<(&str, &Adam)> {
+        let mut o = vec![
             ("adam_actor", &self.opts.actor),
             ("adam_critic", &self.opts.critic),
             ("adam_temperature", &self.opts.temperature),
-        ]
+        ];
+        if let Some(mi) = &self.maxinfo {
+            o.extend([
+                ("adam_ensemble", &mi.opt),
+                ("adam_info_temperature", &mi.beta_opt),
+            ]);
+        }
+        o
     }
 
     /// Networks (targets under `target.`), temperature, the three optimizers' moments and
     /// the loop's state, under the names of the candle SAC's checkpoints (an optimizer's
-    /// moments as `{optimizer}.m.{tensor}` and `.v.`). The replay buffer is not saved.
+    /// moments as `{optimizer}.m.{tensor}` and `.v.`); under MaxInfoSAC also the ensemble,
+    /// its moments, beta, the target policy (`target.actor.*`) and the three
+    /// normalizers. The replay buffer is not saved.
     pub fn checkpoint(&self) -> Result<Checkpoint, TrainError> {
         let nets = &self.nets;
         let mut t = Tensors::default();
@@ -296,6 +346,13 @@ impl SacRun {
                 &format!("adam_temperature.{moment}."),
                 temperature[0],
             )]);
+        }
+        if let Some(mi) = &self.maxinfo {
+            t.extend(mi.named()?);
+            t.extend(nets.actor_named("target.", &mi.target_actor)?);
+            t.push_normalizer("maxinfo.input_norm", &mi.input_norm);
+            t.push_normalizer("maxinfo.output_norm", &mi.output_norm);
+            t.push_normalizer("maxinfo.info_norm", &mi.info_norm);
         }
         Ok(Checkpoint {
             weights: t.encode()?,
@@ -342,11 +399,27 @@ impl SacRun {
             let name = format!("adam_temperature.{moment}.log_alpha");
             load_tensor(s, &name, &[1], temperature)?;
         }
-        for (name, o) in [
+        if let Some(mi) = &mut t.maxinfo {
+            mi.load_named(s)?;
+            let mut target = std::mem::take(&mut mi.target_actor);
+            t.nets.load_actor("target.", s, &mut target)?;
+            mi.target_actor = target;
+            saved.load_normalizer("maxinfo.input_norm", &mut mi.input_norm)?;
+            saved.load_normalizer("maxinfo.output_norm", &mut mi.output_norm)?;
+            saved.load_normalizer("maxinfo.info_norm", &mut mi.info_norm)?;
+        }
+        let mut optimizers = vec![
             ("adam_actor", &mut t.opts.actor),
             ("adam_critic", &mut t.opts.critic),
             ("adam_temperature", &mut t.opts.temperature),
-        ] {
+        ];
+        if let Some(mi) = &mut t.maxinfo {
+            optimizers.extend([
+                ("adam_ensemble", &mut mi.opt),
+                ("adam_info_temperature", &mut mi.beta_opt),
+            ]);
+        }
+        for (name, o) in optimizers {
             let s = ck
                 .state
                 .optimizers
@@ -360,6 +433,10 @@ impl SacRun {
         Ok(t)
     }
 }
+
+/// Seeds MaxInfoSAC's ensemble apart from the networks, so that adding it leaves their
+/// initialization as SAC's.
+const MAXINFO_SEED: u64 = 0x004d_4958;
 
 /// log alpha (or one of its moments) as the one-element tensor `{prefix}log_alpha`.
 fn log_alpha(prefix: &str, value: f32) -> NamedTensor {
@@ -390,6 +467,91 @@ mod tests {
         let again = r.checkpoint().unwrap();
         assert_eq!(again.state, ck.state);
         assert_eq!(again.weights, ck.weights);
+    }
+
+    /// MaxInfoSAC updates its ensemble and its temperature with every update, logs its
+    /// columns, and everything it holds survives a checkpoint: resuming and checkpointing
+    /// again gives the same bytes, and the resumed run's next iteration is the original's.
+    #[test]
+    fn maxinfo_logs_its_terms_and_checkpoints_whole() {
+        let s = JobSpec::from_json(
+            r#"{"task": "pendulum", "algorithm": "sac", "total_steps": 900, "num_envs": 1,
+                "exploration": {"type": "maxinfo", "ensemble_hidden": [16]},
+                "sac": {"actor_hidden": [8], "critic_hidden": [8], "learning_starts": 100,
+                        "log_every": 300, "batch_size": 16}}"#,
+        )
+        .unwrap();
+        let mut t = SacRun::new(&s, 0).unwrap();
+        let first = t.iterate().unwrap();
+        for k in [
+            "intrinsic_reward",
+            "intrinsic_weight",
+            "info_gain",
+            "disagreement",
+            "ensemble_loss",
+        ] {
+            let v = first.get(k).unwrap_or_else(|| panic!("no column {k}"));
+            assert!(v.is_finite(), "{k} = {v}");
+        }
+        assert_ne!(first.get("intrinsic_weight"), Some(1.0), "beta was tuned");
+        assert!(first.get("temperature").unwrap() > 0.0, "alpha is SAC-v2's");
+        let ck = t.checkpoint().unwrap();
+        let saved = Tensors::decode(&ck.weights).unwrap();
+        for name in [
+            "maxinfo.ensemble.4.0.weight",
+            "target.actor.0.weight",
+            "maxinfo.log_beta",
+        ] {
+            assert!(saved.get(name).is_some(), "no {name}");
+        }
+        let mut r = SacRun::resume(&s, &ck).unwrap();
+        let again = r.checkpoint().unwrap();
+        assert_eq!(again.state, ck.state);
+        assert_eq!(again.weights, ck.weights);
+        // The replay buffer is not saved, so compare a run resumed twice (but for the
+        // wall clock).
+        let mut r2 = SacRun::resume(&s, &ck).unwrap();
+        let learned = |m: Metrics| -> Vec<(String, f64)> {
+            m.values
+                .into_iter()
+                .filter(|(k, _)| k != "updates_per_second")
+                .collect()
+        };
+        assert_eq!(
+            learned(r.iterate().unwrap()),
+            learned(r2.iterate().unwrap())
+        );
+    }
+
+    #[test]
+    fn maxinfo_is_refused_for_ppo_and_its_fields_are_checked() {
+        let bad = |text: &str| {
+            JobSpec::from_json(text)
+                .unwrap_err()
+                .problems
+                .into_iter()
+                .map(|p| (p.field, p.message))
+                .collect::<Vec<_>>()
+        };
+        let ppo =
+            bad(r#"{"task": "pendulum", "total_steps": 10, "exploration": {"type": "maxinfo"}}"#);
+        assert_eq!(ppo.len(), 1, "{ppo:?}");
+        assert_eq!(ppo[0].0, "exploration.type");
+        assert!(
+            ppo[0].1.contains("SAC's information-gain baseline"),
+            "{ppo:?}"
+        );
+        let fields: Vec<String> = bad(
+            r#"{"task": "pendulum", "total_steps": 10, "algorithm": "sac",
+                "exploration": {"type": "maxinfo", "ensemble_size": 1, "learning_rate": 0}}"#,
+        )
+        .into_iter()
+        .map(|(f, _)| f)
+        .collect();
+        assert_eq!(
+            fields,
+            ["exploration.ensemble_size", "exploration.learning_rate"]
+        );
     }
 
     /// The names and shapes of the candle SAC's checkpoints.
