@@ -251,4 +251,28 @@ mod tests {
         assert_eq!(grown, (1_000_000 - 20_000) * 9 * 4);
         assert!(big.update_flops > 90.0 * small.update_flops);
     }
+
+    /// MaxInfoSAC's ensemble (5 x [256, 256] on pendulum: 5 x 68.1k parameters) and its
+    /// target policy count in memory, and its passes in the update's work: about 2.3 times
+    /// SAC's with the same [256, 256] networks, as its bench ratio is.
+    #[test]
+    fn maxinfo_counts_its_ensemble() {
+        let spec = |exploration: &str| {
+            format!(
+                r#"{{"task": "pendulum", "algorithm": "sac", "total_steps": 20000,
+                    "exploration": {exploration},
+                    "sac": {{"actor_hidden": [256, 256], "critic_hidden": [256, 256]}}}}"#
+            )
+        };
+        let sac = cost(&spec(r#"{"type": "entropy"}"#));
+        let maxinfo = cost(&spec(r#"{"type": "maxinfo"}"#));
+        let ensemble = 5 * ((5 * 256) + (257 * 256) + (257 * 4)) as u64;
+        let actor = ((4 * 256) + (257 * 256) + (257 * 2)) as u64;
+        assert_eq!(
+            maxinfo.memory_bytes - sac.memory_bytes,
+            4 * (ensemble * PARAMETER_COPIES + actor)
+        );
+        let ratio = maxinfo.update_flops / sac.update_flops;
+        assert!((2.0..3.5).contains(&ratio), "{ratio}");
+    }
 }
