@@ -150,9 +150,12 @@ impl VecEnv {
                     for ((s, &a), &b) in slot.scaled.iter_mut().zip(action).zip(bounds) {
                         *s = tasks::to_task_units(a, b);
                     }
-                    let r =
-                        slot.task
-                            .step(&slot.scaled, &mut slot.step_terms, &mut slot.step_metrics);
+                    let r = slot.task.step(
+                        &slot.scaled,
+                        action,
+                        &mut slot.step_terms,
+                        &mut slot.step_metrics,
+                    );
                     let (total, goal) = model.reward(&slot.step_terms);
                     slot.t += 1;
                     slot.ret += total;

@@ -179,7 +179,13 @@ impl Task for CartPole {
         obs.copy_from_slice(&[s.x, s.x_dot, s.theta, s.theta_dot]);
     }
 
-    fn step(&mut self, action: &[f32], terms: &mut [f32], _metrics: &mut [f32]) -> StepResult {
+    fn step(
+        &mut self,
+        action: &[f32],
+        _policy: &[f32],
+        terms: &mut [f32],
+        _metrics: &mut [f32],
+    ) -> StepResult {
         self.rig.step(action[0]);
         let s = self.rig.state();
         // CartPole-v1 pays 1 on the step that terminates, too.
@@ -274,8 +280,15 @@ impl Task for CartPoleSwingup {
         obs.copy_from_slice(&[s.x, s.x_dot, s.theta.cos(), s.theta.sin(), s.theta_dot]);
     }
 
-    fn step(&mut self, action: &[f32], terms: &mut [f32], _metrics: &mut [f32]) -> StepResult {
-        let u = action[0] / FORCE_MAG;
+    fn step(
+        &mut self,
+        action: &[f32],
+        policy: &[f32],
+        terms: &mut [f32],
+        _metrics: &mut [f32],
+    ) -> StepResult {
+        // The action penalty is on the raw policy output, as IsaacLab's.
+        let u = policy[0];
         self.rig.step(action[0]);
         let s = self.rig.state();
         terms[0] = (1.0 + s.theta.cos()) / 2.0;
@@ -399,7 +412,7 @@ mod tests {
         t.reset(&mut rng);
         let mut terms = [0.0];
         let mut steps = 0;
-        while !t.step(&[FORCE_MAG], &mut terms, &mut []).terminated {
+        while !crate::tasks::step_task_units(&mut t, &[FORCE_MAG], &mut terms, &mut []).terminated {
             steps += 1;
             assert!(steps < 500, "constant push must topple the pole");
         }

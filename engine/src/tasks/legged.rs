@@ -585,9 +585,8 @@ pub struct Legged<S: Scenario> {
     qd: Vec<f32>,
     prev_qd: Vec<f32>,
     prev_action: Vec<f32>,
-    /// Each actuated joint's range, and the action's bound on it.
+    /// Each actuated joint's range.
     ranges: Vec<f32>,
-    bounds: Vec<f32>,
 }
 
 impl<S: Scenario> Legged<S> {
@@ -658,7 +657,6 @@ impl<S: Scenario> Legged<S> {
         let n = spec.limbs.len();
         let n_act = act.len();
         let ranges = act.iter().map(|l| l.range).collect();
-        let bounds = act.iter().map(|l| spec.action_fraction * l.range).collect();
         Self {
             info,
             scenario,
@@ -670,7 +668,6 @@ impl<S: Scenario> Legged<S> {
             prev_qd: vec![0.0; n],
             prev_action: vec![0.0; n_act],
             ranges,
-            bounds,
         }
     }
 
@@ -718,7 +715,13 @@ impl<S: Scenario> Task for Legged<S> {
             .observe_extra(&self.rig, &t, &mut obs[k + self.n_act..]);
     }
 
-    fn step(&mut self, action: &[f32], terms: &mut [f32], _metrics: &mut [f32]) -> StepResult {
+    fn step(
+        &mut self,
+        action: &[f32],
+        policy: &[f32],
+        terms: &mut [f32],
+        _metrics: &mut [f32],
+    ) -> StepResult {
         self.scenario.before_step();
         self.rig.step(action);
         self.prev_qd.copy_from_slice(&self.qd);
@@ -729,7 +732,9 @@ impl<S: Scenario> Task for Legged<S> {
         let (mut action_l2, mut action_rate, mut energy, mut limits) = (0.0, 0.0, 0.0, 0.0);
         let (mut torque, mut accel) = (0.0, 0.0);
         for (j, &limb) in self.rig.actuated().iter().enumerate() {
-            let a = action[j] / self.bounds[j];
+            // IsaacLab's action_l2 and action_rate_l2, and its last_action observation,
+            // are on the raw policy output.
+            let a = policy[j];
             action_l2 += a * a;
             action_rate += (a - self.prev_action[j]).powi(2);
             self.prev_action[j] = a;
@@ -803,6 +808,44 @@ mod tests {
         )
     }
 
+    /// The action penalties see the raw policy output: pushing past a bound changes
+    /// nothing in the simulation but costs more, and the next step's rate term and the
+    /// observed last action start from that raw output.
+    #[test]
+    fn action_penalties_charge_the_raw_policy_output() {
+        let terms_of = |policy: f32| {
+            let mut task = make("ant_beam").unwrap();
+            let info = task.info().clone();
+            let (mut obs, mut terms, _) = buffers(&info);
+            task.reset(&mut rand_pcg::Pcg64::new(3, 1));
+            let n = info.action_dim();
+            let action: Vec<f32> = info
+                .all_action_bounds()
+                .into_iter()
+                .map(|b| crate::tasks::to_task_units(policy, b))
+                .collect();
+            task.step(&action, &vec![policy; n], &mut terms, &mut []);
+            task.observe(&mut obs);
+            let find = |name: &str| info.reward_terms.iter().position(|t| t.name == name);
+            let l2 = terms[find("action_l2").unwrap()];
+            let rate = terms[find("action_rate").unwrap()];
+            (l2, rate, obs, n)
+        };
+        let (l2_at_bound, rate_at_bound, obs_at_bound, n) = terms_of(1.0);
+        let (l2_past, rate_past, obs_past, _) = terms_of(3.0);
+        assert_eq!(l2_at_bound, -(n as f32));
+        assert_eq!(l2_past, -9.0 * n as f32);
+        assert_eq!((rate_at_bound, rate_past), (-(n as f32), -9.0 * n as f32));
+        // Same clipped action, same physics: the observations differ only in the
+        // last-action entries.
+        let differing = obs_at_bound
+            .iter()
+            .zip(&obs_past)
+            .filter(|(a, b)| a != b)
+            .count();
+        assert_eq!(differing, n);
+    }
+
     #[test]
     fn the_neutral_command_stands() {
         // Seconds each robot must stand: on a ball, balance is a skill, not a pose.
@@ -821,7 +864,7 @@ mod tests {
             task.observe(&mut obs);
             let start = height(&obs);
             for step in 0..(seconds / CONTROL_DT) as usize {
-                let r = task.step(&action, &mut terms, &mut []);
+                let r = crate::tasks::step_task_units(&mut *task, &action, &mut terms, &mut []);
                 task.observe(&mut obs);
                 assert!(!r.terminated, "{name}: fell at step {step}");
                 assert!(uprightness(&obs) > 0.9, "{name}: tilted at step {step}");
@@ -854,7 +897,7 @@ mod tests {
                 *a = rng.random_range(lo..=hi);
             }
             // Past a termination on purpose: the physics must stay sound anyway.
-            task.step(&action, &mut terms, &mut []);
+            crate::tasks::step_task_units(&mut task, &action, &mut terms, &mut []);
             task.observe(&mut obs);
             assert!(obs.iter().all(|v| v.is_finite()), "{name}: step {step}");
             assert!(terms.iter().all(|v| v.is_finite()), "{name}: step {step}");
@@ -895,7 +938,7 @@ mod tests {
                         let (lo, hi) = info.action_bounds(i);
                         *a = rng.random_range(lo..=hi);
                     }
-                    task.step(&action, &mut terms, &mut []);
+                    crate::tasks::step_task_units(&mut *task, &action, &mut terms, &mut []);
                     task.observe(&mut obs);
                     trace.extend(obs.iter().chain(&terms).map(|v| v.to_bits()));
                 }
@@ -916,7 +959,9 @@ mod tests {
             for (i, a) in action.iter_mut().enumerate() {
                 *a = info.action_bounds(i).1;
             }
-            let ended = (0..250).any(|_| task.step(&action, &mut terms, &mut []).terminated);
+            let ended = (0..250).any(|_| {
+                crate::tasks::step_task_units(&mut *task, &action, &mut terms, &mut []).terminated
+            });
             assert!(ended, "{name}");
         }
     }
@@ -934,7 +979,8 @@ mod tests {
             let (mut total, mut goal) = (0.0, 0.0);
             for step in 0..model.episode_length {
                 assert!(
-                    !task.step(&action, &mut terms, &mut []).terminated,
+                    !crate::tasks::step_task_units(&mut *task, &action, &mut terms, &mut [])
+                        .terminated,
                     "{name}: {step}"
                 );
                 let (r, g) = model.reward(&terms);

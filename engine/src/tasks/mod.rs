@@ -114,6 +114,24 @@ pub fn to_task_units(a: f32, (lo, hi): (f32, f32)) -> f32 {
     lo + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * (hi - lo)
 }
 
+/// Steps `task` with an action in task units (within bounds), the policy output being
+/// the one that maps onto it: the tasks' tests drive them in their own units.
+#[cfg(test)]
+pub fn step_task_units<T: Task + ?Sized>(
+    task: &mut T,
+    action: &[f32],
+    terms: &mut [f32],
+    metrics: &mut [f32],
+) -> StepResult {
+    let bounds = task.info().all_action_bounds();
+    let policy: Vec<f32> = action
+        .iter()
+        .zip(bounds)
+        .map(|(&a, b)| to_policy_units(a, b))
+        .collect();
+    task.step(action, &policy, terms, metrics)
+}
+
 /// The inverse of [`to_task_units`] on `[lo, hi]`.
 pub fn to_policy_units(a: f32, (lo, hi): (f32, f32)) -> f32 {
     2.0 * (a - lo) / (hi - lo) - 1.0
@@ -145,7 +163,16 @@ pub trait Task: Send {
     fn observe(&self, obs: &mut [f32]);
     /// Applies `action` (task units, already within bounds) for one control step and
     /// writes each reward term's unweighted value and each episode metric's step value.
-    fn step(&mut self, action: &[f32], terms: &mut [f32], metrics: &mut [f32]) -> StepResult;
+    /// `policy` is the same action as the policy output it, before clipping, in policy
+    /// units (`[-1, 1]` spans the bounds): IsaacLab's action penalties, which the paper's
+    /// tasks use, are on that raw output, so a policy is charged for pushing past a bound.
+    fn step(
+        &mut self,
+        action: &[f32],
+        policy: &[f32],
+        terms: &mut [f32],
+        metrics: &mut [f32],
+    ) -> StepResult;
 }
 
 /// The task catalog.
@@ -284,7 +311,7 @@ mod tests {
                     let (lo, hi) = info.action_bounds(i);
                     *a = rng.random_range(lo..=hi);
                 }
-                let r = task.step(&action, &mut terms, &mut metrics);
+                let r = step_task_units(&mut *task, &action, &mut terms, &mut metrics);
                 goal += model.reward(&terms).1;
                 if r.terminated {
                     break;

@@ -159,7 +159,14 @@ impl Task for Pendulum {
         obs[2] = self.theta_dot();
     }
 
-    fn step(&mut self, action: &[f32], terms: &mut [f32], metrics: &mut [f32]) -> StepResult {
+    /// Pendulum-v1 charges the clipped torque, and so does this (not the raw output).
+    fn step(
+        &mut self,
+        action: &[f32],
+        _policy: &[f32],
+        terms: &mut [f32],
+        metrics: &mut [f32],
+    ) -> StepResult {
         let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
         // Pendulum-v1 scores the state before the step.
         let th = self.theta();
@@ -207,7 +214,7 @@ mod tests {
         let mut terms = [0.0; 3];
         let mut metrics = [0.0; 1];
         for _ in 0..steps {
-            p.step(&[0.0], &mut terms, &mut metrics);
+            crate::tasks::step_task_units(&mut p, &[0.0], &mut terms, &mut metrics);
         }
         let expected = analytic(0.1, 0.0, steps as f64 * DT as f64);
         let got = p.theta() as f64;
@@ -225,7 +232,7 @@ mod tests {
         let mut terms = [0.0; 3];
         let mut metrics = [0.0; 1];
         for _ in 0..4 {
-            p.step(&[1.0], &mut terms, &mut metrics);
+            crate::tasks::step_task_units(&mut p, &[1.0], &mut terms, &mut metrics);
         }
         let expected = analytic(std::f64::consts::PI, 1.0, 4.0 * DT as f64);
         let got = p.theta() as f64;
@@ -243,7 +250,7 @@ mod tests {
         let mut terms = [0.0; 3];
         let mut metrics = [0.0; 1];
         for _ in 0..40 {
-            p.step(&[MAX_TORQUE], &mut terms, &mut metrics);
+            crate::tasks::step_task_units(&mut p, &[MAX_TORQUE], &mut terms, &mut metrics);
             assert!(p.theta_dot().abs() <= MAX_SPEED + 1e-4);
         }
     }
