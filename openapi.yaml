@@ -457,7 +457,7 @@ components:
       required: [task, total_steps]
       additionalProperties: false
       properties:
-        task: { type: string, enum: [cartpole, cartpole_swingup, pendulum, ant_beam, ant_ball_pole, biped_tightrope, ant_dribble, cheetah_flip], description: "A name from /v1/tasks" }
+        task: { type: string, enum: [cartpole, cartpole_swingup, pendulum, mountain_car, ant_beam, ant_ball_pole, biped_tightrope, ant_dribble, cheetah_flip], description: "A name from /v1/tasks" }
         task_params:
           type: object
           additionalProperties: false

@@ -11,6 +11,7 @@ mod biped_tightrope;
 mod cartpole;
 mod cheetah_flip;
 pub mod legged;
+mod mountain_car;
 mod pendulum;
 mod robots;
 mod world;
@@ -29,6 +30,7 @@ use ant_dribble::AntDribble;
 use biped_tightrope::BipedTightrope;
 use cheetah_flip::CheetahFlip;
 use legged::Legged;
+use mountain_car::MountainCar;
 
 /// Whether a reward term measures the task's goal (it counts towards goal achievement)
 /// or only shapes learning.
@@ -181,6 +183,7 @@ pub fn names() -> &'static [&'static str] {
         "cartpole",
         "cartpole_swingup",
         "pendulum",
+        "mountain_car",
         "ant_beam",
         "ant_ball_pole",
         "biped_tightrope",
@@ -200,6 +203,7 @@ pub fn make(name: &str) -> Option<Box<dyn Task>> {
         "cartpole" => Box::new(CartPole::new()),
         "cartpole_swingup" => Box::new(CartPoleSwingup::new()),
         "pendulum" => Box::new(Pendulum::new()),
+        "mountain_car" => Box::new(MountainCar::new()),
         "ant_beam" => Box::new(Legged::new(AntBeam)),
         "ant_ball_pole" => Box::new(Legged::new(AntBallPole::default())),
         "biped_tightrope" => Box::new(Legged::new(BipedTightrope)),
