@@ -584,11 +584,10 @@ fn a_local_sweep_summarizes_its_children_and_resumes() {
     );
 }
 
-/// The sweep files under experiments/ expand: every child is a valid job.
-#[test]
-fn the_experiment_sweep_files_expand() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/local_optima");
-    let mut files = 0;
+/// The sweep files of an experiment directory, expanded (every child a valid job).
+fn experiment_sweeps(dir: &str) -> Vec<engine::sweep::Expansion> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(dir);
+    let mut out = Vec::new();
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
         // Beside the files: `results/`, what `gage sweep` made of them.
@@ -597,12 +596,30 @@ fn the_experiment_sweep_files_expand() {
         }
         let sweep = engine::sweep::SweepSpec::from_json(&std::fs::read_to_string(&path).unwrap())
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let e = sweep
-            .expand()
-            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        out.push(
+            sweep
+                .expand()
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+        );
+    }
+    out
+}
+
+/// The sweep files under experiments/ expand: every child is a valid job.
+#[test]
+fn the_experiment_sweep_files_expand() {
+    let local_optima = experiment_sweeps("experiments/local_optima");
+    assert_eq!(local_optima.len(), 5);
+    for e in &local_optima {
         // vanilla PPO (entropy 0.01), PPO-GAGE, table 2's tuned entropy: 3 seeds each
         assert_eq!((e.configurations.len(), e.children.len()), (3, 9));
-        files += 1;
     }
-    assert_eq!(files, 5);
+    let traps = experiment_sweeps("experiments/traps");
+    assert_eq!(traps.len(), 1);
+    // entropy 0.01, none, GAGE at sigma0 0.5 and 1, four more entropy coefficients, RND:
+    // 10 seeds each
+    assert_eq!(
+        (traps[0].configurations.len(), traps[0].children.len()),
+        (9, 90)
+    );
 }

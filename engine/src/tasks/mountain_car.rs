@@ -15,9 +15,13 @@
 //! The flag is at `PHI_GOAL` on the right. Reaching it is the goal: from the step the car
 //! first passes it, the goal term pays 1 per step to the end of the episode (Gymnasium ends
 //! the episode there; a latch, observed as `flag`, keeps the step count and the goal
-//! achievement of the catalog's other tasks). Every push costs energy (the auxiliary term,
-//! on the raw policy output, weighted 0.1 as Gymnasium's). Standing still costs nothing and
-//! earns nothing: the local optimum that vanilla PPO, exploring by noise alone, is known to
+//! achievement of the catalog's other tasks). Every push costs energy: the auxiliary term
+//! -a^2, on the raw policy output, weighted 1. Gymnasium pays 100 once at the flag and
+//! charges 0.1 a^2 on each of up to 999 steps, so that a full-force episode costs about
+//! what the flag pays; here the flag pays up to 450 (1 per step after it), and weight 1
+//! (500 for a full-force episode) keeps that proportion. At Gymnasium's 0.1, PPO with
+//! entropy 0.01 found the flag here and kept it. Standing still costs nothing and earns
+//! nothing: the local optimum that vanilla PPO, exploring by noise alone, is known to
 //! settle in.
 
 use rapier3d::prelude::*;
@@ -136,7 +140,7 @@ fn info() -> TaskInfo {
             RewardTerm {
                 name: "energy".into(),
                 kind: TermKind::Auxiliary,
-                weight: 0.1,
+                weight: 1.0,
                 max_per_step: None,
                 description: "-a^2, a the raw policy output (1 at full force)".into(),
             },
