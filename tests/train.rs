@@ -401,6 +401,7 @@ fn tasks_lists_the_catalog() {
             "cartpole",
             "cartpole_swingup",
             "pendulum",
+            "mountain_car",
             "ant_beam",
             "ant_ball_pole",
             "biped_tightrope",
@@ -411,8 +412,11 @@ fn tasks_lists_the_catalog() {
     let pendulum = &catalog[2];
     assert_eq!(pendulum["observations"].as_array().unwrap().len(), 3);
     assert_eq!(pendulum["reward_terms"][0]["kind"], "goal");
+    let car = &catalog[3];
+    assert_eq!(car["reward_terms"][0]["name"], "flag");
+    assert_eq!(car["reward_terms"][0]["kind"], "goal");
     // The locomotion tasks: table 1's terms, one goal term paying at most 1 per step.
-    for task in &catalog.as_array().unwrap()[3..] {
+    for task in &catalog.as_array().unwrap()[4..] {
         let terms = task["reward_terms"].as_array().unwrap();
         let goals: Vec<&Value> = terms.iter().filter(|t| t["kind"] == "goal").collect();
         assert_eq!(goals.len(), 1, "{}", task["name"]);
@@ -423,7 +427,7 @@ fn tasks_lists_the_catalog() {
             task["name"]
         );
     }
-    let beam = &catalog[3];
+    let beam = &catalog[4];
     assert_eq!(beam["actions"].as_array().unwrap().len(), 12);
     assert_eq!(beam["reward_terms"][0]["weight"], 1.0);
 }
