@@ -137,21 +137,22 @@ def one(client, state, op, rng):
     if op == "tasks":
         return op, *client.request("GET", "/v1/tasks"), {200}
     if op == "create_job":
-        status, body = client.request("POST", "/v1/jobs", TINY)
-        if status == 201:
-            with state.lock:
-                state.jobs.append(json.loads(body)["id"])
-        return op, status, body, {201}
+        return op, *create(client, state, "/v1/jobs", TINY, state.jobs), {201}
     if op == "cancel":
         # 202 while the job is queued or running, 409 once it has finished.
         return op, *client.request("POST", f"/v1/jobs/{job}/cancel"), {202, 409}
     if op == "create_sweep":
-        status, body = client.request("POST", "/v1/sweeps", SWEEP)
-        if status == 201:
-            with state.lock:
-                state.sweeps.append(json.loads(body)["id"])
-        return op, status, body, {201}
+        return op, *create(client, state, "/v1/sweeps", SWEEP, state.sweeps), {201}
     raise ValueError(op)
+
+
+def create(client, state, path, body, ids):
+    """POSTs `body` to `path`; a created resource's id joins `ids`."""
+    status, reply = client.request("POST", path, body)
+    if status == 201:
+        with state.lock:
+            ids.append(json.loads(reply)["id"])
+    return status, reply
 
 
 def worker(url, state, interval, deadline, seed):

@@ -253,8 +253,9 @@ mod tests {
     }
 
     /// MaxInfoSAC's ensemble (5 x [256, 256] on pendulum: 5 x 68.1k parameters) and its
-    /// target policy count in memory, and its passes in the update's work: about 2.3 times
-    /// SAC's with the same [256, 256] networks, as its bench ratio is.
+    /// target policy count in memory, and its passes in the update's work: 3.4 times SAC's
+    /// with the same [256, 256] networks (`gage bench --only sac --threads 1`, where the
+    /// ensemble's regression cannot overlap, measures 3.1x).
     #[test]
     fn maxinfo_counts_its_ensemble() {
         let spec = |exploration: &str| {
@@ -273,6 +274,6 @@ mod tests {
             4 * (ensemble * PARAMETER_COPIES + actor)
         );
         let ratio = maxinfo.update_flops / sac.update_flops;
-        assert!((2.0..3.5).contains(&ratio), "{ratio}");
+        assert!((3.2..3.7).contains(&ratio), "{ratio}");
     }
 }

@@ -496,7 +496,7 @@ impl Scoring<'_> {
     pub fn info_gain(&mut self, obs: &[f32], actions: &[f32]) -> Result<Vec<f32>, NnError> {
         let x = self.inputs(obs, actions);
         let outs = self.members.forward(self.params, &x)?;
-        Ok(info_gain(&outs, self.output_weights))
+        Ok(Spread::new(&outs).info_gain(self.output_weights))
     }
 
     /// c beta I_n(s, a) per row: the bonus in the critics' target.
@@ -519,10 +519,11 @@ impl Scoring<'_> {
         let (od, ad) = (self.obs_dim, self.action_dim);
         let x = self.inputs(obs, actions);
         let outs = self.members.forward(self.params, &x)?;
-        let raw = info_gain(&outs, self.output_weights);
+        let spread = Spread::new(&outs);
+        let raw = spread.info_gain(self.output_weights);
         let slope = MaxInfo::standardize_slope(self.info_norm, self.normalize_info_gain);
         let d_info = vec![dbonus * self.weight * slope; raw.len()];
-        let douts = info_gain_grad(&outs, self.output_weights, &d_info);
+        let douts = spread.info_gain_grad(self.output_weights, &d_info);
         let dx = self.members.backward(self.params, &douts, None, true)?;
         // x = (s - mean) / (sd + EPS): da = dx / (sd + EPS) on the action columns.
         let slopes: Vec<f32> = (0..ad)
@@ -536,7 +537,7 @@ impl Scoring<'_> {
         let w = self.weight;
         let bonus = self.standardize(&raw).iter().map(|i| w * i).collect();
         Ok(PolicyInfo {
-            disagreement: mean_sd(&outs),
+            disagreement: spread.mean_sd(),
             info_gain: raw,
             bonus,
         })
@@ -587,54 +588,71 @@ fn each<T: Send>(
     }
 }
 
-/// The mean over members of output j of row i, and the unbiased variance over them (the
-/// code's `std` over the ensemble axis, squared).
-fn moments(outs: &[Vec<f32>], idx: usize) -> (f32, f32) {
-    let k = outs.len() as f32;
-    let mean = outs.iter().map(|o| o[idx]).sum::<f32>() / k;
-    let var = outs.iter().map(|o| (o[idx] - mean).powi(2)).sum::<f32>() / (k - 1.0);
-    (mean, var)
+/// The members' outputs (`outs[k]`: rows x D) with, for every entry, the mean over the
+/// members and the unbiased variance over them (the code's `std` over the ensemble axis,
+/// squared): what the information gain, its gradient and the disagreement all read,
+/// computed once.
+struct Spread<'a> {
+    outs: &'a [Vec<f32>],
+    mean: Vec<f32>,
+    var: Vec<f32>,
 }
 
-/// I per row from the members' outputs (`outs[k]`: rows x D): sum_j w_j log(1 +
-/// sigma_j^2 / eps), with w_j the output's weight (its group's mean, then the mean
-/// over groups).
-fn info_gain(outs: &[Vec<f32>], weights: &[f32]) -> Vec<f32> {
-    let d = weights.len();
-    let rows = outs[0].len() / d;
-    (0..rows)
-        .map(|i| {
-            (0..d)
-                .map(|j| weights[j] * (moments(outs, i * d + j).1 / ALEATORIC_VAR).ln_1p())
-                .sum()
-        })
-        .collect()
-}
-
-/// dL/d(outs[k]) from dL/dI per row: dI/dmu_kj = w_j 2 (mu_kj - mean_j) / ((K - 1)
-/// (eps + sigma_j^2)).
-fn info_gain_grad(outs: &[Vec<f32>], weights: &[f32], d_info: &[f32]) -> Vec<Vec<f32>> {
-    let d = weights.len();
-    let k = outs.len() as f32;
-    let mut douts = vec![vec![0.0; outs[0].len()]; outs.len()];
-    for (i, &di) in d_info.iter().enumerate() {
-        for (j, &w) in weights.iter().enumerate() {
-            let idx = i * d + j;
-            let (mean, var) = moments(outs, idx);
-            let c = di * w * 2.0 / ((k - 1.0) * (ALEATORIC_VAR + var));
-            for (dout, out) in douts.iter_mut().zip(outs) {
-                dout[idx] = c * (out[idx] - mean);
-            }
-        }
+impl<'a> Spread<'a> {
+    fn new(outs: &'a [Vec<f32>]) -> Self {
+        let k = outs.len() as f32;
+        let (mean, var) = (0..outs[0].len())
+            .map(|idx| {
+                let mean = outs.iter().map(|o| o[idx]).sum::<f32>() / k;
+                let var = outs.iter().map(|o| (o[idx] - mean).powi(2)).sum::<f32>() / (k - 1.0);
+                (mean, var)
+            })
+            .unzip();
+        Self { outs, mean, var }
     }
-    douts
-}
 
-/// The members' sd, averaged over rows and outputs.
-fn mean_sd(outs: &[Vec<f32>]) -> f64 {
-    let n = outs[0].len();
-    let sum: f64 = (0..n).map(|idx| moments(outs, idx).1.sqrt() as f64).sum();
-    sum / n.max(1) as f64
+    /// I per row: sum_j w_j log(1 + sigma_j^2 / eps), with w_j the output's weight (its
+    /// group's mean, then the mean over groups).
+    fn info_gain(&self, weights: &[f32]) -> Vec<f32> {
+        self.var
+            .chunks(weights.len())
+            .map(|row| {
+                row.iter()
+                    .zip(weights)
+                    .map(|(v, w)| w * (v / ALEATORIC_VAR).ln_1p())
+                    .sum()
+            })
+            .collect()
+    }
+
+    /// dL/d(outs[k]) from dL/dI per row: dI/dmu_kj = w_j 2 (mu_kj - mean_j) / ((K - 1)
+    /// (eps + sigma_j^2)).
+    fn info_gain_grad(&self, weights: &[f32], d_info: &[f32]) -> Vec<Vec<f32>> {
+        let d = weights.len();
+        let k = self.outs.len() as f32;
+        let c: Vec<f32> = (0..self.var.len())
+            .map(|idx| {
+                let (row, j) = (idx / d, idx % d);
+                d_info[row] * weights[j] * 2.0 / ((k - 1.0) * (ALEATORIC_VAR + self.var[idx]))
+            })
+            .collect();
+        self.outs
+            .iter()
+            .map(|out| {
+                out.iter()
+                    .zip(&self.mean)
+                    .zip(&c)
+                    .map(|((o, m), c)| c * (o - m))
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// The members' sd, averaged over rows and outputs.
+    fn mean_sd(&self) -> f64 {
+        let sum: f64 = self.var.iter().map(|v| v.sqrt() as f64).sum();
+        sum / self.var.len().max(1) as f64
+    }
 }
 
 #[cfg(test)]
@@ -757,8 +775,9 @@ mod tests {
             .collect();
         let weights = [1.0 / 6.0, 1.0 / 6.0, 1.0 / 6.0, 0.5];
         let d_info = crate::testing::random(&mut rng, rows, 1.0);
-        let got = info_gain(&outs, &weights);
-        let grads = info_gain_grad(&outs, &weights, &d_info);
+        let spread = Spread::new(&outs);
+        let got = spread.info_gain(&weights);
+        let grads = spread.info_gain_grad(&weights, &d_info);
         let dev = Device::Cpu;
         let flat: Vec<f32> = outs.concat();
         let x = Var::from_slice(&flat, (k, rows, od + 1), &dev)?;

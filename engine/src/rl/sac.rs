@@ -575,8 +575,9 @@ pub fn soft_update(nets: &mut SacNets, tau: f64) {
 /// Under MaxInfoSAC the ensemble's statistics take in the batch first (as the code does),
 /// its regression gradient is computed on the other core while the SAC steps and the
 /// target policy's information gain read the ensemble as it was, and then come its Adam
-/// step, the information-gain trade-off and the target policy's Polyak step. No random
-/// number is drawn off the calling thread, so the run is the same on any thread count.
+/// step, the information-gain trade-off and the target policy's Polyak step. The
+/// regression step draws no random numbers, so the stream the SAC steps draw from does
+/// not depend on which thread runs what.
 pub fn update(
     nets: &mut SacNets,
     opts: &mut SacOptimizers,

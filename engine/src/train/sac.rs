@@ -471,7 +471,7 @@ mod tests {
 
     /// MaxInfoSAC updates its ensemble and its temperature with every update, logs its
     /// columns, and everything it holds survives a checkpoint: resuming and checkpointing
-    /// again gives the same bytes, and the resumed run's next iteration is the original's.
+    /// again gives the same bytes, and two runs resumed from it iterate alike.
     #[test]
     fn maxinfo_logs_its_terms_and_checkpoints_whole() {
         let s = JobSpec::from_json(
