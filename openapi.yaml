@@ -457,7 +457,7 @@ components:
       required: [task, total_steps]
       additionalProperties: false
       properties:
-        task: { type: string, enum: [cartpole, cartpole_swingup, pendulum, mountain_car, ant_beam, ant_ball_pole, biped_tightrope, ant_dribble, cheetah_flip], description: "A name from /v1/tasks" }
+        task: { type: string, enum: [cartpole, cartpole_swingup, pendulum, mountain_car, decoy, ant_beam, ant_ball_pole, biped_tightrope, ant_dribble, cheetah_flip], description: "A name from /v1/tasks" }
         task_params:
           type: object
           additionalProperties: false
@@ -597,6 +597,29 @@ components:
           properties:
             metric: { type: string }
             at_least: { type: number }
+        metrics:
+          type: array
+          description: "Training metrics summarized beside the return and goal achievement (e.g. sigma_mean, sigma_lb, sigma_clamp_fraction), by the final value or, with `over: run`, by the mean over all logged rows"
+          items:
+            type: object
+            required: [name]
+            additionalProperties: false
+            properties:
+              name: { type: string, minLength: 1 }
+              over: { type: string, enum: [final, run], default: final }
+        steps_to:
+          type: array
+          description: "Per rule, the environment steps of each child's first logged row whose metric is at least the threshold: a number, or \"c0\" for configuration 0's mean final value (the paper's figure 5: steps to reach SAC's final return)"
+          items:
+            type: object
+            required: [metric, at_least]
+            additionalProperties: false
+            properties:
+              metric: { type: string, minLength: 1 }
+              at_least:
+                oneOf:
+                  - { type: number }
+                  - { type: string, enum: [c0] }
     ChildCounts:
       type: object
       required: [total, queued, running, cancelling, succeeded, failed, cancelled]
@@ -612,7 +635,7 @@ components:
       type: object
       required: [metric, seeds, mean, sd, ci_low, ci_high]
       properties:
-        metric: { type: string, description: "episode_return and goal_achievement (training's final values), policy_return and policy_goal_achievement (the policy module run deterministically)" }
+        metric: { type: string, description: "episode_return and goal_achievement (training's final values), the sweep's further metrics, policy_return and policy_goal_achievement (the policy module run deterministically)" }
         seeds: { type: integer, description: Finished seeds with a value }
         mean: { type: number, nullable: true }
         sd: { type: number, nullable: true, description: Sample standard deviation over seeds }
@@ -620,9 +643,22 @@ components:
         ci_high: { type: number, nullable: true }
         u_vs_c0: { type: number, nullable: true, description: "Mann-Whitney U against configuration 0 (absent for configuration 0)" }
         p_vs_c0: { type: number, nullable: true, description: Its two-sided p-value }
+    StepsToSummary:
+      type: object
+      required: [metric, seeds, reached]
+      properties:
+        metric: { type: string }
+        threshold: { type: number, nullable: true, description: "The threshold applied (configuration 0's mean final value for c0)" }
+        seeds: { type: integer, description: Finished seeds }
+        reached: { type: integer, description: Of them, those whose metric reached the threshold }
+        median: { type: number, nullable: true, description: "Median environment steps to the threshold, a seed that never reached it counting as the slowest; null when half or more never did" }
+        ci_low: { type: number, nullable: true, description: Percentile bootstrap 95 % interval of the median }
+        ci_high: { type: number, nullable: true }
+        u_vs_c0: { type: number, nullable: true, description: "Mann-Whitney U (pairs in which this configuration took more steps) against configuration 0" }
+        p_vs_c0: { type: number, nullable: true, description: Its two-sided p-value }
     Configuration:
       type: object
-      required: [configuration, values, finished, metrics, jobs]
+      required: [configuration, values, finished, metrics, steps_to, jobs]
       properties:
         configuration: { type: integer }
         values:
@@ -636,6 +672,7 @@ components:
         finished: { type: integer, description: Children that succeeded and are summarized }
         success_fraction: { type: number, nullable: true }
         metrics: { type: array, items: { $ref: "#/components/schemas/MetricSummary" } }
+        steps_to: { type: array, items: { $ref: "#/components/schemas/StepsToSummary" } }
         jobs:
           type: array
           items:

@@ -197,10 +197,14 @@ fn write_summary(
     let s = summary::summarize(spec, e, &outcomes);
     fs::write(out.join("summary.csv"), summary::to_csv(&s))?;
     fs::write(out.join("summary.md"), summary::to_markdown(&spec.name, &s))?;
+    if let Some(csv) = summary::steps_to_csv(&s) {
+        fs::write(out.join("steps_to.csv"), csv)?;
+    }
     Ok(())
 }
 
-/// The metrics whose curves a sweep directory gets, as `curves_<metric>.svg`.
+/// The metrics whose curves every sweep directory gets, as `curves_<metric>.svg`, beside
+/// those of the sweep's further metrics.
 const CURVE_METRICS: [&str; 2] = ["goal_achievement", "episode_return"];
 
 /// Per metric, the picture `GET /v1/sweeps/{id}/curves.svg?metric=...` draws for the same
@@ -211,7 +215,13 @@ fn write_curves(
     e: &Expansion,
     tables: &[MetricsTable],
 ) -> Result<()> {
-    for metric in CURVE_METRICS {
+    let mut metrics: Vec<&str> = CURVE_METRICS.to_vec();
+    for m in &spec.metrics {
+        if !metrics.contains(&m.name.as_str()) {
+            metrics.push(&m.name);
+        }
+    }
+    for metric in metrics {
         let configurations: Vec<charts::Configuration> = e
             .configurations
             .iter()

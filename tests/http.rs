@@ -445,13 +445,19 @@ async fn the_served_openapi_document_matches_the_code() {
         doc.properties("MetricSummary"),
         sorted_keys(&sweep["configurations"][0]["metrics"][0])
     );
+    assert_eq!(
+        doc.properties("StepsToSummary"),
+        sorted_keys(&sweep["configurations"][0]["steps_to"][0])
+    );
     assert_eq!(doc.properties("SweepSpec"), sorted_keys(&tiny_sweep()));
 }
 
 /// A sweep of two children with every field set.
 fn tiny_sweep() -> Value {
     json!({"name": "t", "base": small_job(10), "grid": {"ppo.lam": [0.9, 0.95]}, "seeds": 1,
-           "success": {"metric": "goal_achievement", "at_least": 0.5}})
+           "success": {"metric": "goal_achievement", "at_least": 0.5},
+           "metrics": [{"name": "sigma_mean", "over": "final"}],
+           "steps_to": [{"metric": "episode_return", "at_least": "c0"}]})
 }
 
 /// A tenant at its cap on queued plus running jobs gets a 429 with Retry-After, and the

@@ -14,8 +14,9 @@ mod common;
 
 use app::{request, App};
 
-/// Two configurations x two seeds of a short cartpole run, with a success rule. The
-/// second floor (sigma0 2.0) binds from the start, the first (0.5) not: they differ.
+/// Two configurations x two seeds of a short cartpole run, with a success rule, further
+/// metrics and a steps-to rule. The second floor (sigma0 2.0) binds from the start, the
+/// first (0.5) not: they differ.
 fn cartpole_sweep() -> Value {
     json!({
         "name": "cartpole sigma0",
@@ -28,7 +29,9 @@ fn cartpole_sweep() -> Value {
         },
         "grid": {"exploration.sigma0": [0.5, 2.0]},
         "seeds": [1, 2],
-        "success": {"metric": "goal_achievement", "at_least": 0.05}
+        "success": {"metric": "goal_achievement", "at_least": 0.05},
+        "metrics": [{"name": "sigma_mean"}, {"name": "sigma_clamp_fraction", "over": "run"}],
+        "steps_to": [{"metric": "goal_achievement", "at_least": "c0"}]
     })
 }
 
@@ -127,6 +130,12 @@ async fn a_sweep_summarizes_its_children_as_gage_sweep_does_locally() {
         assert_eq!(number(&conf["success_fraction"]), met);
         let is_c0 = conf["configuration"] == 0;
         assert_eq!(goal["p_vs_c0"].is_null(), is_c0, "{goal}");
+        assert_eq!(metric("sigma_clamp_fraction (run mean)")["seeds"], 2);
+        // Steps to configuration 0's mean final goal achievement.
+        let c0_goal = &sweep["configurations"][0]["metrics"][1];
+        let steps = &conf["steps_to"][0];
+        assert_eq!(steps["threshold"], c0_goal["mean"]);
+        assert_eq!(steps["seeds"], 2);
     }
 
     let csv = app.get(&format!("/v1/sweeps/{id}/summary.csv")).await;
@@ -172,6 +181,15 @@ async fn a_sweep_summarizes_its_children_as_gage_sweep_does_locally() {
     );
     let local_csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
     assert_eq!(local_csv, csv.text());
+    let local_steps = std::fs::read_to_string(out.join("steps_to.csv")).unwrap();
+    for conf in sweep["configurations"].as_array().unwrap() {
+        let steps = &conf["steps_to"][0];
+        let row = format!(
+            "c{},goal_achievement,{},2,{},",
+            conf["configuration"], steps["threshold"], steps["reached"]
+        );
+        assert!(local_steps.contains(&row), "{row} not in {local_steps}");
+    }
     let local_curves = std::fs::read_to_string(out.join("curves_goal_achievement.svg")).unwrap();
     assert!(
         local_curves == curves.text(),

@@ -402,6 +402,7 @@ fn tasks_lists_the_catalog() {
             "cartpole_swingup",
             "pendulum",
             "mountain_car",
+            "decoy",
             "ant_beam",
             "ant_ball_pole",
             "biped_tightrope",
@@ -416,7 +417,7 @@ fn tasks_lists_the_catalog() {
     assert_eq!(car["reward_terms"][0]["name"], "flag");
     assert_eq!(car["reward_terms"][0]["kind"], "goal");
     // The locomotion tasks: table 1's terms, one goal term paying at most 1 per step.
-    for task in &catalog.as_array().unwrap()[4..] {
+    for task in &catalog.as_array().unwrap()[5..] {
         let terms = task["reward_terms"].as_array().unwrap();
         let goals: Vec<&Value> = terms.iter().filter(|t| t["kind"] == "goal").collect();
         assert_eq!(goals.len(), 1, "{}", task["name"]);
@@ -427,7 +428,10 @@ fn tasks_lists_the_catalog() {
             task["name"]
         );
     }
-    let beam = &catalog[4];
+    let decoy = &catalog[4];
+    assert_eq!(decoy["reward_terms"][0]["name"], "goal");
+    assert_eq!(decoy["reward_terms"][1]["kind"], "auxiliary");
+    let beam = &catalog[5];
     assert_eq!(beam["actions"].as_array().unwrap().len(), 12);
     assert_eq!(beam["reward_terms"][0]["weight"], 1.0);
 }
@@ -588,12 +592,17 @@ fn a_local_sweep_summarizes_its_children_and_resumes() {
     );
 }
 
-/// The sweep files of an experiment directory, expanded (every child a valid job).
+/// The sweep files of an experiment directory, expanded (every child a valid job), by
+/// file name.
 fn experiment_sweeps(dir: &str) -> Vec<engine::sweep::Expansion> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(dir);
+    let mut paths: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|entry| entry.unwrap().path())
+        .collect();
+    paths.sort();
     let mut out = Vec::new();
-    for entry in std::fs::read_dir(&dir).unwrap() {
-        let path = entry.unwrap().path();
+    for path in paths {
         // Beside the files: `results/`, what `gage sweep` made of them.
         if path.extension().is_none_or(|x| x != "json") {
             continue;
@@ -619,11 +628,19 @@ fn the_experiment_sweep_files_expand() {
         assert_eq!((e.configurations.len(), e.children.len()), (3, 9));
     }
     let traps = experiment_sweeps("experiments/traps");
-    assert_eq!(traps.len(), 1);
-    // entropy 0.01, none, GAGE at sigma0 0.5 and 1, four more entropy coefficients, RND:
-    // 10 seeds each
-    assert_eq!(
-        (traps[0].configurations.len(), traps[0].children.len()),
-        (9, 90)
-    );
+    let sizes: Vec<(usize, usize)> = traps
+        .iter()
+        .map(|e| (e.configurations.len(), e.children.len()))
+        .collect();
+    // By file name, 10 seeds each. decoy_ppo and mountain_car_ppo: entropy 0.01, none,
+    // GAGE at sigma0 0.5 and 1, four more entropy coefficients, RND.
+    // mountain_car_discrete_ppo (11 bins): entropy 0.01, GAGE, four more coefficients.
+    // mountain_car_sac and pendulum_sac: SAC-v2, SAC-GAGE, MaxInfoSAC.
+    assert_eq!(sizes, [(9, 90), (6, 60), (9, 90), (3, 30), (3, 30)]);
+    // Figure 3: six torque-penalty weights, entropy 0.01 against GAGE, 10 seeds each.
+    let figure3 = experiment_sweeps("experiments/traps/figure3");
+    assert_eq!(figure3.len(), 6);
+    for e in &figure3 {
+        assert_eq!((e.configurations.len(), e.children.len()), (2, 20));
+    }
 }

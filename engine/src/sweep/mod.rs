@@ -37,6 +37,14 @@ pub struct SweepSpec {
     /// What counts as a success for one child, for the success fraction.
     #[serde(default)]
     pub success: Option<SuccessRule>,
+    /// Training metrics summarized beside the return and goal achievement (GAGE's
+    /// `sigma_mean`, `sigma_lb`, `sigma_clamp_fraction`, a task's `gym_return`, ...).
+    #[serde(default)]
+    pub metrics: Vec<ExtraMetric>,
+    /// How fast each configuration gets somewhere: per child, the environment steps of
+    /// the first logged row at which a metric reaches a threshold.
+    #[serde(default)]
+    pub steps_to: Vec<StepsToRule>,
 }
 
 /// The grid entries in document order.
@@ -57,6 +65,53 @@ pub struct SuccessRule {
     /// A metric of the child's final row (`goal_achievement`, `episode_return`, ...).
     pub metric: String,
     pub at_least: f64,
+}
+
+/// A further metric to summarize, by its final value (the mean of the last tenth of the
+/// rows, as for the return) or by its mean over the whole run (`over: "run"`: e.g. the
+/// fraction of all updates in which GAGE's clamp fired).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtraMetric {
+    pub name: String,
+    #[serde(default)]
+    pub over: Over,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Over {
+    #[default]
+    Final,
+    Run,
+}
+
+impl ExtraMetric {
+    /// How the summary names it: the metric, with " (run mean)" for `over: "run"`.
+    pub fn label(&self) -> String {
+        match self.over {
+            Over::Final => self.name.clone(),
+            Over::Run => format!("{} (run mean)", self.name),
+        }
+    }
+}
+
+/// "Steps to": the first logged row whose `metric` is at least `at_least`, a number, or
+/// `"c0"` for configuration 0's mean final value of the metric (the paper's figure 5
+/// counts the steps each agent needs to reach SAC's final return).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StepsToRule {
+    pub metric: String,
+    pub at_least: Threshold,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Threshold {
+    Value(f64),
+    /// Only `"c0"` is valid; checked with the sweep's shape.
+    Reference(String),
 }
 
 /// One grid point: the values set, in grid order.
@@ -225,6 +280,33 @@ impl SweepSpec {
             }
             if !rule.at_least.is_finite() {
                 p.push(problem("success.at_least", "must be a finite number"));
+            }
+        }
+        for (i, m) in self.metrics.iter().enumerate() {
+            if m.name.trim().is_empty() {
+                p.push(problem(
+                    format!("metrics[{i}].name"),
+                    "name a logged metric",
+                ));
+            }
+        }
+        for (i, rule) in self.steps_to.iter().enumerate() {
+            if rule.metric.trim().is_empty() {
+                p.push(problem(
+                    format!("steps_to[{i}].metric"),
+                    "name a logged metric",
+                ));
+            }
+            match &rule.at_least {
+                Threshold::Value(x) if !x.is_finite() => p.push(problem(
+                    format!("steps_to[{i}].at_least"),
+                    "must be a finite number",
+                )),
+                Threshold::Reference(r) if r != "c0" => p.push(problem(
+                    format!("steps_to[{i}].at_least"),
+                    "a number, or \"c0\" for configuration 0's mean final value",
+                )),
+                _ => {}
             }
         }
         let children = self
@@ -456,6 +538,23 @@ mod tests {
         )
         .unwrap_err();
         assert!(twice.to_string().contains("twice"), "{twice}");
+        let mut rules = sweep(json!({}), json!(1));
+        rules.metrics = vec![ExtraMetric {
+            name: " ".into(),
+            over: Over::Run,
+        }];
+        rules.steps_to = vec![StepsToRule {
+            metric: "episode_return".into(),
+            at_least: Threshold::Reference("c1".into()),
+        }];
+        let fields: Vec<String> = rules
+            .expand()
+            .unwrap_err()
+            .problems
+            .into_iter()
+            .map(|p| p.field)
+            .collect();
+        assert_eq!(fields, ["metrics[0].name", "steps_to[0].at_least"]);
     }
 
     #[test]

@@ -48,19 +48,50 @@ pub fn finite_mean_sd(xs: &[f64]) -> (f64, f64) {
 pub const BOOTSTRAP_RESAMPLES: usize = 10_000;
 pub const BOOTSTRAP_SEED: u64 = 0x5eed_b007;
 
+/// The median (the mean of the middle two for an even count); NaN for no values.
+/// Infinite values sort last, so they count as larger than any finite one.
+pub fn median(xs: &[f64]) -> f64 {
+    if xs.is_empty() {
+        return f64::NAN;
+    }
+    let mut sorted = xs.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let n = sorted.len();
+    if n % 2 == 1 {
+        sorted[n / 2]
+    } else {
+        (sorted[n / 2 - 1] + sorted[n / 2]) / 2.0
+    }
+}
+
 /// The percentile bootstrap 95 % interval of the mean: 10,000 resamples with replacement
 /// from a fixed seed, the 2.5th and 97.5th percentiles of their means.
 pub fn bootstrap_interval(xs: &[f64]) -> (f64, f64) {
+    bootstrap(xs, mean)
+}
+
+/// The same interval for the median.
+pub fn bootstrap_median_interval(xs: &[f64]) -> (f64, f64) {
+    bootstrap(xs, median)
+}
+
+fn bootstrap(xs: &[f64], statistic: fn(&[f64]) -> f64) -> (f64, f64) {
     if xs.is_empty() {
         return (f64::NAN, f64::NAN);
     }
     let mut rng = Pcg64::seed_from_u64(BOOTSTRAP_SEED);
     let n = xs.len();
-    let mut means: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
-        .map(|_| (0..n).map(|_| xs[rng.random_range(0..n)]).sum::<f64>() / n as f64)
+    let mut resample = vec![0.0; n];
+    let mut values: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
+        .map(|_| {
+            for x in resample.iter_mut() {
+                *x = xs[rng.random_range(0..n)];
+            }
+            statistic(&resample)
+        })
         .collect();
-    means.sort_by(f64::total_cmp);
-    let at = |q: f64| means[((q * (BOOTSTRAP_RESAMPLES - 1) as f64).round()) as usize];
+    values.sort_by(f64::total_cmp);
+    let at = |q: f64| values[((q * (BOOTSTRAP_RESAMPLES - 1) as f64).round()) as usize];
     (at(0.025), at(0.975))
 }
 

@@ -14,8 +14,10 @@ use std::fmt::Write as _;
 use serde::Serialize;
 use serde_json::Value;
 
-use super::stats::{bootstrap_interval, final_value, mann_whitney, mean, sd};
-use super::{Expansion, SweepSpec};
+use super::stats::{
+    bootstrap_interval, bootstrap_median_interval, final_value, mann_whitney, mean, median, sd,
+};
+use super::{Expansion, ExtraMetric, Over, SweepSpec, Threshold};
 
 /// Metrics from training's logged rows...
 pub const TRAINING_METRICS: [&str; 2] = ["episode_return", "goal_achievement"];
@@ -27,27 +29,47 @@ pub const EVAL_SEED: u64 = 0;
 
 /// The definitions behind the numbers, for a reader of the summary.
 pub const DEFINITIONS: &str = "Final value of a child: the mean of the last tenth of its \
-    logged rows; policy_*: its policy module run deterministically in the sandbox on the \
-    same 10 episodes (seed 0) for every child. Over the seeds that finished: mean, sample \
-    sd, and the percentile bootstrap 95 % interval of the mean (10,000 resamples, fixed \
-    seed). Test: two-sided Mann-Whitney U against configuration 0 (exact without ties), \
-    chosen over Welch's t because few seeds of a bounded, often bimodal final value do not \
-    support its normality; with 3 seeds against 3 the smallest possible p is 0.1.";
+    logged rows (a metric marked \"run mean\": the mean of all its rows); policy_*: its \
+    policy module run deterministically in the sandbox on the same 10 episodes (seed 0) \
+    for every child. Over the seeds that finished: mean, sample sd, and the percentile \
+    bootstrap 95 % interval of the mean (10,000 resamples, fixed seed). Test: two-sided \
+    Mann-Whitney U against configuration 0 (exact without ties), chosen over Welch's t \
+    because few seeds of a bounded, often bimodal final value do not support its \
+    normality; with 3 seeds against 3 the smallest possible p is 0.1. Steps to a \
+    threshold: the environment steps of a child's first logged row at or above it; over \
+    the seeds, the median (a seed that never reached it counts as slower than any that \
+    did, so the median is absent when half or more never did) with its percentile \
+    bootstrap interval, and the same test.";
+
+/// The names of a summary's metrics, in the order of [`Outcome::finals`]: training's,
+/// the sweep's further metrics, the policy module's.
+pub fn metric_labels(spec: &SweepSpec) -> Vec<String> {
+    TRAINING_METRICS
+        .iter()
+        .map(|m| m.to_string())
+        .chain(spec.metrics.iter().map(ExtraMetric::label))
+        .chain(POLICY_METRICS.iter().map(|m| m.to_string()))
+        .collect()
+}
 
 /// What one finished child contributes: its final values, in the order of
-/// [`TRAINING_METRICS`] then [`POLICY_METRICS`], and the final value of the success
-/// rule's metric.
+/// [`metric_labels`], the final value of the success rule's metric, and per `steps_to`
+/// rule its curve of that metric.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Outcome {
     pub configuration: usize,
-    pub finals: [f64; 4],
+    pub finals: Vec<f64>,
     pub success_value: Option<f64>,
+    /// (env_steps, value) of every logged row, one list per `steps_to` rule.
+    pub curves: Vec<Vec<(f64, f64)>>,
 }
 
 impl Outcome {
     /// From a child's logged columns (`column(name)`: one value per row, NaN where the
     /// row has none; `None` for a column the rows lack) and its policy's evaluation
-    /// (return, goal achievement).
+    /// (return, goal achievement). A further metric or a steps-to metric the child does
+    /// not log has no value (one configuration may log `sigma_clamp_fraction` and
+    /// another not); the return and goal achievement must be there.
     pub fn new(
         spec: &SweepSpec,
         configuration: usize,
@@ -59,22 +81,51 @@ impl Outcome {
                 .map(|c| final_value(&c))
                 .ok_or_else(|| format!("the child's metrics have no `{name}`"))
         };
+        let mut finals = vec![last(TRAINING_METRICS[0])?, last(TRAINING_METRICS[1])?];
+        finals.extend(spec.metrics.iter().map(|m| {
+            column(&m.name).map_or(f64::NAN, |c| match m.over {
+                Over::Final => final_value(&c),
+                Over::Run => finite_mean(&c),
+            })
+        }));
+        finals.extend([policy.0, policy.1]);
         // A child that does not log the rule's metric does not meet the rule.
         let success_value = spec
             .success
             .as_ref()
             .and_then(|rule| column(&rule.metric).map(|c| final_value(&c)));
+        let steps = column("env_steps").unwrap_or_default();
+        let curves = spec
+            .steps_to
+            .iter()
+            .map(|rule| {
+                column(&rule.metric).map_or(Vec::new(), |values| {
+                    steps.iter().copied().zip(values).collect()
+                })
+            })
+            .collect();
         Ok(Self {
             configuration,
-            finals: [
-                last(TRAINING_METRICS[0])?,
-                last(TRAINING_METRICS[1])?,
-                policy.0,
-                policy.1,
-            ],
+            finals,
             success_value,
+            curves,
         })
     }
+}
+
+/// The mean of the finite values (NaN without any).
+fn finite_mean(xs: &[f64]) -> f64 {
+    let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    mean(&finite)
+}
+
+/// The environment steps of the first row at or above `threshold`; infinite when no row
+/// gets there (so that such a seed ranks as the slowest).
+fn first_reaching(curve: &[(f64, f64)], threshold: f64) -> f64 {
+    curve
+        .iter()
+        .find(|(_, v)| *v >= threshold)
+        .map_or(f64::INFINITY, |(steps, _)| *steps)
 }
 
 /// One grid value of a configuration.
@@ -86,7 +137,7 @@ pub struct GridValue {
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct MetricSummary {
-    pub metric: &'static str,
+    pub metric: String,
     /// Finished seeds with a value.
     pub seeds: usize,
     pub mean: f64,
@@ -108,6 +159,28 @@ pub struct ConfigurationSummary {
     /// Of those, the fraction meeting the sweep's success rule; absent without a rule.
     pub success_fraction: Option<f64>,
     pub metrics: Vec<MetricSummary>,
+    /// One per `steps_to` rule.
+    pub steps_to: Vec<StepsToSummary>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StepsToSummary {
+    pub metric: String,
+    /// The threshold as applied (configuration 0's mean final value for `"c0"`; absent
+    /// when configuration 0 has none).
+    pub threshold: Option<f64>,
+    /// Finished seeds, and of them those that reached the threshold.
+    pub seeds: usize,
+    pub reached: usize,
+    /// Median steps to the threshold and its percentile bootstrap 95 % interval; absent
+    /// where half or more of the seeds (or of a resample's) never reached it.
+    pub median: Option<f64>,
+    pub ci_low: Option<f64>,
+    pub ci_high: Option<f64>,
+    /// Mann-Whitney U (pairs in which this configuration took more steps) against
+    /// configuration 0 and its two-sided p-value; absent for configuration 0.
+    pub u_vs_c0: Option<f64>,
+    pub p_vs_c0: Option<f64>,
 }
 
 /// The summary over `outcomes` (finished children, in any order).
@@ -116,7 +189,7 @@ pub fn summarize(
     e: &Expansion,
     outcomes: &[Outcome],
 ) -> Vec<ConfigurationSummary> {
-    let names = TRAINING_METRICS.iter().chain(&POLICY_METRICS);
+    let names = metric_labels(spec);
     // finals(c, m): one value per finished seed of configuration c, in `outcomes` order.
     let finals = |c: usize, m: usize| -> Vec<f64> {
         let mut xs: Vec<f64> = outcomes
@@ -130,6 +203,7 @@ pub fn summarize(
         xs.sort_by(f64::total_cmp);
         xs
     };
+    let steps_to = thresholds(spec, outcomes);
     e.configurations
         .iter()
         .map(|c| {
@@ -145,9 +219,9 @@ pub fn summarize(
                 met as f64 / mine.len() as f64
             });
             let metrics = names
-                .clone()
+                .iter()
                 .enumerate()
-                .map(|(m, &metric)| {
+                .map(|(m, metric)| {
                     let xs = finals(c.index, m);
                     let (ci_low, ci_high) = bootstrap_interval(&xs);
                     let (u, p) = if c.index == 0 {
@@ -157,7 +231,7 @@ pub fn summarize(
                         (Some(u), Some(p))
                     };
                     MetricSummary {
-                        metric,
+                        metric: metric.clone(),
                         seeds: xs.len(),
                         mean: mean(&xs),
                         sd: sd(&xs),
@@ -181,9 +255,79 @@ pub fn summarize(
                 finished: mine.len(),
                 success_fraction: success_fraction.filter(|f| f.is_finite()),
                 metrics,
+                steps_to: steps_to
+                    .iter()
+                    .enumerate()
+                    .map(|(r, threshold)| steps_summary(spec, outcomes, c.index, r, *threshold))
+                    .collect(),
             }
         })
         .collect()
+}
+
+/// Per `steps_to` rule, its threshold: the rule's number, or configuration 0's mean
+/// final value of the metric.
+fn thresholds(spec: &SweepSpec, outcomes: &[Outcome]) -> Vec<Option<f64>> {
+    spec.steps_to
+        .iter()
+        .enumerate()
+        .map(|(r, rule)| match rule.at_least {
+            Threshold::Value(x) => Some(x),
+            Threshold::Reference(_) => {
+                let finals: Vec<f64> = outcomes
+                    .iter()
+                    .filter(|o| o.configuration == 0)
+                    .map(|o| final_value(&o.curves[r].iter().map(|p| p.1).collect::<Vec<_>>()))
+                    .filter(|x| x.is_finite())
+                    .collect();
+                Some(mean(&finals)).filter(|m| m.is_finite())
+            }
+        })
+        .collect()
+}
+
+/// Rule `r` over configuration `c`'s finished seeds.
+fn steps_summary(
+    spec: &SweepSpec,
+    outcomes: &[Outcome],
+    c: usize,
+    r: usize,
+    threshold: Option<f64>,
+) -> StepsToSummary {
+    // steps(c): one value per finished seed of c, sorted (the interval resamples by
+    // position, as for the finals).
+    let steps = |c: usize| -> Vec<f64> {
+        let mut xs: Vec<f64> = match threshold {
+            Some(t) => outcomes
+                .iter()
+                .filter(|o| o.configuration == c)
+                .map(|o| first_reaching(&o.curves[r], t))
+                .collect(),
+            None => Vec::new(),
+        };
+        xs.sort_by(f64::total_cmp);
+        xs
+    };
+    let xs = steps(c);
+    let finite = |x: f64| Some(x).filter(|x| x.is_finite());
+    let (ci_low, ci_high) = bootstrap_median_interval(&xs);
+    let (u, p) = if c == 0 || xs.is_empty() {
+        (None, None)
+    } else {
+        let (u, p) = mann_whitney(&xs, &steps(0));
+        (finite(u), finite(p))
+    };
+    StepsToSummary {
+        metric: spec.steps_to[r].metric.clone(),
+        threshold,
+        seeds: xs.len(),
+        reached: xs.iter().filter(|x| x.is_finite()).count(),
+        median: finite(median(&xs)),
+        ci_low: finite(ci_low),
+        ci_high: finite(ci_high),
+        u_vs_c0: u,
+        p_vs_c0: p,
+    }
 }
 
 /// `path = value; ...`, a configuration's grid values in one cell.
@@ -254,7 +398,61 @@ pub fn to_markdown(name: &str, summary: &[ConfigurationSummary]) -> String {
             );
         }
     }
+    if summary.iter().any(|c| !c.steps_to.is_empty()) {
+        md.push_str(
+            "\n| configuration | steps until | reached | median steps | 95 % interval | p vs c0 |\n\
+             |---|---|---|---|---|---|\n",
+        );
+    }
+    let steps = |x: Option<f64>| x.map_or("not reached".into(), |x| format!("{x:.0}"));
+    for c in summary {
+        for t in &c.steps_to {
+            let _ = writeln!(
+                md,
+                "| c{} | {} >= {} | {}/{} | {} | [{}, {}] | {} |",
+                c.configuration,
+                t.metric,
+                t.threshold.map_or("-".into(), |x| format!("{x:.3}")),
+                t.reached,
+                t.seeds,
+                steps(t.median),
+                steps(t.ci_low),
+                steps(t.ci_high),
+                t.p_vs_c0.map_or("-".into(), |p| format!("{p:.3}")),
+            );
+        }
+    }
     md
+}
+
+/// The steps-to rules' summary, a row per configuration and rule (empty cells where a
+/// value is absent); no file when the sweep has no such rule.
+pub fn steps_to_csv(summary: &[ConfigurationSummary]) -> Option<String> {
+    if summary.iter().all(|c| c.steps_to.is_empty()) {
+        return None;
+    }
+    let mut csv = String::from(
+        "configuration,metric,threshold,seeds,reached,median,ci_low,ci_high,u_vs_c0,p_vs_c0\n",
+    );
+    for c in summary {
+        for t in &c.steps_to {
+            let _ = writeln!(
+                csv,
+                "c{},{},{},{},{},{},{},{},{},{}",
+                c.configuration,
+                t.metric,
+                cell(t.threshold),
+                t.seeds,
+                t.reached,
+                cell(t.median),
+                cell(t.ci_low),
+                cell(t.ci_high),
+                cell(t.u_vs_c0),
+                cell(t.p_vs_c0),
+            );
+        }
+    }
+    Some(csv)
 }
 
 #[cfg(test)]
@@ -321,5 +519,84 @@ mod tests {
         let logged = |name: &str| (name != "goal_achievment").then(|| vec![1.0]);
         let o = Outcome::new(&typo, 0, logged, (0.0, 0.0)).unwrap();
         assert_eq!(o.success_value, None);
+    }
+
+    /// A further metric by its final value and by its run mean, a missing one as no
+    /// value, and steps to c0's final return: the median over seeds, a seed that never
+    /// gets there counting as the slowest.
+    #[test]
+    fn further_metrics_and_steps_to_a_threshold() {
+        let spec = SweepSpec::from_json(
+            &json!({"name": "t", "base": {"task": "cartpole", "total_steps": 1000},
+                    "grid": {"ppo.lam": [0.9, 0.95]}, "seeds": 3,
+                    "metrics": [{"name": "sigma_clamp_fraction"},
+                                {"name": "sigma_clamp_fraction", "over": "run"},
+                                {"name": "not_logged"}],
+                    "steps_to": [{"metric": "episode_return", "at_least": "c0"},
+                                 {"metric": "episode_return", "at_least": 100}]})
+            .to_string(),
+        )
+        .unwrap();
+        assert_eq!(
+            metric_labels(&spec)[2..5],
+            [
+                "sigma_clamp_fraction",
+                "sigma_clamp_fraction (run mean)",
+                "not_logged"
+            ]
+        );
+        let e = spec.expand().unwrap();
+        // A child whose return climbs by `rate` per row of 1000 steps, 20 rows, its
+        // clamp firing in the first half.
+        let child = |configuration: usize, rate: f64| {
+            let column = |name: &str| -> Option<Vec<f64>> {
+                let rows = 0..20;
+                match name {
+                    "env_steps" => Some(rows.map(|i| 1000.0 * (i + 1) as f64).collect()),
+                    "episode_return" => Some(rows.map(|i| rate * i as f64).collect()),
+                    "goal_achievement" => Some(vec![0.0; 20]),
+                    "sigma_clamp_fraction" => {
+                        Some(rows.map(|i| if i < 10 { 1.0 } else { 0.0 }).collect())
+                    }
+                    _ => None,
+                }
+            };
+            Outcome::new(&spec, configuration, column, (0.0, 0.0)).unwrap()
+        };
+        // c0 ends at 18 and 19 (rate 1): its mean final return, 18.5, is the threshold.
+        // c1's seeds reach it at rows 5, 10 and never.
+        let outcomes = [
+            child(0, 1.0),
+            child(0, 1.0),
+            child(0, 1.0),
+            child(1, 4.0),
+            child(1, 2.0),
+            child(1, 0.5),
+        ];
+        let s = summarize(&spec, &e, &outcomes);
+        let m = &s[1].metrics;
+        assert_eq!(
+            (m[2].mean, m[3].mean),
+            (0.0, 0.5),
+            "final, and over the run"
+        );
+        assert_eq!(m[4].seeds, 0, "a metric nobody logs has no value");
+        let c0 = &s[0].steps_to[0];
+        assert_eq!(c0.threshold, Some(18.5));
+        assert_eq!((c0.reached, c0.median), (3, Some(20_000.0)));
+        let c1 = &s[1].steps_to[0];
+        assert_eq!((c1.seeds, c1.reached), (3, 2));
+        assert_eq!(
+            c1.median,
+            Some(11_000.0),
+            "rows 5, 10 and never: the middle one"
+        );
+        assert_eq!(c1.ci_high, None, "a resample of mostly never has no median");
+        assert_eq!(c1.u_vs_c0, Some(3.0), "its slow seed beats none of c0's");
+        let never = &s[0].steps_to[1];
+        assert_eq!((never.reached, never.median), (0, None));
+        let csv = steps_to_csv(&s).unwrap();
+        assert!(csv.contains("c1,episode_return,18.5,3,2,11000,"), "{csv}");
+        assert!(to_markdown("t", &s).contains("| c1 | episode_return >= 18.500 | 2/3 | 11000 |"));
     }
 }

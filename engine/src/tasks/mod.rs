@@ -10,6 +10,7 @@ mod ant_dribble;
 mod biped_tightrope;
 mod cartpole;
 mod cheetah_flip;
+mod decoy;
 pub mod legged;
 mod mountain_car;
 mod pendulum;
@@ -29,6 +30,7 @@ use ant_beam::AntBeam;
 use ant_dribble::AntDribble;
 use biped_tightrope::BipedTightrope;
 use cheetah_flip::CheetahFlip;
+use decoy::Decoy;
 use legged::Legged;
 use mountain_car::MountainCar;
 
@@ -184,6 +186,7 @@ pub fn names() -> &'static [&'static str] {
         "cartpole_swingup",
         "pendulum",
         "mountain_car",
+        "decoy",
         "ant_beam",
         "ant_ball_pole",
         "biped_tightrope",
@@ -204,6 +207,7 @@ pub fn make(name: &str) -> Option<Box<dyn Task>> {
         "cartpole_swingup" => Box::new(CartPoleSwingup::new()),
         "pendulum" => Box::new(Pendulum::new()),
         "mountain_car" => Box::new(MountainCar::new()),
+        "decoy" => Box::new(Decoy::new()),
         "ant_beam" => Box::new(Legged::new(AntBeam)),
         "ant_ball_pole" => Box::new(Legged::new(AntBallPole::default())),
         "biped_tightrope" => Box::new(Legged::new(BipedTightrope)),
