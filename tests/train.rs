@@ -635,8 +635,19 @@ fn the_experiment_sweep_files_expand() {
     // By file name, 10 seeds each. decoy_ppo and mountain_car_ppo: entropy 0.01, none,
     // GAGE at sigma0 0.5 and 1, four more entropy coefficients, RND.
     // mountain_car_discrete_ppo (11 bins): entropy 0.01, GAGE, four more coefficients.
-    // mountain_car_sac and pendulum_sac: SAC-v2, SAC-GAGE, MaxInfoSAC.
-    assert_eq!(sizes, [(9, 90), (6, 60), (9, 90), (3, 30), (3, 30)]);
+    // decoy_sac, mountain_car_sac and pendulum_sac: SAC-v2, SAC-GAGE, MaxInfoSAC.
+    assert_eq!(
+        sizes,
+        [(9, 90), (3, 30), (6, 60), (9, 90), (3, 30), (3, 30)]
+    );
+    // Locomotion at 5M steps: ant_dribble and cheetah_flip, entropy 0.01 against GAGE,
+    // 5 seeds each.
+    let locomotion = experiment_sweeps("experiments/locomotion");
+    let sizes: Vec<(usize, usize)> = locomotion
+        .iter()
+        .map(|e| (e.configurations.len(), e.children.len()))
+        .collect();
+    assert_eq!(sizes, [(2, 10), (2, 10)]);
     // Figure 3: six torque-penalty weights, entropy 0.01 against GAGE, 10 seeds each.
     let figure3 = experiment_sweeps("experiments/traps/figure3");
     assert_eq!(figure3.len(), 6);
