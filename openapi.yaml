@@ -645,7 +645,7 @@ components:
         p_vs_c0: { type: number, nullable: true, description: Its two-sided p-value }
     StepsToSummary:
       type: object
-      required: [metric, seeds, reached]
+      required: [metric, threshold, seeds, reached, median, ci_low, ci_high]
       properties:
         metric: { type: string }
         threshold: { type: number, nullable: true, description: "The threshold applied (configuration 0's mean final value for c0)" }
@@ -654,7 +654,7 @@ components:
         median: { type: number, nullable: true, description: "Median environment steps to the threshold, a seed that never reached it counting as the slowest; null when half or more never did" }
         ci_low: { type: number, nullable: true, description: Percentile bootstrap 95 % interval of the median }
         ci_high: { type: number, nullable: true }
-        u_vs_c0: { type: number, nullable: true, description: "Mann-Whitney U (pairs in which this configuration took more steps) against configuration 0" }
+        u_vs_c0: { type: number, nullable: true, description: "Mann-Whitney U (pairs in which this configuration took more steps, ties counting a half) against configuration 0" }
         p_vs_c0: { type: number, nullable: true, description: Its two-sided p-value }
     Configuration:
       type: object

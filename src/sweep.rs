@@ -5,8 +5,10 @@
 //! each a `gage train` directory with `job.json`, the child's spec), `summary.csv` and
 //! `summary.md` (per configuration: final values over seeds with intervals, the success
 //! fraction, the test against configuration 0; for training's last tenth and for the
-//! policy module run deterministically), `curves_<metric>.svg` (the service's
-//! `curves.svg` of the same sweep), and `report/` (`gage report` on `runs/`: one SVG per
+//! policy module run deterministically; the file's further `metrics` too),
+//! `steps_to.csv` (with `steps_to` rules: per configuration and rule, the median steps
+//! to the threshold; the same numbers close `summary.md`), `curves_<metric>.svg` (the
+//! service's `curves.svg` of the same sweep, also for each further metric), and `report/` (`gage report` on `runs/`: one SVG per
 //! task, return, goal achievement and sigma, mean with a one-sd band per configuration).
 //!
 //! Resumable: a child with a `summary.json` is done and skipped, one with a checkpoint
@@ -25,7 +27,8 @@ use crate::report::{self, ReportArgs};
 
 #[derive(clap::Args)]
 pub struct SweepArgs {
-    /// Sweep files (JSON: name, base, grid, seeds, success), run one after the other.
+    /// Sweep files (JSON: name, base, grid, seeds, success, metrics, steps_to), run one
+    /// after the other.
     #[arg(required = true)]
     pub sweeps: Vec<PathBuf>,
     /// The sweep directory; with several files, one directory per file under it, named
@@ -176,8 +179,9 @@ impl MetricsTable {
     }
 }
 
-/// `summary.csv` (a row per configuration and metric) and `summary.md` (the same as a
-/// table, with the definitions), from every child's metrics.csv and policy module.
+/// `summary.csv` (a row per configuration and metric), `summary.md` (the same as a
+/// table, with the definitions, and the steps-to table) and `steps_to.csv`, from every
+/// child's metrics.csv and policy module.
 fn write_summary(
     out: &Path,
     spec: &SweepSpec,

@@ -181,14 +181,26 @@ async fn a_sweep_summarizes_its_children_as_gage_sweep_does_locally() {
     );
     let local_csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
     assert_eq!(local_csv, csv.text());
+    // The local steps_to.csv: the service's steps-to summary, row for row.
     let local_steps = std::fs::read_to_string(out.join("steps_to.csv")).unwrap();
-    for conf in sweep["configurations"].as_array().unwrap() {
+    let rows: Vec<Vec<&str>> = local_steps
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 2, "{local_steps}");
+    for (conf, row) in sweep["configurations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(&rows)
+    {
         let steps = &conf["steps_to"][0];
-        let row = format!(
-            "c{},goal_achievement,{},2,{},",
-            conf["configuration"], steps["threshold"], steps["reached"]
-        );
-        assert!(local_steps.contains(&row), "{row} not in {local_steps}");
+        let cell = |i: usize| row[i].parse::<f64>().ok();
+        assert_eq!(row[0], format!("c{}", conf["configuration"]));
+        assert_eq!(cell(2), steps["threshold"].as_f64());
+        assert_eq!((cell(3), cell(4)), (Some(2.0), steps["reached"].as_f64()));
+        assert_eq!(cell(5), steps["median"].as_f64());
     }
     let local_curves = std::fs::read_to_string(out.join("curves_goal_achievement.svg")).unwrap();
     assert!(

@@ -163,6 +163,14 @@ impl Seeds {
     }
 }
 
+/// A logged metric's name goes into CSV cells, Markdown tables and (for the curves) a
+/// file name unquoted, so it is held to the characters the logged names use.
+const METRIC_NAME: &str = "name a logged metric: letters, digits and `_`";
+
+fn is_metric_name(name: &str) -> bool {
+    !name.is_empty() && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
 fn problem(field: impl Into<String>, message: impl Into<String>) -> Problem {
     Problem {
         field: field.into(),
@@ -283,19 +291,13 @@ impl SweepSpec {
             }
         }
         for (i, m) in self.metrics.iter().enumerate() {
-            if m.name.trim().is_empty() {
-                p.push(problem(
-                    format!("metrics[{i}].name"),
-                    "name a logged metric",
-                ));
+            if !is_metric_name(&m.name) {
+                p.push(problem(format!("metrics[{i}].name"), METRIC_NAME));
             }
         }
         for (i, rule) in self.steps_to.iter().enumerate() {
-            if rule.metric.trim().is_empty() {
-                p.push(problem(
-                    format!("steps_to[{i}].metric"),
-                    "name a logged metric",
-                ));
+            if !is_metric_name(&rule.metric) {
+                p.push(problem(format!("steps_to[{i}].metric"), METRIC_NAME));
             }
             match &rule.at_least {
                 Threshold::Value(x) if !x.is_finite() => p.push(problem(
@@ -540,7 +542,7 @@ mod tests {
         assert!(twice.to_string().contains("twice"), "{twice}");
         let mut rules = sweep(json!({}), json!(1));
         rules.metrics = vec![ExtraMetric {
-            name: " ".into(),
+            name: "../x".into(),
             over: Over::Run,
         }];
         rules.steps_to = vec![StepsToRule {

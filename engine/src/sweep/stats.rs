@@ -1,6 +1,6 @@
 //! The statistics of a sweep's summary, over the seeds of one configuration: a child's
-//! final value, mean and sd, a bootstrap interval of the mean, and the two-sided test of
-//! a configuration against the first.
+//! final value, mean, sd and median, bootstrap intervals of the mean and the median, and
+//! the two-sided test of a configuration against the first.
 //!
 //! The test is Mann-Whitney U, not Welch's t: sweeps run few seeds (3 to 10), and a
 //! final return or goal achievement over seeds is bounded and often bimodal (a seed finds
@@ -16,7 +16,7 @@ use rand_pcg::Pcg64;
 /// logged rows that have a value (early rows may have none: no episode had finished).
 /// NaN when no row has one.
 pub fn final_value(series: &[f64]) -> f64 {
-    let finite: Vec<f64> = series.iter().copied().filter(|x| x.is_finite()).collect();
+    let finite = finite_values(series);
     let tail = finite.len().div_ceil(10);
     mean(&finite[finite.len() - tail..])
 }
@@ -37,10 +37,19 @@ pub fn sd(xs: &[f64]) -> f64 {
     (xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (xs.len() - 1) as f64).sqrt()
 }
 
+fn finite_values(xs: &[f64]) -> Vec<f64> {
+    xs.iter().copied().filter(|x| x.is_finite()).collect()
+}
+
+/// The mean of the finite values (NaN when there are none).
+pub fn finite_mean(xs: &[f64]) -> f64 {
+    mean(&finite_values(xs))
+}
+
 /// Mean and sample sd of the finite values (NaN when there are none): a curve's point
 /// over seeds, some of which may have no value there yet.
 pub fn finite_mean_sd(xs: &[f64]) -> (f64, f64) {
-    let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    let finite = finite_values(xs);
     (mean(&finite), sd(&finite))
 }
 
@@ -98,10 +107,11 @@ fn bootstrap(xs: &[f64], statistic: fn(&[f64]) -> f64) -> (f64, f64) {
 /// Mann-Whitney U of `a` against `b`: U_a (the number of pairs where a wins, ties
 /// counting a half) and the two-sided p-value, exact when there are no ties and the
 /// samples are small (at most 20 each), else the normal approximation with the tie
-/// correction and a continuity correction.
+/// correction and a continuity correction. Infinite values rank beyond every finite one;
+/// a NaN, which has no rank, makes both NaN.
 pub fn mann_whitney(a: &[f64], b: &[f64]) -> (f64, f64) {
     let (n1, n2) = (a.len(), b.len());
-    if n1 == 0 || n2 == 0 {
+    if n1 == 0 || n2 == 0 || a.iter().chain(b).any(|x| x.is_nan()) {
         return (f64::NAN, f64::NAN);
     }
     let mut u = 0.0;
@@ -227,5 +237,12 @@ mod tests {
         let (_, p) = mann_whitney(&a, &b);
         assert!(p < 1e-9, "{p}");
         assert!((standard_normal_cdf(1.959_964) - 0.975).abs() < 1e-6);
+        // Never-reached seeds (infinite) rank last, with ties; a NaN has no rank.
+        let inf = f64::INFINITY;
+        let (u, _) = mann_whitney(&[1.0, inf, inf], &[2.0, inf]);
+        assert_eq!(u, 1.0 + 0.5 + 1.0 + 0.5);
+        assert!(mann_whitney(&[f64::NAN, 1.0], &[2.0, 2.0]).1.is_nan());
+        assert_eq!(median(&[3.0, inf, 1.0]), 3.0);
+        assert_eq!(median(&[1.0, inf]), inf);
     }
 }

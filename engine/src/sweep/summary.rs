@@ -1,7 +1,8 @@
 //! A sweep's summary: per configuration, each metric's final value over the seeds that
-//! finished (mean, sd, bootstrap interval, the test against configuration 0) and the
-//! success fraction. The local `gage sweep` and the service compute it here, from the
-//! same inputs, so the same sweep gives the same summary in both.
+//! finished (mean, sd, bootstrap interval, the test against configuration 0), the
+//! success fraction, and the steps each seed took to reach a threshold (median,
+//! bootstrap interval, the same test). The local `gage sweep` and the service compute it
+//! here, from the same inputs, so the same sweep gives the same summary in both.
 //!
 //! "Final" is defined once, here: a child's final value of a training metric is the mean
 //! of the last tenth of its logged rows ([`final_value`]); beside it, its policy module
@@ -15,7 +16,8 @@ use serde::Serialize;
 use serde_json::Value;
 
 use super::stats::{
-    bootstrap_interval, bootstrap_median_interval, final_value, mann_whitney, mean, median, sd,
+    bootstrap_interval, bootstrap_median_interval, final_value, finite_mean, mann_whitney, mean,
+    median, sd,
 };
 use super::{Expansion, ExtraMetric, Over, SweepSpec, Threshold};
 
@@ -60,8 +62,9 @@ pub struct Outcome {
     pub configuration: usize,
     pub finals: Vec<f64>,
     pub success_value: Option<f64>,
-    /// (env_steps, value) of every logged row, one list per `steps_to` rule.
-    pub curves: Vec<Vec<(f64, f64)>>,
+    /// (env_steps, value) of every logged row with a step count, one list per
+    /// `steps_to` rule; `None` where the child does not log the rule's metric.
+    pub curves: Vec<Option<Vec<(f64, f64)>>>,
 }
 
 impl Outcome {
@@ -94,16 +97,24 @@ impl Outcome {
             .success
             .as_ref()
             .and_then(|rule| column(&rule.metric).map(|c| final_value(&c)));
-        let steps = column("env_steps").unwrap_or_default();
-        let curves = spec
-            .steps_to
-            .iter()
-            .map(|rule| {
-                column(&rule.metric).map_or(Vec::new(), |values| {
-                    steps.iter().copied().zip(values).collect()
+        let curves = if spec.steps_to.is_empty() {
+            Vec::new()
+        } else {
+            let steps = column("env_steps").ok_or("the child's metrics have no `env_steps`")?;
+            spec.steps_to
+                .iter()
+                .map(|rule| {
+                    column(&rule.metric).map(|values| {
+                        steps
+                            .iter()
+                            .copied()
+                            .zip(values)
+                            .filter(|(s, _)| s.is_finite())
+                            .collect()
+                    })
                 })
-            })
-            .collect();
+                .collect()
+        };
         Ok(Self {
             configuration,
             finals,
@@ -111,12 +122,6 @@ impl Outcome {
             curves,
         })
     }
-}
-
-/// The mean of the finite values (NaN without any).
-fn finite_mean(xs: &[f64]) -> f64 {
-    let finite: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
-    mean(&finite)
 }
 
 /// The environment steps of the first row at or above `threshold`; infinite when no row
@@ -172,13 +177,16 @@ pub struct StepsToSummary {
     /// Finished seeds, and of them those that reached the threshold.
     pub seeds: usize,
     pub reached: usize,
-    /// Median steps to the threshold and its percentile bootstrap 95 % interval; absent
-    /// where half or more of the seeds (or of a resample's) never reached it.
+    /// Median steps to the threshold, absent when half or more of the seeds never
+    /// reached it, and its percentile bootstrap 95 % interval, whose upper bound is
+    /// absent when more than 2.5 % of the resamples have no median (all three absent
+    /// without a threshold or a finished seed).
     pub median: Option<f64>,
     pub ci_low: Option<f64>,
     pub ci_high: Option<f64>,
-    /// Mann-Whitney U (pairs in which this configuration took more steps) against
-    /// configuration 0 and its two-sided p-value; absent for configuration 0.
+    /// Mann-Whitney U (pairs in which this configuration took more steps, ties counting
+    /// a half) against configuration 0 and its two-sided p-value; absent for
+    /// configuration 0.
     pub u_vs_c0: Option<f64>,
     pub p_vs_c0: Option<f64>,
 }
@@ -190,19 +198,7 @@ pub fn summarize(
     outcomes: &[Outcome],
 ) -> Vec<ConfigurationSummary> {
     let names = metric_labels(spec);
-    // finals(c, m): one value per finished seed of configuration c, in `outcomes` order.
-    let finals = |c: usize, m: usize| -> Vec<f64> {
-        let mut xs: Vec<f64> = outcomes
-            .iter()
-            .filter(|o| o.configuration == c)
-            .map(|o| o.finals[m])
-            .filter(|x| !x.is_nan())
-            .collect();
-        // The interval resamples by position: the same values give the same interval
-        // whatever order the children were read in.
-        xs.sort_by(f64::total_cmp);
-        xs
-    };
+    let finals = |c: usize, m: usize| per_seed(outcomes, c, |o| Some(o.finals[m]));
     let steps_to = thresholds(spec, outcomes);
     e.configurations
         .iter()
@@ -224,12 +220,7 @@ pub fn summarize(
                 .map(|(m, metric)| {
                     let xs = finals(c.index, m);
                     let (ci_low, ci_high) = bootstrap_interval(&xs);
-                    let (u, p) = if c.index == 0 {
-                        (None, None)
-                    } else {
-                        let (u, p) = mann_whitney(&xs, &finals(0, m));
-                        (Some(u), Some(p))
-                    };
+                    let (u, p) = against_c0(c.index, &xs, || finals(0, m));
                     MetricSummary {
                         metric: metric.clone(),
                         seeds: xs.len(),
@@ -274,13 +265,11 @@ fn thresholds(spec: &SweepSpec, outcomes: &[Outcome]) -> Vec<Option<f64>> {
         .map(|(r, rule)| match rule.at_least {
             Threshold::Value(x) => Some(x),
             Threshold::Reference(_) => {
-                let finals: Vec<f64> = outcomes
-                    .iter()
-                    .filter(|o| o.configuration == 0)
-                    .map(|o| final_value(&o.curves[r].iter().map(|p| p.1).collect::<Vec<_>>()))
-                    .filter(|x| x.is_finite())
-                    .collect();
-                Some(mean(&finals)).filter(|m| m.is_finite())
+                let finals = per_seed(outcomes, 0, |o| {
+                    let curve = o.curves[r].as_ref()?;
+                    Some(final_value(&curve.iter().map(|p| p.1).collect::<Vec<_>>()))
+                });
+                finite(mean(&finals))
             }
         })
         .collect()
@@ -294,29 +283,14 @@ fn steps_summary(
     r: usize,
     threshold: Option<f64>,
 ) -> StepsToSummary {
-    // steps(c): one value per finished seed of c, sorted (the interval resamples by
-    // position, as for the finals).
-    let steps = |c: usize| -> Vec<f64> {
-        let mut xs: Vec<f64> = match threshold {
-            Some(t) => outcomes
-                .iter()
-                .filter(|o| o.configuration == c)
-                .map(|o| first_reaching(&o.curves[r], t))
-                .collect(),
-            None => Vec::new(),
-        };
-        xs.sort_by(f64::total_cmp);
-        xs
+    let steps = |c: usize| {
+        per_seed(outcomes, c, |o| {
+            Some(first_reaching(o.curves[r].as_ref()?, threshold?))
+        })
     };
     let xs = steps(c);
-    let finite = |x: f64| Some(x).filter(|x| x.is_finite());
     let (ci_low, ci_high) = bootstrap_median_interval(&xs);
-    let (u, p) = if c == 0 || xs.is_empty() {
-        (None, None)
-    } else {
-        let (u, p) = mann_whitney(&xs, &steps(0));
-        (finite(u), finite(p))
-    };
+    let (u, p) = against_c0(c, &xs, || steps(0));
     StepsToSummary {
         metric: spec.steps_to[r].metric.clone(),
         threshold,
@@ -330,6 +304,35 @@ fn steps_summary(
     }
 }
 
+/// One value per finished seed of configuration `c` that has one (`value` gives `None`
+/// or NaN where it has not), sorted: the interval resamples by position, so the same
+/// values give the same interval whatever order the children were read in.
+fn per_seed(outcomes: &[Outcome], c: usize, value: impl Fn(&Outcome) -> Option<f64>) -> Vec<f64> {
+    let mut xs: Vec<f64> = outcomes
+        .iter()
+        .filter(|o| o.configuration == c)
+        .filter_map(value)
+        .filter(|x| !x.is_nan())
+        .collect();
+    xs.sort_by(f64::total_cmp);
+    xs
+}
+
+/// Mann-Whitney U of `xs` against configuration 0's values and its p; absent for
+/// configuration 0 itself and where either side has no value.
+fn against_c0(c: usize, xs: &[f64], c0: impl Fn() -> Vec<f64>) -> (Option<f64>, Option<f64>) {
+    if c == 0 {
+        return (None, None);
+    }
+    let (u, p) = mann_whitney(xs, &c0());
+    (finite(u), finite(p))
+}
+
+/// `Some(x)` for a finite `x`.
+fn finite(x: f64) -> Option<f64> {
+    Some(x).filter(|x| x.is_finite())
+}
+
 /// `path = value; ...`, a configuration's grid values in one cell.
 fn values_text(c: &ConfigurationSummary) -> String {
     c.values
@@ -341,8 +344,7 @@ fn values_text(c: &ConfigurationSummary) -> String {
 
 /// A number as CSV writes it: empty when absent or not finite.
 fn cell(x: Option<f64>) -> String {
-    x.filter(|x| x.is_finite())
-        .map_or(String::new(), |x| x.to_string())
+    x.and_then(finite).map_or(String::new(), |x| x.to_string())
 }
 
 /// One row per configuration and metric.
@@ -404,9 +406,17 @@ pub fn to_markdown(name: &str, summary: &[ConfigurationSummary]) -> String {
              |---|---|---|---|---|---|\n",
         );
     }
-    let steps = |x: Option<f64>| x.map_or("not reached".into(), |x| format!("{x:.0}"));
     for c in summary {
         for t in &c.steps_to {
+            // Nothing to report without a threshold or a finished seed; otherwise an
+            // absent median or lower bound is a majority that never got there, an absent
+            // upper bound an interval without an end.
+            let empty = t.threshold.is_none() || t.seeds == 0;
+            let steps = |x: Option<f64>, absent: &str| match x {
+                Some(x) => format!("{x:.0}"),
+                None if empty => "-".into(),
+                None => absent.into(),
+            };
             let _ = writeln!(
                 md,
                 "| c{} | {} >= {} | {}/{} | {} | [{}, {}] | {} |",
@@ -415,9 +425,9 @@ pub fn to_markdown(name: &str, summary: &[ConfigurationSummary]) -> String {
                 t.threshold.map_or("-".into(), |x| format!("{x:.3}")),
                 t.reached,
                 t.seeds,
-                steps(t.median),
-                steps(t.ci_low),
-                steps(t.ci_high),
+                steps(t.median, "not reached"),
+                steps(t.ci_low, "not reached"),
+                steps(t.ci_high, "unbounded"),
                 t.p_vs_c0.map_or("-".into(), |p| format!("{p:.3}")),
             );
         }
@@ -592,9 +602,34 @@ mod tests {
             "rows 5, 10 and never: the middle one"
         );
         assert_eq!(c1.ci_high, None, "a resample of mostly never has no median");
-        assert_eq!(c1.u_vs_c0, Some(3.0), "its slow seed beats none of c0's");
+        assert_eq!(
+            c1.u_vs_c0,
+            Some(3.0),
+            "only its seed that never gets there is slower than c0's three"
+        );
         let never = &s[0].steps_to[1];
         assert_eq!((never.reached, never.median), (0, None));
+        let mut reversed = outcomes.to_vec();
+        reversed.reverse();
+        // (Compared as text: a metric without values has NaN fields, never equal.)
+        assert_eq!(
+            format!("{:?}", summarize(&spec, &e, &reversed)),
+            format!("{s:?}"),
+            "the reading order"
+        );
+        // A child that does not log a steps-to metric has no value for it (it does not
+        // count as never reaching it); one without env_steps is an error.
+        let mut quiet = outcomes.to_vec();
+        quiet[5].curves = vec![None, None];
+        let fewer = &summarize(&spec, &e, &quiet)[1].steps_to[0];
+        assert_eq!((fewer.seeds, fewer.reached), (2, 2));
+        let no_steps = Outcome::new(
+            &spec,
+            0,
+            |name| (name != "env_steps").then(|| vec![1.0]),
+            (0.0, 0.0),
+        );
+        assert!(no_steps.unwrap_err().contains("env_steps"));
         let csv = steps_to_csv(&s).unwrap();
         assert!(csv.contains("c1,episode_return,18.5,3,2,11000,"), "{csv}");
         assert!(to_markdown("t", &s).contains("| c1 | episode_return >= 18.500 | 2/3 | 11000 |"));

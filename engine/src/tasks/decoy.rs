@@ -12,9 +12,9 @@
 //! finds the decoy in about half the episodes and the goal in 3 % (96 and 6 of 200,
 //! `noise_finds_the_decoy_often_and_the_goal_rarely`). A policy gradient learns to drive
 //! left first; once its noise has shrunk it no longer meets the goal, though the goal
-//! pays twice as much per step (an episode that drives to the goal and holds there earns
-//! 163 steps of the goal term, one that drives to the decoy 91.5 of the decoy's, before
-//! the reward scale dt). Standing still earns nothing at all.
+//! pays twice as much per step: an episode that drives to the goal and holds there earns
+//! 163 (163 steps in the zone at 1), one that drives to the decoy 91.5 (183 steps at
+//! 0.5), before the reward scale dt. Standing still earns nothing at all.
 
 use rapier3d::prelude::*;
 
@@ -35,7 +35,7 @@ pub const DECOY_PAY: f32 = 0.5;
 pub const ENERGY_WEIGHT: f32 = 0.1;
 pub const DT: f32 = 0.05;
 pub const SUBSTEPS: usize = 5;
-/// 10 s: full force reaches the goal zone's edge in about 1.7 s.
+/// 10 s: full force reaches the goal zone's edge in about 1.6 s.
 pub const EPISODE_STEPS: usize = 200;
 
 pub struct Decoy {
@@ -224,7 +224,8 @@ mod tests {
     }
 
     /// The trap's shape: pushes drawn N(0, 1) each step (clipped) reach the decoy zone in
-    /// most episodes and the goal zone in a few, so a policy learns of the decoy first.
+    /// about half the episodes and the goal zone in a few, so a policy learns of the
+    /// decoy first.
     #[test]
     fn noise_finds_the_decoy_often_and_the_goal_rarely() {
         use rand::{Rng, SeedableRng};
