@@ -2,8 +2,9 @@
 //!
 //! Reads `RUNS/<task>/<config>/<seed>/{spec.json,metrics.csv}` (the layout that
 //! `gage sweep` writes under its `runs/`) and writes `summary.md`, `summary.csv` and one
-//! `<task>.svg` per task: episode return, goal achievement and mean sigma against env steps,
-//! the mean over seeds with one standard deviation shaded, as the paper's figure 2 shows.
+//! `<task>.svg` per task: episode return, goal achievement and mean sigma (with GAGE's
+//! floor sigma_LB) against env steps, the mean over seeds with one standard deviation
+//! shaded, as the paper's figure 2 shows.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
@@ -34,6 +35,8 @@ struct Run {
     goal: Vec<f64>,
     auxiliary: Vec<f64>,
     sigma: Vec<f64>,
+    /// GAGE's floor sigma_LB (0 for the baselines, which have none).
+    sigma_lb: Vec<f64>,
 }
 
 /// A run's task, what standing still earns there ([`tasks::standing_still_auxiliary`], the
@@ -54,12 +57,13 @@ fn read_run(dir: &Path) -> Result<(String, f64, Run)> {
             .position(|h| *h == name)
             .with_context(|| format!("{}: no column {name}", dir.display()))
     };
-    let (steps, ret, goal, sigma) = (
+    let (steps, ret, goal, sigma, sigma_lb) = (
         col("env_steps")?,
         col("episode_return")?,
         col("goal_achievement")?,
-        // Categorical policies have no sigma: their sigma curve stays empty (NaN).
+        // Categorical policies have no sigma: their sigma curves stay empty (NaN).
         col("sigma_mean").ok(),
+        col("sigma_lb").ok(),
     );
     let mut run = Run {
         steps: vec![],
@@ -67,6 +71,7 @@ fn read_run(dir: &Path) -> Result<(String, f64, Run)> {
         goal: vec![],
         auxiliary: vec![],
         sigma: vec![],
+        sigma_lb: vec![],
     };
     for line in lines {
         let v: Vec<f64> = line
@@ -83,6 +88,7 @@ fn read_run(dir: &Path) -> Result<(String, f64, Run)> {
         run.goal.push(v[goal]);
         run.auxiliary.push(v[ret] - v[goal] * goal_max);
         run.sigma.push(sigma.map_or(f64::NAN, |i| v[i]));
+        run.sigma_lb.push(sigma_lb.map_or(f64::NAN, |i| v[i]));
     }
     Ok((spec.task, standing, run))
 }
@@ -211,11 +217,27 @@ fn panel(label: &str, configs: &[(&str, &Group)], f: Curve) -> charts::Panel {
     }
 }
 
+/// Mean sigma per config and, beside it, the floor sigma_LB of each config that has
+/// one (GAGE's): where the two lines meet, the clamp binds.
+fn sigma_panel(configs: &[(&str, &Group)]) -> charts::Panel {
+    let mut p = panel("mean sigma and floor sigma_LB", configs, |r| &r.sigma);
+    let floors = panel("", configs, |r| &r.sigma_lb);
+    for ((name, _), floor) in configs.iter().zip(floors.series) {
+        if floor.points.iter().any(|pt| pt.1 > 0.0) {
+            p.series.push(charts::Series {
+                label: format!("{name}: sigma_LB"),
+                points: floor.points,
+            });
+        }
+    }
+    p
+}
+
 fn plot_task(path: &Path, task: &str, configs: &[(&str, &Group)]) -> Result<()> {
     let panels = [
         panel("episode return", configs, |r| &r.ret),
         panel("goal achievement", configs, |r| &r.goal),
-        panel("mean sigma", configs, |r| &r.sigma),
+        sigma_panel(configs),
     ];
     fs::write(path, charts::svg(task, &panels)?)
         .with_context(|| format!("writing {}", path.display()))

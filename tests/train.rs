@@ -494,9 +494,14 @@ fn report_summarizes_runs_into_a_table_and_plots() {
         "goal achievement",
         "mean sigma",
         "ppo_gage",
+        "ppo_gage: sigma_LB",
     ] {
         assert!(svg.contains(label), "{label} missing from the plot");
     }
+    assert!(
+        !svg.contains("ppo_entropy: sigma_LB"),
+        "the entropy baseline has no floor to draw"
+    );
 }
 
 /// `gage sweep`: 2 configurations x 2 seeds of short cartpole runs. The summary's means,
