@@ -7,7 +7,8 @@
 //! fraction, the test against configuration 0; for training's last tenth and for the
 //! policy module run deterministically; the file's further `metrics` too),
 //! `steps_to.csv` (with `steps_to` rules: per configuration and rule, the median steps
-//! to the threshold; the same numbers close `summary.md`), `curves_<metric>.svg` (the
+//! to the threshold; the same numbers close `summary.md`), `pairwise.csv` (every pair of
+//! configurations tested on every metric, where the summary tests against c0 only), `curves_<metric>.svg` (the
 //! service's `curves.svg` of the same sweep, also for each further metric), and `report/` (`gage report` on `runs/`: one SVG per
 //! task, return, goal achievement and sigma, mean with a one-sd band per configuration).
 //!
@@ -180,8 +181,8 @@ impl MetricsTable {
 }
 
 /// `summary.csv` (a row per configuration and metric), `summary.md` (the same as a
-/// table, with the definitions, and the steps-to table) and `steps_to.csv`, from every
-/// child's metrics.csv and policy module.
+/// table, with the definitions, and the steps-to table), `steps_to.csv` and
+/// `pairwise.csv`, from every child's metrics.csv and policy module.
 fn write_summary(
     out: &Path,
     spec: &SweepSpec,
@@ -204,6 +205,10 @@ fn write_summary(
     if let Some(csv) = summary::steps_to_csv(&s) {
         fs::write(out.join("steps_to.csv"), csv)?;
     }
+    fs::write(
+        out.join("pairwise.csv"),
+        summary::pairwise_csv(spec, e, &outcomes),
+    )?;
     Ok(())
 }
 

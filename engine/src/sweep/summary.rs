@@ -465,6 +465,36 @@ pub fn steps_to_csv(summary: &[ConfigurationSummary]) -> Option<String> {
     Some(csv)
 }
 
+/// Every pair of configurations tested against each other on every metric (the summary
+/// tests each against configuration 0 only): a row per metric and pair a < b, with each
+/// side's seeds and mean and U_a with its two-sided p. Unadjusted: a reader comparing
+/// one configuration with k others should ask for p below 0.05 / k (Bonferroni).
+pub fn pairwise_csv(spec: &SweepSpec, e: &Expansion, outcomes: &[Outcome]) -> String {
+    let mut csv = String::from("metric,a,b,seeds_a,seeds_b,mean_a,mean_b,u_a,p\n");
+    let n = e.configurations.len();
+    for (m, metric) in metric_labels(spec).iter().enumerate() {
+        let finals: Vec<Vec<f64>> = (0..n)
+            .map(|c| per_seed(outcomes, c, |o| Some(o.finals[m])))
+            .collect();
+        for a in 0..n {
+            for b in a + 1..n {
+                let (u, p) = mann_whitney(&finals[a], &finals[b]);
+                let _ = writeln!(
+                    csv,
+                    "{metric},c{a},c{b},{},{},{},{},{},{}",
+                    finals[a].len(),
+                    finals[b].len(),
+                    cell(Some(mean(&finals[a]))),
+                    cell(Some(mean(&finals[b]))),
+                    cell(Some(u)),
+                    cell(Some(p)),
+                );
+            }
+        }
+    }
+    csv
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -630,6 +660,12 @@ mod tests {
             (0.0, 0.0),
         );
         assert!(no_steps.unwrap_err().contains("env_steps"));
+        let pairs = pairwise_csv(&spec, &e, &outcomes);
+        assert_eq!(pairs.lines().count(), 1 + metric_labels(&spec).len());
+        assert!(
+            pairs.contains("\nepisode_return,c0,c1,3,3,18.5,"),
+            "{pairs}"
+        );
         let csv = steps_to_csv(&s).unwrap();
         assert!(csv.contains("c1,episode_return,18.5,3,2,11000,"), "{csv}");
         assert!(to_markdown("t", &s).contains("| c1 | episode_return >= 18.500 | 2/3 | 11000 |"));
