@@ -580,6 +580,8 @@ fn a_local_sweep_summarizes_its_children_and_resumes() {
         assert!(row[4].parse::<f64>().unwrap() > 20.0, "{row:?}");
     }
     assert!(out.join("report/cartpole.svg").exists());
+    let pairs = std::fs::read_to_string(out.join("pairwise.csv")).unwrap();
+    assert!(pairs.contains("\ngoal_achievement,c0,c1,2,2,"), "{pairs}");
     assert!(std::fs::read_to_string(out.join("summary.md"))
         .unwrap()
         .contains("ppo.clip_param = 0.1"));
