@@ -641,12 +641,13 @@ fn the_experiment_sweep_files_expand() {
         .collect();
     // By file name, 10 seeds each. decoy_ppo and mountain_car_ppo: entropy 0.01, none,
     // GAGE at sigma0 0.5 and 1, four more entropy coefficients, RND.
-    // mountain_car_discrete_ppo (11 bins): entropy 0.01, GAGE, four more coefficients.
+    // mountain_car_discrete_ppo (11 bins): entropy 0.01, GAGE, four more coefficients,
+    // GAGE at delta_z0 -1 (added after the others had run).
     // decoy_sac, mountain_car_sac and pendulum_sac: SAC-v2, SAC-GAGE, MaxInfoSAC;
     // mountain_car_sac also SAC-GAGE at sigma0 2 (added after the first three had run).
     assert_eq!(
         sizes,
-        [(9, 90), (3, 30), (6, 60), (9, 90), (4, 40), (3, 30)]
+        [(9, 90), (3, 30), (7, 70), (9, 90), (4, 40), (3, 30)]
     );
     // Locomotion at 5M steps: ant_dribble and cheetah_flip, entropy 0.01 against GAGE,
     // 5 seeds each.
