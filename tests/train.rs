@@ -410,28 +410,36 @@ fn tasks_lists_the_catalog() {
             "cheetah_flip"
         ]
     );
-    let pendulum = &catalog[2];
+    // By name, so that a task added to the catalog moves no index here.
+    let task = |name: &str| -> &Value {
+        let tasks = catalog.as_array().unwrap();
+        tasks.iter().find(|t| t["name"] == name).unwrap()
+    };
+    let pendulum = task("pendulum");
     assert_eq!(pendulum["observations"].as_array().unwrap().len(), 3);
     assert_eq!(pendulum["reward_terms"][0]["kind"], "goal");
-    let car = &catalog[3];
+    let car = task("mountain_car");
     assert_eq!(car["reward_terms"][0]["name"], "flag");
     assert_eq!(car["reward_terms"][0]["kind"], "goal");
-    // The locomotion tasks: table 1's terms, one goal term paying at most 1 per step.
-    for task in &catalog.as_array().unwrap()[5..] {
-        let terms = task["reward_terms"].as_array().unwrap();
-        let goals: Vec<&Value> = terms.iter().filter(|t| t["kind"] == "goal").collect();
-        assert_eq!(goals.len(), 1, "{}", task["name"]);
-        assert_eq!(goals[0]["max_per_step"], 1.0);
-        assert!(
-            terms.iter().any(|t| t["name"] == "alive"),
-            "{}",
-            task["name"]
-        );
-    }
-    let decoy = &catalog[4];
+    let decoy = task("decoy");
     assert_eq!(decoy["reward_terms"][0]["name"], "goal");
     assert_eq!(decoy["reward_terms"][1]["kind"], "auxiliary");
-    let beam = &catalog[5];
+    // The locomotion tasks: table 1's terms, one goal term paying at most 1 per step.
+    let locomotion = [
+        "ant_beam",
+        "ant_ball_pole",
+        "biped_tightrope",
+        "ant_dribble",
+        "cheetah_flip",
+    ];
+    for name in locomotion {
+        let terms = task(name)["reward_terms"].as_array().unwrap();
+        let goals: Vec<&Value> = terms.iter().filter(|t| t["kind"] == "goal").collect();
+        assert_eq!(goals.len(), 1, "{name}");
+        assert_eq!(goals[0]["max_per_step"], 1.0);
+        assert!(terms.iter().any(|t| t["name"] == "alive"), "{name}");
+    }
+    let beam = task("ant_beam");
     assert_eq!(beam["actions"].as_array().unwrap().len(), 12);
     assert_eq!(beam["reward_terms"][0]["weight"], 1.0);
 }

@@ -95,16 +95,8 @@ impl Rig {
     }
 }
 
-fn component(name: &str, bound: Option<f32>) -> Component {
-    Component {
-        name: name.into(),
-        low: bound.map(|b| -b),
-        high: bound,
-    }
-}
-
 fn force_action() -> Vec<Component> {
-    vec![component("force", Some(FORCE_MAG))]
+    vec![Component::within("force", FORCE_MAG)]
 }
 
 /// CartPole-v1: keep the pole within 12 degrees and the cart within 2.4 m for 500 steps.
@@ -131,10 +123,10 @@ impl CartPole {
                 name: "cartpole".into(),
                 description: "Balance a pole on a cart (CartPole-v1 semantics)".into(),
                 observations: vec![
-                    component("x", Some(2.4 * 2.0)),
-                    component("x_dot", None),
-                    component("theta", Some(THETA_LIMIT * 2.0)),
-                    component("theta_dot", None),
+                    Component::within("x", 2.4 * 2.0),
+                    Component::free("x_dot"),
+                    Component::within("theta", THETA_LIMIT * 2.0),
+                    Component::free("theta_dot"),
                 ],
                 actions: force_action(),
                 reward_terms: vec![RewardTerm {
@@ -219,11 +211,11 @@ impl CartPoleSwingup {
                               the episode"
                     .into(),
                 observations: vec![
-                    component("x", Some(X_LIMIT)),
-                    component("x_dot", None),
-                    component("cos_theta", Some(1.0)),
-                    component("sin_theta", Some(1.0)),
-                    component("theta_dot", None),
+                    Component::within("x", X_LIMIT),
+                    Component::free("x_dot"),
+                    Component::within("cos_theta", 1.0),
+                    Component::within("sin_theta", 1.0),
+                    Component::free("theta_dot"),
                 ],
                 actions: force_action(),
                 reward_terms: vec![

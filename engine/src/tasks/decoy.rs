@@ -87,20 +87,11 @@ impl Decoy {
 }
 
 fn info() -> TaskInfo {
-    let free = |name: &str| Component {
-        name: name.into(),
-        low: None,
-        high: None,
-    };
     TaskInfo {
         name: "decoy".into(),
         description: "Drive a cart past the decoy close by to the goal farther down the rail (a deceptive reward)".into(),
-        observations: vec![free("position"), free("velocity")],
-        actions: vec![Component {
-            name: "force".into(),
-            low: Some(-MAX_FORCE),
-            high: Some(MAX_FORCE),
-        }],
+        observations: vec![Component::free("position"), Component::free("velocity")],
+        actions: vec![Component::within("force", MAX_FORCE)],
         reward_terms: vec![
             RewardTerm {
                 name: "goal".into(),
@@ -116,13 +107,7 @@ fn info() -> TaskInfo {
                 max_per_step: None,
                 description: "1 per step within 0.2 m of x = -0.4 (the decoy zone)".into(),
             },
-            RewardTerm {
-                name: "energy".into(),
-                kind: TermKind::Auxiliary,
-                weight: ENERGY_WEIGHT,
-                max_per_step: None,
-                description: "-a^2, a the raw policy output (1 at full force)".into(),
-            },
+            RewardTerm::push_energy(ENERGY_WEIGHT),
         ],
         episode_metrics: vec![],
         default_episode_length: EPISODE_STEPS,
@@ -161,7 +146,7 @@ impl Task for Decoy {
         _metrics: &mut [f32],
     ) -> StepResult {
         for _ in 0..SUBSTEPS {
-            let (_, v) = self.x();
+            let v = self.world.joint_velocity(self.rail);
             self.world
                 .set_force(self.cart, Vector::new(action[0] - FRICTION * v, 0.0, 0.0));
             self.world.step();
@@ -169,7 +154,7 @@ impl Task for Decoy {
         let (x, _) = self.x();
         terms[0] = in_zone(x, GOAL_X);
         terms[1] = in_zone(x, DECOY_X);
-        terms[2] = -policy[0] * policy[0];
+        terms[2] = RewardTerm::push_energy_of(policy);
         StepResult {
             terminated: !x.is_finite(),
         }

@@ -64,6 +64,45 @@ pub struct Component {
     pub high: Option<f32>,
 }
 
+impl Component {
+    /// An unbounded component.
+    pub fn free(name: &str) -> Self {
+        Self {
+            name: name.into(),
+            low: None,
+            high: None,
+        }
+    }
+
+    /// A component within `-bound..=bound`.
+    pub fn within(name: &str, bound: f32) -> Self {
+        Self {
+            name: name.into(),
+            low: Some(-bound),
+            high: Some(bound),
+        }
+    }
+}
+
+impl RewardTerm {
+    /// The cheap traps' cost of pushing, -a^2 on the raw policy output `a` of their one
+    /// action (1 at full force), so that pushing past the bound costs more, not the same.
+    pub fn push_energy(weight: f32) -> Self {
+        Self {
+            name: "energy".into(),
+            kind: TermKind::Auxiliary,
+            weight,
+            max_per_step: None,
+            description: "-a^2, a the raw policy output (1 at full force)".into(),
+        }
+    }
+
+    /// The term's value for a step whose raw policy output was `policy`.
+    pub fn push_energy_of(policy: &[f32]) -> f32 {
+        -policy[0] * policy[0]
+    }
+}
+
 /// What a task is, as the catalog shows it: sizes, bounds, reward terms, defaults.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TaskInfo {

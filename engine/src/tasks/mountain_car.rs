@@ -106,29 +106,22 @@ impl MountainCar {
 }
 
 fn info() -> TaskInfo {
-    let free = |name: &str| Component {
-        name: name.into(),
-        low: None,
-        high: None,
-    };
-    let force = MAX_FORCE_RATIO * MASS * GRAVITY;
     TaskInfo {
         name: "mountain_car".into(),
         description: "Rock a weak car out of a valley to the flag on the far hill (MountainCarContinuous-v0's problem on rapier)".into(),
         observations: vec![
-            free("position"),
-            free("velocity"),
+            Component::free("position"),
+            Component::free("velocity"),
             Component {
                 name: "flag".into(),
                 low: Some(0.0),
                 high: Some(1.0),
             },
         ],
-        actions: vec![Component {
-            name: "force".into(),
-            low: Some(-force),
-            high: Some(force),
-        }],
+        actions: vec![Component::within(
+            "force",
+            MAX_FORCE_RATIO * MASS * GRAVITY,
+        )],
         reward_terms: vec![
             RewardTerm {
                 name: "flag".into(),
@@ -137,13 +130,7 @@ fn info() -> TaskInfo {
                 max_per_step: Some(1.0),
                 description: "1 for every step from the first that passes the flag".into(),
             },
-            RewardTerm {
-                name: "energy".into(),
-                kind: TermKind::Auxiliary,
-                weight: 1.0,
-                max_per_step: None,
-                description: "-a^2, a the raw policy output (1 at full force)".into(),
-            },
+            RewardTerm::push_energy(1.0),
         ],
         episode_metrics: vec![],
         default_episode_length: EPISODE_STEPS,
@@ -190,7 +177,7 @@ impl Task for MountainCar {
         let (phi, _) = self.phi();
         self.flag |= phi >= PHI_GOAL;
         terms[0] = self.flag as u8 as f32;
-        terms[1] = -policy[0] * policy[0];
+        terms[1] = RewardTerm::push_energy_of(policy);
         StepResult {
             terminated: !phi.is_finite(),
         }

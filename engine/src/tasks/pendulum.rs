@@ -76,33 +76,15 @@ impl Pendulum {
 }
 
 fn info() -> TaskInfo {
-    let unbounded = |name: &str| Component {
-        name: name.into(),
-        low: None,
-        high: None,
-    };
-    let unit = |name: &str| Component {
-        name: name.into(),
-        low: Some(-1.0),
-        high: Some(1.0),
-    };
     TaskInfo {
         name: "pendulum".into(),
         description: "Swing a torque-limited pendulum up and hold it (Pendulum-v1 physics)".into(),
         observations: vec![
-            unit("cos_theta"),
-            unit("sin_theta"),
-            Component {
-                low: Some(-MAX_SPEED),
-                high: Some(MAX_SPEED),
-                ..unbounded("theta_dot")
-            },
+            Component::within("cos_theta", 1.0),
+            Component::within("sin_theta", 1.0),
+            Component::within("theta_dot", MAX_SPEED),
         ],
-        actions: vec![Component {
-            name: "torque".into(),
-            low: Some(-MAX_TORQUE),
-            high: Some(MAX_TORQUE),
-        }],
+        actions: vec![Component::within("torque", MAX_TORQUE)],
         reward_terms: vec![
             RewardTerm {
                 name: "uprightness".into(),
