@@ -5,6 +5,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
+use engine::evaluation::{EpisodeResult, SamplingMode};
 use engine::spec::JobSpec;
 use engine::tasks;
 use serde::Serialize;
@@ -23,6 +24,12 @@ pub enum PolicyCommand {
         episodes: usize,
         #[command(flatten)]
         sampling: Sampling,
+        /// Write the first `--record-episodes` episodes, step by step (observation,
+        /// action, reward by term, every body's pose), to this JSON file for a replay.
+        #[arg(long)]
+        record: Option<PathBuf>,
+        #[arg(long, default_value_t = 1, requires = "record")]
+        record_episodes: usize,
     },
     /// Actions of a policy module for a batch of observations, computed in the sandbox.
     Act {
@@ -50,7 +57,8 @@ pub struct Sampling {
     /// Sample with GAGE at the module's floor instead of acting deterministically.
     #[arg(long)]
     pub stochastic: bool,
-    /// Seeds the module's sampler (and, for `eval`, the episodes' initial states).
+    /// Seeds the module's sampler (for `eval`: the episodes' initial states, and episode
+    /// i's sampler gets seed + i).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Moves the sampling floor to this goal achievement (with --stochastic).
@@ -59,6 +67,18 @@ pub struct Sampling {
 }
 
 impl Sampling {
+    fn evaluation(&self) -> engine::evaluation::Sampling {
+        engine::evaluation::Sampling {
+            mode: if self.stochastic {
+                SamplingMode::Stochastic
+            } else {
+                SamplingMode::Deterministic
+            },
+            seed: self.seed,
+            goal_achievement: self.goal_achievement,
+        }
+    }
+
     fn mode(&self) -> Mode {
         if self.stochastic {
             Mode::Stochastic
@@ -87,6 +107,7 @@ struct EvalReport {
     mode: &'static str,
     mean_return: f64,
     mean_goal_achievement: f64,
+    per_episode: Vec<EpisodeResult>,
 }
 
 pub fn run(cmd: PolicyCommand) -> Result<()> {
@@ -96,7 +117,15 @@ pub fn run(cmd: PolicyCommand) -> Result<()> {
             task,
             episodes,
             sampling,
-        } => eval(policy, task, episodes, sampling),
+            record,
+            record_episodes,
+        } => eval(
+            policy,
+            task,
+            episodes,
+            sampling,
+            record.map(|r| (r, record_episodes)),
+        ),
         PolicyCommand::Act {
             policy,
             obs,
@@ -123,8 +152,34 @@ pub fn run(cmd: PolicyCommand) -> Result<()> {
     }
 }
 
-fn eval(path: PathBuf, task: String, episodes: usize, sampling: Sampling) -> Result<()> {
-    let (mean_return, mean_goal_achievement) = evaluate(&path, &task, episodes, &sampling)?;
+fn eval(
+    path: PathBuf,
+    task: String,
+    episodes: usize,
+    sampling: Sampling,
+    record: Option<(PathBuf, usize)>,
+) -> Result<()> {
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let bytes = fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+    let policy = Host::new(HostConfig::default())?.load(&bytes)?;
+    let spec = module_spec(&policy, &task)?;
+    let recorded = record.as_ref().map_or(0, |(_, n)| *n);
+    let unlimited = engine::export::Budget { deadline: None };
+    let run = engine::export::run_module(
+        &spec,
+        &policy,
+        episodes,
+        &sampling.evaluation(),
+        recorded,
+        &unlimited,
+    )?;
+    if let (Some((file, _)), Some(recording)) = (&record, &run.recording) {
+        let json = serde_json::to_vec(recording)?;
+        fs::write(file, json).with_context(|| format!("writing {}", file.display()))?;
+    }
+    let (mean_return, mean_goal_achievement) = run.means();
     let report = EvalReport {
         task,
         episodes,
@@ -135,39 +190,27 @@ fn eval(path: PathBuf, task: String, episodes: usize, sampling: Sampling) -> Res
         },
         mean_return,
         mean_goal_achievement,
+        per_episode: run.episodes,
     };
     println!("{}", serde_json::to_string_pretty(&report)?);
     Ok(())
 }
 
-/// Mean return and goal achievement of the module at `path` over `episodes` fresh
-/// episodes of `task` (seeded by `sampling.seed`), run in the sandbox.
-fn evaluate(path: &Path, task: &str, episodes: usize, sampling: &Sampling) -> Result<(f64, f64)> {
-    if episodes == 0 {
-        bail!("--episodes must be at least 1");
-    }
-    let (policy, mut session) = sampling.session(path)?;
+/// The spec a module is evaluated under: its own (the goal source and the task
+/// parameters it was trained with), or for a module without metadata the task's
+/// defaults.
+fn module_spec(policy: &Policy, task: &str) -> Result<JobSpec> {
     tasks::info(task).with_context(|| {
         format!(
             "unknown task `{task}`; the tasks are {}",
             tasks::names().join(", ")
         )
     })?;
-    // The module's spec gives the goal source (goal terms or a target return) and the
-    // task parameters; without metadata, the task's defaults.
-    let spec: JobSpec = match &policy.metadata {
+    match &policy.metadata {
         Some(m) if m.task != task => {
             bail!("the module was trained on `{}`, not `{task}`", m.task)
         }
-        Some(m) => serde_json::from_value(m.spec.clone()).context("the module's spec")?,
-        None => JobSpec::from_json(&format!(r#"{{"task": "{task}"}}"#))
-            .map_err(|e| anyhow::anyhow!("{e}"))?,
-    };
-    Ok(engine::export::evaluate(
-        &spec,
-        &mut session,
-        episodes,
-        sampling.seed,
-        sampling.mode(),
-    )?)
+        Some(m) => Ok(serde_json::from_value(m.spec.clone()).context("the module's spec")?),
+        None => Ok(JobSpec::defaults_for(task)?),
+    }
 }

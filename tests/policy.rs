@@ -148,3 +148,64 @@ fn policy_eval_runs_a_module_and_refuses_the_wrong_task() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("not a valid WebAssembly module"));
 }
+
+/// A recorded stochastic episode is reproduced by one instance of the module seeded with
+/// the episode's sampler seed and fed the recorded observations in order: what a replay
+/// in the browser checks.
+#[test]
+fn policy_eval_records_episodes_that_replay_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let module = trained_module(dir.path(), pendulum(false));
+    let file = dir.path().join("episodes.json");
+    let report = ok_json(gage(&[
+        "policy",
+        "eval",
+        &module,
+        "--task",
+        "pendulum",
+        "--episodes",
+        "3",
+        "--stochastic",
+        "--seed",
+        "4",
+        "--record",
+        file.to_str().unwrap(),
+        "--record-episodes",
+        "2",
+    ]));
+    let rec: Value = serde_json::from_slice(&std::fs::read(&file).unwrap()).unwrap();
+    assert_eq!(rec["task"], "pendulum");
+    assert_eq!(rec["sampling"]["mode"], "stochastic");
+    let episodes = rec["episodes"].as_array().unwrap();
+    assert_eq!(episodes.len(), 2);
+    assert_eq!(report["per_episode"].as_array().unwrap().len(), 3);
+    for (i, ep) in episodes.iter().enumerate() {
+        assert_eq!(ep["result"], report["per_episode"][i]);
+        let steps = ep["steps"].as_array().unwrap();
+        assert_eq!(steps.len() as u64, ep["result"]["length"].as_u64().unwrap());
+        // The hinge's base and the rod.
+        assert_eq!(steps[0]["poses"].as_array().unwrap().len(), 2);
+        let obs: Vec<&Value> = steps.iter().map(|s| &s["observation"]).collect();
+        let recorded: Vec<&Value> = steps.iter().map(|s| &s["action"]).collect();
+        let seed = (4 + i).to_string();
+        let replay = ok_json(gage(&[
+            "policy",
+            "act",
+            &module,
+            "--obs",
+            &serde_json::to_string(&obs).unwrap(),
+            "--stochastic",
+            "--seed",
+            &seed,
+        ]));
+        assert_eq!(
+            action_bits(&replay["actions"]),
+            action_bits(&json!(recorded)),
+            "episode {i}"
+        );
+    }
+    assert_ne!(
+        episodes[0]["steps"][5]["action"], episodes[1]["steps"][5]["action"],
+        "each episode has its own sampler"
+    );
+}

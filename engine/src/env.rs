@@ -123,6 +123,16 @@ impl VecEnv {
         &self.obs
     }
 
+    /// Copy `i`'s task, as the last step left it.
+    pub fn task(&self, i: usize) -> &dyn Task {
+        self.slots[i].task.as_ref()
+    }
+
+    /// Copy `i`'s unweighted reward term values of the last step.
+    pub fn step_terms(&self, i: usize) -> &[f32] {
+        &self.slots[i].step_terms
+    }
+
     /// What the last [`VecEnv::step`] produced, beside the observations it left.
     pub fn last_step(&self) -> &StepOut {
         &self.out

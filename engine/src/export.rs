@@ -6,16 +6,17 @@
 use thiserror::Error;
 use wasm_policy::abi::{self, Component, Floor, Metadata};
 use wasm_policy::{
-    Dense, Head, Host, HostConfig, Mode, Normalization, PolicyModel, Session, Smoothing,
+    Dense, Head, Host, HostConfig, Mode, Normalization, Policy, PolicyModel, Session, Smoothing,
 };
 
+use crate::evaluation::{run_episodes, Evaluated, Sampling, SamplingMode};
 use crate::nn::Activation;
 use crate::rl::gage;
 use crate::rl::normalizer;
 use crate::rl::squashed::{LOG_STD_MAX, LOG_STD_MIN};
 use crate::spec::{ActionSpace, Algorithm, Exploration, JobSpec};
 use crate::tasks::{self, TaskInfo};
-use crate::train::{evaluate_with, Checkpoint, Tensors, TrainError};
+use crate::train::{Checkpoint, Tensors, TrainError};
 
 #[derive(Debug, Error)]
 pub enum ExportError {
@@ -33,6 +34,8 @@ pub enum ExportError {
     Host(#[from] wasm_policy::HostError),
     #[error("{0}")]
     Mismatch(String),
+    #[error("the evaluation ran past its wall-time limit")]
+    OutOfTime,
 }
 
 /// A compiled policy module and what its `gage.policy` section says.
@@ -57,38 +60,63 @@ pub fn compile_checkpoint(
     Ok(Exported { wasm, metadata })
 }
 
-/// Mean return and goal achievement of a policy module's `session` over `episodes` fresh
-/// episodes of `spec`'s task (initial states seeded by `seed`), acting in `mode`: the
-/// module acts in the sandbox, in task units, for every environment's observation.
-pub fn evaluate(
+/// How long an evaluation of a module may take: a worker's wall-time limit.
+pub struct Budget {
+    pub deadline: Option<std::time::Instant>,
+}
+
+/// A policy module on `episodes` fresh episodes of `spec`'s task (initial states seeded by
+/// `sampling.seed`), the first `record` episodes recorded with the module's own actions:
+/// each episode's result, and the recording.
+///
+/// Every episode has its own instance of the module, its sampler seeded with
+/// `sampling.seed + i` for episode `i`: a recorded stochastic episode is then reproduced
+/// by one instance fed its observations in order, as a replay in a browser does.
+pub fn run_module(
     spec: &JobSpec,
-    session: &mut Session,
+    policy: &Policy,
     episodes: usize,
-    seed: u64,
-    mode: Mode,
-) -> Result<(f64, f64), ExportError> {
+    sampling: &Sampling,
+    record: usize,
+    budget: &Budget,
+) -> Result<Evaluated, ExportError> {
     let info =
         tasks::info(&spec.task).ok_or_else(|| ExportError::UnknownTask(spec.task.clone()))?;
-    if session.obs_dim() != info.obs_dim() || session.action_dim() != info.action_dim() {
-        return Err(ExportError::Mismatch(format!(
-            "the module takes {} observations and gives {} actions; `{}` has {} and {}",
-            session.obs_dim(),
-            session.action_dim(),
-            spec.task,
-            info.obs_dim(),
-            info.action_dim()
-        )));
-    }
+    let mut sessions = (0..episodes)
+        .map(|i| {
+            let mut session = policy.instantiate()?;
+            check_fits(&session, &spec.task, &info)?;
+            session.seed(sampling.seed.wrapping_add(i as u64))?;
+            if let Some(g) = sampling.goal_achievement {
+                session.set_goal_achievement(g)?;
+            }
+            Ok(session)
+        })
+        .collect::<Result<Vec<Session>, ExportError>>()?;
     let bounds = info.all_action_bounds();
+    let mode = match sampling.mode {
+        SamplingMode::Deterministic => Mode::Deterministic,
+        SamplingMode::Stochastic => Mode::Stochastic,
+    };
     let mut action = vec![0.0; info.action_dim()];
-    evaluate_with(
+    let mut run = run_episodes(
         spec,
         episodes,
-        seed,
-        |obs| -> Result<Vec<f32>, ExportError> {
+        sampling.seed,
+        record,
+        |obs, shown| -> Result<Vec<f32>, ExportError> {
+            if budget
+                .deadline
+                .is_some_and(|d| std::time::Instant::now() > d)
+            {
+                return Err(ExportError::OutOfTime);
+            }
             let mut out = Vec::with_capacity(obs.len() / info.obs_dim() * bounds.len());
-            for row in obs.chunks(info.obs_dim()) {
+            for (i, (row, session)) in obs.chunks(info.obs_dim()).zip(&mut sessions).enumerate() {
                 session.act_into(row, mode, &mut action)?;
+                if let Some(s) = shown.get_mut(i) {
+                    s.clone_from(&action);
+                }
                 // The module acts in task units; the environments take policy units.
                 out.extend(
                     action
@@ -99,23 +127,39 @@ pub fn evaluate(
             }
             Ok(out)
         },
-    )
+    )?;
+    if let Some(r) = &mut run.recording {
+        r.sampling = Some(sampling.clone());
+    }
+    Ok(run)
 }
 
-/// [`evaluate`] of the module `wasm` acting deterministically, in a sandbox of its own,
-/// on the episodes every sweep child is judged on.
+/// A module whose sizes are not the task's is refused before it runs.
+fn check_fits(session: &Session, task: &str, info: &TaskInfo) -> Result<(), ExportError> {
+    if session.obs_dim() != info.obs_dim() || session.action_dim() != info.action_dim() {
+        return Err(ExportError::Mismatch(format!(
+            "the module takes {} observations and gives {} actions; `{task}` has {} and {}",
+            session.obs_dim(),
+            session.action_dim(),
+            info.obs_dim(),
+            info.action_dim()
+        )));
+    }
+    Ok(())
+}
+
+/// Mean return and goal achievement of the module `wasm` acting deterministically, in a
+/// sandbox of its own, on the episodes every sweep child is judged on.
 pub fn evaluate_final(spec: &JobSpec, wasm: &[u8]) -> Result<(f64, f64), ExportError> {
     use crate::sweep::summary::{EVAL_EPISODES, EVAL_SEED};
     let policy = Host::new(HostConfig::default())?.load(wasm)?;
-    let mut session = policy.instantiate()?;
-    session.seed(EVAL_SEED)?;
-    evaluate(
-        spec,
-        &mut session,
-        EVAL_EPISODES,
-        EVAL_SEED,
-        Mode::Deterministic,
-    )
+    let sampling = Sampling {
+        mode: SamplingMode::Deterministic,
+        seed: EVAL_SEED,
+        goal_achievement: None,
+    };
+    let unlimited = Budget { deadline: None };
+    Ok(run_module(spec, &policy, EVAL_EPISODES, &sampling, 0, &unlimited)?.means())
 }
 
 fn values(tensors: &Tensors, name: &str) -> Result<Vec<f32>, ExportError> {

@@ -4,6 +4,7 @@
 
 pub mod cost;
 pub mod env;
+pub mod evaluation;
 pub mod export;
 pub mod nn;
 pub mod rl;

@@ -236,6 +236,12 @@ impl JobSpec {
         Ok(spec)
     }
 
+    /// The spec a policy module is evaluated under when it carries none: `task` with
+    /// every default (the step count is never used by an evaluation).
+    pub fn defaults_for(task: &str) -> Result<Self, SpecError> {
+        Self::from_json(&serde_json::json!({ "task": task, "total_steps": 1 }).to_string())
+    }
+
     /// The goal-achievement source in force: the spec's, else the task's goal terms.
     pub fn goal_source(&self) -> GoalSource {
         self.goal.clone().unwrap_or(GoalSource::GoalTerms {})

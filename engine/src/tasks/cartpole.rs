@@ -6,6 +6,7 @@
 
 use rapier3d::prelude::*;
 
+use super::scene::{Part, Shape};
 use super::world::{empty_world, remove_joint_damping, rod_mass, JointKind, World};
 use super::{uniform, Component, RewardTerm, StepResult, Task, TaskInfo, TermKind};
 
@@ -21,6 +22,7 @@ pub const THETA_LIMIT: f32 = 12.0 * std::f32::consts::PI / 180.0;
 pub struct Rig {
     world: World,
     cart: RigidBodyHandle,
+    pole: RigidBodyHandle,
     rail: MultibodyJointHandle,
     hinge: MultibodyJointHandle,
     substeps: usize,
@@ -64,10 +66,29 @@ impl Rig {
         Self {
             world: World::new(w),
             cart,
+            pole,
             rail,
             hinge,
             substeps,
         }
+    }
+
+    /// A 0.4 m cart and the 1 m pole, drawn: the bodies carry mass properties only.
+    fn visuals(&self) -> Vec<(RigidBodyHandle, Part)> {
+        let pole = Shape::Capsule {
+            a: [0.0, -HALF_LENGTH, 0.0],
+            b: [0.0, HALF_LENGTH, 0.0],
+            radius: 0.025,
+        };
+        vec![
+            (
+                self.cart,
+                Part::at_origin(Shape::Cuboid {
+                    half_extents: [0.2, 0.1, 0.1],
+                }),
+            ),
+            (self.pole, Part::at_origin(pole)),
+        ]
     }
 
     pub fn state(&self) -> State {
@@ -155,6 +176,14 @@ impl CartPole {
 impl Task for CartPole {
     fn info(&self) -> &TaskInfo {
         &self.info
+    }
+
+    fn physics(&self) -> &PhysicsWorld {
+        &self.rig.world.physics
+    }
+
+    fn visuals(&self) -> Vec<(RigidBodyHandle, Part)> {
+        self.rig.visuals()
     }
 
     fn reset(&mut self, rng: &mut dyn rand::RngCore) {
@@ -256,6 +285,14 @@ impl CartPoleSwingup {
 impl Task for CartPoleSwingup {
     fn info(&self) -> &TaskInfo {
         &self.info
+    }
+
+    fn physics(&self) -> &PhysicsWorld {
+        &self.rig.world.physics
+    }
+
+    fn visuals(&self) -> Vec<(RigidBodyHandle, Part)> {
+        self.rig.visuals()
     }
 
     fn reset(&mut self, rng: &mut dyn rand::RngCore) {

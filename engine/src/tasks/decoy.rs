@@ -18,6 +18,7 @@
 
 use rapier3d::prelude::*;
 
+use super::scene::{Part, Shape};
 use super::world::{empty_world, JointKind, World};
 use super::{uniform, Component, RewardTerm, StepResult, Task, TaskInfo, TermKind};
 
@@ -125,6 +126,18 @@ fn in_zone(x: f32, centre: f32) -> f32 {
 impl Task for Decoy {
     fn info(&self) -> &TaskInfo {
         &self.info
+    }
+
+    fn physics(&self) -> &PhysicsWorld {
+        &self.world.physics
+    }
+
+    /// The cart, drawn: it carries mass properties only.
+    fn visuals(&self) -> Vec<(RigidBodyHandle, Part)> {
+        let cart = Shape::Cuboid {
+            half_extents: [0.1, 0.05, 0.05],
+        };
+        vec![(self.cart, Part::at_origin(cart))]
     }
 
     /// At rest within 5 cm of the middle.

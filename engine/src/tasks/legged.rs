@@ -681,6 +681,10 @@ impl<S: Scenario> Task for Legged<S> {
         &self.info
     }
 
+    fn physics(&self) -> &PhysicsWorld {
+        &self.rig.world.physics
+    }
+
     fn reset(&mut self, rng: &mut dyn rand::RngCore) {
         let dq: Vec<f32> = self
             .rig

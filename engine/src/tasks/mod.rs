@@ -15,11 +15,13 @@ pub mod legged;
 mod mountain_car;
 mod pendulum;
 mod robots;
+pub mod scene;
 mod world;
 
 use std::collections::BTreeMap;
 
 use rand::Rng;
+use rapier3d::prelude::{PhysicsWorld, RigidBodyHandle};
 use serde::{Deserialize, Serialize};
 
 pub use cartpole::{CartPole, CartPoleSwingup};
@@ -216,6 +218,12 @@ pub trait Task: Send {
         terms: &mut [f32],
         metrics: &mut [f32],
     ) -> StepResult;
+    /// The physics world, read for the scene and the bodies' poses ([`scene`]).
+    fn physics(&self) -> &PhysicsWorld;
+    /// Shapes to draw on bodies that have no collider, in the body's frame.
+    fn visuals(&self) -> Vec<(RigidBodyHandle, scene::Part)> {
+        Vec::new()
+    }
 }
 
 /// The task catalog.
@@ -237,6 +245,11 @@ pub fn names() -> &'static [&'static str] {
 /// The catalog entry of a task, or `None` for an unknown name.
 pub fn info(name: &str) -> Option<TaskInfo> {
     make(name).map(|t| t.info().clone())
+}
+
+/// The scene of the named task at its pristine state, or `None` for an unknown name.
+pub fn scene(name: &str) -> Option<scene::Scene> {
+    make(name).map(|t| scene::describe(name, t.as_ref()))
 }
 
 /// A fresh instance of the named task, or `None` for an unknown name.

@@ -26,6 +26,7 @@
 
 use rapier3d::prelude::*;
 
+use super::scene::{Part, Shape};
 use super::world::{empty_world, remove_joint_damping, JointKind, World};
 use super::{uniform, Component, RewardTerm, StepResult, Task, TaskInfo, TermKind};
 
@@ -144,6 +145,15 @@ fn info() -> TaskInfo {
 impl Task for MountainCar {
     fn info(&self) -> &TaskInfo {
         &self.info
+    }
+
+    fn physics(&self) -> &PhysicsWorld {
+        &self.world.physics
+    }
+
+    /// The car, drawn: a point mass on the arc.
+    fn visuals(&self) -> Vec<(RigidBodyHandle, Part)> {
+        vec![(self.car, Part::at_origin(Shape::Ball { radius: 0.05 }))]
     }
 
     /// At rest near the bottom, within 0.1 rad of it (Gymnasium starts at rest near its

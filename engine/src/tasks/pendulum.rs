@@ -7,6 +7,7 @@
 
 use rapier3d::prelude::*;
 
+use super::scene::{Part, Shape};
 use super::world::{empty_world, remove_joint_damping, rod_mass, JointKind, World};
 use super::{uniform, Component, RewardTerm, StepResult, Task, TaskInfo, TermKind};
 
@@ -126,6 +127,21 @@ pub fn angle_normalize(x: f32) -> f32 {
 impl Task for Pendulum {
     fn info(&self) -> &TaskInfo {
         &self.info
+    }
+
+    fn physics(&self) -> &PhysicsWorld {
+        &self.world.physics
+    }
+
+    /// The 1 m rod, drawn: it carries mass properties only.
+    fn visuals(&self) -> Vec<(RigidBodyHandle, Part)> {
+        let half = LENGTH / 2.0;
+        let rod = Shape::Capsule {
+            a: [0.0, -half, 0.0],
+            b: [0.0, half, 0.0],
+            radius: 0.04,
+        };
+        vec![(self.rod, Part::at_origin(rod))]
     }
 
     fn reset(&mut self, rng: &mut dyn rand::RngCore) {

@@ -9,7 +9,6 @@ mod progress;
 mod run;
 mod sac;
 
-use crate::env::{Episode, VecEnv};
 use crate::spec::{Algorithm, JobSpec};
 
 pub use checkpoint::{Checkpoint, OptimizerState, Tensors, TrainState};
@@ -114,41 +113,8 @@ impl Trainer {
     /// Mean return and goal achievement of the deterministic policy (mean action, or most
     /// probable bin) over `episodes` fresh episodes.
     pub fn evaluate(&self, episodes: usize, seed: u64) -> Result<(f64, f64), TrainError> {
-        evaluate_with(self.spec(), episodes, seed, |obs| {
+        crate::evaluation::evaluate_with(self.spec(), episodes, seed, |obs| {
             self.deterministic_actions(obs)
         })
     }
-}
-
-/// Mean return and goal achievement over `episodes` fresh episodes of `spec`'s task, one
-/// per environment, with `act` mapping a batch of observations (one row per environment)
-/// to actions in policy units.
-pub fn evaluate_with<E: From<TrainError>>(
-    spec: &JobSpec,
-    episodes: usize,
-    seed: u64,
-    mut act: impl FnMut(&[f32]) -> Result<Vec<f32>, E>,
-) -> Result<(f64, f64), E> {
-    let mut env = VecEnv::new(&spec.task, &spec.task_params, episodes, seed, u64::MAX)
-        .ok_or_else(|| TrainError::UnknownTask(spec.task.clone()))?;
-    let mut done: Vec<Option<Episode>> = vec![None; episodes];
-    while done.iter().any(|d| d.is_none()) {
-        let step = env.step(&act(env.obs())?);
-        // `finished` lists the ended episodes in environment order.
-        let mut finished = step.finished.iter();
-        for (i, slot) in done.iter_mut().enumerate() {
-            if step.terminated[i] || step.truncated[i] {
-                let e = finished.next().cloned();
-                if slot.is_none() {
-                    *slot = e;
-                }
-            }
-        }
-    }
-    let eps: Vec<Episode> = done.into_iter().flatten().collect();
-    let source = spec.goal_source();
-    let n = eps.len() as f64;
-    let ret = eps.iter().map(|e| e.ret as f64).sum::<f64>() / n;
-    let ge = eps.iter().map(|e| episode_goal(e, &source)).sum::<f64>() / n;
-    Ok((ret, ge))
 }
