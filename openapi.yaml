@@ -6,7 +6,8 @@ info:
     Submit reinforcement-learning jobs (PPO or SAC, with GAGE or the maximum-entropy
     baselines) on rapier3d tasks, watch them train, read their metrics, and download the
     trained policy as a sandboxed WebAssembly module. Sweeps run a grid of specs x seeds
-    as one resource and summarize it per configuration.
+    as one resource and summarize it per configuration. Evaluations run a job's or an
+    uploaded policy module on fresh episodes, and may record them for a replay.
     Errors are application/problem+json (RFC 9457) with a stable `type`.
     With API keys configured, send `Authorization: Bearer <key>` (401 without a valid one);
     another tenant's job or sweep is a 404. Without keys the server runs one open tenant.
@@ -397,6 +398,99 @@ paths:
             application/json:
               schema: { $ref: "#/components/schemas/Task" }
         "404": { $ref: "#/components/responses/Problem" }
+  /v1/tasks/{name}/scene:
+    get:
+      operationId: getTaskScene
+      description: The task's bodies, each with its shapes in its own frame and its pose at reset, in the order recorded poses follow.
+      security: []
+      parameters:
+        - { name: name, in: path, required: true, schema: { type: string } }
+      responses:
+        "200":
+          description: The scene
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Scene" }
+        "404": { $ref: "#/components/responses/Problem" }
+  /v1/evaluations:
+    post:
+      operationId: createEvaluation
+      description: |
+        Runs a policy module on fresh episodes of a task, on a worker, in the sandbox (fuel
+        per step, the server's wall-time limit): a job's policy (a JSON body naming the job)
+        or an uploaded module (an application/wasm body, the other parameters in the query
+        string, `task_params` there as JSON text). Each episode has its own instance of the
+        module, its sampler seeded with `seed + i`. A module the sandbox refuses, or whose
+        sizes or metadata do not fit the task, is a 422 naming `module` or `task`.
+      parameters:
+        - { name: task, in: query, required: false, schema: { type: string }, description: "Uploads: the task (default: the one the module's metadata names)" }
+        - { name: episodes, in: query, required: false, schema: { type: integer, minimum: 1, default: 10 } }
+        - { name: seed, in: query, required: false, schema: { type: integer, format: int64, minimum: 0, default: 0 } }
+        - { name: mode, in: query, required: false, schema: { type: string, enum: [deterministic, stochastic], default: deterministic } }
+        - { name: goal_achievement, in: query, required: false, schema: { type: number, minimum: 0, maximum: 1 } }
+        - { name: task_params, in: query, required: false, schema: { type: string }, description: "Uploads: task parameters as JSON text, e.g. {\"weights\":{\"torque\":0}}" }
+        - { name: record, in: query, required: false, schema: { type: integer, minimum: 0, default: 0 } }
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema: { $ref: "#/components/schemas/EvaluationCreate" }
+          application/wasm:
+            schema: { type: string, format: binary }
+      responses:
+        "401": { $ref: "#/components/responses/Problem" }
+        "201":
+          description: The evaluation, queued
+          headers:
+            Location: { schema: { type: string } }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Evaluation" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "409": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "415": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+    get:
+      operationId: listEvaluations
+      description: The tenant's evaluations, newest first.
+      parameters:
+        - { name: after, in: query, required: false, schema: { type: string, pattern: "^c[0-9a-f]{1,15}$" } }
+        - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 100, default: 20 } }
+      responses:
+        "401": { $ref: "#/components/responses/Problem" }
+        "200":
+          description: One page
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/EvaluationPage" }
+        "422": { $ref: "#/components/responses/Problem" }
+  /v1/evaluations/{id}:
+    get:
+      operationId: getEvaluation
+      parameters: [{ $ref: "#/components/parameters/EvaluationId" }]
+      responses:
+        "401": { $ref: "#/components/responses/Problem" }
+        "200":
+          description: The evaluation, with its per-episode results once it has succeeded
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Evaluation" }
+        "404": { $ref: "#/components/responses/Problem" }
+  /v1/evaluations/{id}/recording:
+    get:
+      operationId: getEvaluationRecording
+      description: The recorded episodes, step by step, as `gage policy eval --record` writes them.
+      parameters: [{ $ref: "#/components/parameters/EvaluationId" }]
+      responses:
+        "401": { $ref: "#/components/responses/Problem" }
+        "200":
+          description: The recording
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Recording" }
+        "404": { $ref: "#/components/responses/Problem" }
+        "409": { $ref: "#/components/responses/Problem" }
   /healthz:
     get:
       operationId: health
@@ -436,6 +530,7 @@ components:
   parameters:
     JobId: { name: id, in: path, required: true, schema: { type: string } }
     SweepId: { name: id, in: path, required: true, schema: { type: string } }
+    EvaluationId: { name: id, in: path, required: true, schema: { type: string } }
     PolicySource:
       name: source
       in: query
@@ -736,13 +831,17 @@ components:
         memory_per_env_bytes: { type: integer, description: "An upper estimate of one environment copy's memory, used by admission control" }
     Limits:
       type: object
-      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, max_active_jobs_per_tenant, default_max_attempts, active_jobs]
+      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, max_active_jobs_per_tenant, default_max_attempts, max_evaluation_episodes, max_recorded_episodes, max_module_bytes, evaluation_wall_seconds, active_jobs]
       properties:
         max_job_memory_bytes: { type: integer, description: "A job's estimated peak memory" }
         max_job_env_steps: { type: integer, description: "A job's environment steps (PPO counts whole rollouts)" }
         max_job_update_flops: { type: number, description: "A job's floating-point operations in network updates" }
         max_active_jobs_per_tenant: { type: integer, description: "Queued plus running jobs per tenant; more is a 429" }
         default_max_attempts: { type: integer, description: "Attempts in a row that may die before storing a checkpoint, unless the spec sets max_attempts" }
+        max_evaluation_episodes: { type: integer, description: Episodes one evaluation may run }
+        max_recorded_episodes: { type: integer, description: Episodes one evaluation may record }
+        max_module_bytes: { type: integer, description: Largest module an evaluation may upload }
+        evaluation_wall_seconds: { type: integer, description: Wall-time limit of one evaluation attempt }
         active_jobs: { type: integer, description: "The calling tenant's queued and running jobs" }
     PolicyInfo:
       type: object
@@ -805,6 +904,140 @@ components:
       properties:
         actions: { type: array, items: { type: array, items: { type: number, format: float } } }
         sha256: { type: string, description: The module that computed them }
+    EvaluationCreate:
+      type: object
+      required: [job_id]
+      additionalProperties: false
+      properties:
+        job_id: { type: string }
+        source: { type: string, enum: [final, checkpoint], default: final }
+        task: { type: string, description: "Default: the job's task" }
+        episodes: { type: integer, minimum: 1, default: 10 }
+        seed: { type: integer, format: int64, minimum: 0, default: 0, description: "Seeds the episodes' initial states; episode i's module sampler gets seed + i" }
+        mode: { type: string, enum: [deterministic, stochastic], default: deterministic }
+        goal_achievement: { type: number, minimum: 0, maximum: 1, description: Moves the sampling floor to this goal achievement }
+        task_params: { type: object, description: "Replaces the module's task parameters (episode_length, weights)" }
+        record: { type: integer, minimum: 0, default: 0, description: The first `record` episodes are recorded step by step }
+    Evaluation:
+      type: object
+      required: [id, status, task, episodes, record, mode, seed, task_params, source, wall_seconds, sha256, attempt, created_at, recorded]
+      properties:
+        id: { type: string }
+        status: { type: string, enum: [queued, running, succeeded, failed] }
+        task: { type: string }
+        episodes: { type: integer }
+        record: { type: integer }
+        mode: { type: string, enum: [deterministic, stochastic] }
+        seed: { type: integer, format: int64 }
+        goal_achievement: { type: number, nullable: true }
+        task_params: { type: object }
+        job_id: { type: string, nullable: true }
+        source: { type: string, enum: [final, checkpoint, upload] }
+        wall_seconds: { type: integer, description: The wall-time limit of one attempt }
+        sha256: { type: string, description: The module evaluated }
+        attempt: { type: integer }
+        created_at: { type: integer, description: Unix milliseconds }
+        started_at: { type: integer, nullable: true }
+        finished_at: { type: integer, nullable: true }
+        result:
+          type: object
+          nullable: true
+          required: [mean_return, mean_goal_achievement, episodes]
+          properties:
+            mean_return: { type: number }
+            mean_goal_achievement: { type: number }
+            episodes: { type: array, items: { $ref: "#/components/schemas/EpisodeResult" } }
+        recorded: { type: boolean, description: "Whether GET /v1/evaluations/{id}/recording has episodes" }
+        error:
+          type: object
+          nullable: true
+          required: [code, message]
+          properties:
+            code: { type: string, description: "sandbox, wall_time_limit, worker_lost, evaluation_failed or panicked" }
+            message: { type: string }
+    EvaluationPage:
+      type: object
+      required: [evaluations, has_more]
+      properties:
+        evaluations: { type: array, items: { $ref: "#/components/schemas/Evaluation" } }
+        has_more: { type: boolean }
+        next_cursor: { type: string, nullable: true }
+    EpisodeResult:
+      type: object
+      required: [return, goal_achievement, length, terminated, metrics]
+      properties:
+        return: { type: number }
+        goal_achievement: { type: number }
+        length: { type: integer }
+        terminated: { type: boolean, description: The episode ended by failure, not by time-out }
+        metrics: { type: object, additionalProperties: { type: number }, description: "The task's episode metrics, e.g. gym_return" }
+    Recording:
+      type: object
+      required: [task, term_names, episodes]
+      properties:
+        task: { type: string }
+        term_names: { type: array, items: { type: string } }
+        sampling:
+          type: object
+          nullable: true
+          properties:
+            mode: { type: string, enum: [deterministic, stochastic] }
+            seed: { type: integer, format: int64 }
+            goal_achievement: { type: number, nullable: true }
+        episodes:
+          type: array
+          items:
+            type: object
+            required: [result, steps]
+            properties:
+              result: { $ref: "#/components/schemas/EpisodeResult" }
+              steps: { type: array, items: { $ref: "#/components/schemas/RecordedStep" } }
+    RecordedStep:
+      type: object
+      required: [observation, action, reward, terms, poses]
+      properties:
+        observation: { type: array, items: { type: number, format: float } }
+        action: { type: array, items: { type: number, format: float }, description: "The module's action, in the task's units" }
+        reward: { type: number }
+        terms: { type: array, items: { type: number }, description: "Each reward term's share of the reward, in term_names order" }
+        poses: { type: array, items: { $ref: "#/components/schemas/Pose" }, description: "Every body's pose at the observation, in the scene's order" }
+    Pose:
+      type: array
+      description: "[x, y, z, qx, qy, qz, qw], y up"
+      items: { type: number }
+      minItems: 7
+      maxItems: 7
+    Scene:
+      type: object
+      required: [task, bodies]
+      properties:
+        task: { type: string }
+        bodies:
+          type: array
+          items:
+            type: object
+            required: [fixed, parts, pose]
+            properties:
+              fixed: { type: boolean }
+              pose: { $ref: "#/components/schemas/Pose" }
+              parts:
+                type: array
+                items:
+                  type: object
+                  required: [shape, translation, rotation]
+                  properties:
+                    shape:
+                      type: object
+                      required: [type]
+                      description: "cuboid (half_extents), ball (radius) or capsule (a, b, radius), centred on the part's frame"
+                      properties:
+                        type: { type: string, enum: [cuboid, ball, capsule] }
+                        half_extents: { type: array, items: { type: number } }
+                        radius: { type: number }
+                        a: { type: array, items: { type: number } }
+                        b: { type: array, items: { type: number } }
+                    translation: { type: array, items: { type: number } }
+                    rotation: { type: array, items: { type: number }, description: "[qx, qy, qz, qw]" }
     Problem:
       type: object
       required: [type, title, status, detail]

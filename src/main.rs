@@ -119,6 +119,18 @@ struct LimitsArgs {
     /// Queued plus running jobs per tenant; more is a 429.
     #[arg(long, default_value_t = Limits::default().max_active_jobs_per_tenant)]
     max_active_jobs_per_tenant: i64,
+    /// Episodes one evaluation may run.
+    #[arg(long, default_value_t = Limits::default().max_evaluation_episodes)]
+    max_evaluation_episodes: usize,
+    /// Episodes one evaluation may record.
+    #[arg(long, default_value_t = Limits::default().max_recorded_episodes)]
+    max_recorded_episodes: usize,
+    /// Largest policy module an evaluation may upload, in MiB.
+    #[arg(long, default_value_t = Limits::default().max_module_bytes >> 20)]
+    max_module_mb: usize,
+    /// Wall-time limit of one evaluation attempt, in seconds.
+    #[arg(long, default_value_t = Limits::default().evaluation_wall_seconds)]
+    evaluation_wall_seconds: u64,
 }
 
 impl LimitsArgs {
@@ -129,6 +141,10 @@ impl LimitsArgs {
             max_job_update_flops: self.max_job_update_flops,
             max_active_jobs_per_tenant: self.max_active_jobs_per_tenant,
             default_max_attempts: self.max_attempts,
+            max_evaluation_episodes: self.max_evaluation_episodes,
+            max_recorded_episodes: self.max_recorded_episodes,
+            max_module_bytes: self.max_module_mb << 20,
+            evaluation_wall_seconds: self.evaluation_wall_seconds,
         }
     }
 }

@@ -82,10 +82,10 @@ pub fn run_module(
 ) -> Result<Evaluated, ExportError> {
     let info =
         tasks::info(&spec.task).ok_or_else(|| ExportError::UnknownTask(spec.task.clone()))?;
+    fits(policy, &spec.task)?;
     let mut sessions = (0..episodes)
         .map(|i| {
             let mut session = policy.instantiate()?;
-            check_fits(&session, &spec.task, &info)?;
             session.seed(sampling.seed.wrapping_add(i as u64))?;
             if let Some(g) = sampling.goal_achievement {
                 session.set_goal_achievement(g)?;
@@ -134,8 +134,11 @@ pub fn run_module(
     Ok(run)
 }
 
-/// A module whose sizes are not the task's is refused before it runs.
-fn check_fits(session: &Session, task: &str, info: &TaskInfo) -> Result<(), ExportError> {
+/// Refuses a module whose observation and action sizes are not `task`'s (or that does
+/// not instantiate).
+pub fn fits(policy: &Policy, task: &str) -> Result<(), ExportError> {
+    let info = tasks::info(task).ok_or_else(|| ExportError::UnknownTask(task.into()))?;
+    let session = policy.instantiate()?;
     if session.obs_dim() != info.obs_dim() || session.action_dim() != info.action_dim() {
         return Err(ExportError::Mismatch(format!(
             "the module takes {} observations and gives {} actions; `{task}` has {} and {}",

@@ -20,6 +20,16 @@ pub struct Limits {
     pub max_active_jobs_per_tenant: i64,
     /// Attempts in a row that may die before storing a checkpoint, unless a spec says.
     pub default_max_attempts: i64,
+    /// Episodes one evaluation may run (each in its own module instance).
+    pub max_evaluation_episodes: usize,
+    /// Episodes one evaluation may record: a recorded locomotion episode of 1,000 steps
+    /// is about 1.5 MB of JSON.
+    pub max_recorded_episodes: usize,
+    /// Largest policy module an evaluation may upload: a module of the paper's
+    /// [512, 512] networks is about 1.2 MB.
+    pub max_module_bytes: usize,
+    /// Wall-time limit of one evaluation attempt on a worker.
+    pub evaluation_wall_seconds: u64,
 }
 
 impl Default for Limits {
@@ -30,6 +40,10 @@ impl Default for Limits {
             max_job_update_flops: 1e16,
             max_active_jobs_per_tenant: 500,
             default_max_attempts: crate::store::DEFAULT_MAX_ATTEMPTS,
+            max_evaluation_episodes: 100,
+            max_recorded_episodes: 5,
+            max_module_bytes: 16 << 20,
+            evaluation_wall_seconds: 120,
         }
     }
 }

@@ -3,6 +3,7 @@
 
 mod auth;
 mod curves;
+mod evaluations;
 mod policy;
 mod problem;
 mod prometheus;
@@ -76,6 +77,12 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/limits", get(limits))
         .route("/v1/tasks", get(list_tasks))
         .route("/v1/tasks/{name}", get(get_task))
+        .route("/v1/tasks/{name}/scene", get(task_scene))
+        .route("/v1/evaluations/{id}", get(evaluations::get))
+        .route(
+            "/v1/evaluations/{id}/recording",
+            get(evaluations::recording),
+        )
         .route("/healthz", get(|| async { Json(json!({"status": "ok"})) }))
         .route("/readyz", get(ready))
         .route("/metrics", get(prometheus::render))
@@ -83,6 +90,13 @@ pub fn router(state: AppState) -> Router {
         .fallback(|| async { Problem::not_found("such route") })
         // Refuses an over-long Content-Length before reading the body.
         .layer(RequestBodyLimitLayer::new(BODY_LIMIT))
+        // An uploaded module may be larger than any JSON body.
+        .route(
+            "/v1/evaluations",
+            post(evaluations::create)
+                .get(evaluations::list)
+                .layer(RequestBodyLimitLayer::new(state.limits.max_module_bytes)),
+        )
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
             Duration::from_secs(30),
@@ -512,6 +526,12 @@ async fn list_tasks() -> Json<serde_json::Value> {
         .filter_map(|n| tasks::info(n))
         .collect();
     Json(json!({ "tasks": infos }))
+}
+
+async fn task_scene(Path(name): Path<String>) -> Result<Json<tasks::scene::Scene>, Problem> {
+    tasks::scene(&name)
+        .map(Json)
+        .ok_or_else(|| Problem::not_found("such task"))
 }
 
 async fn get_task(Path(name): Path<String>) -> Result<Json<serde_json::Value>, Problem> {

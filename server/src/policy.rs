@@ -37,6 +37,11 @@ impl Sandbox {
         })
     }
 
+    /// Checks and compiles a module that is not stored (an upload).
+    pub fn check(&self, wasm: &[u8]) -> Result<Policy, wasm_policy::HostError> {
+        self.host.load(wasm)
+    }
+
     /// The checked, compiled module for `p`, compiling at most once per sha256.
     fn load(&self, p: &StoredPolicy) -> Result<Policy, Problem> {
         let cached = self
@@ -73,7 +78,7 @@ pub struct PolicyQuery {
 }
 
 /// The policy a request asks for.
-async fn stored_policy(
+pub(crate) async fn stored_policy(
     s: &AppState,
     tenant: &str,
     id: &str,

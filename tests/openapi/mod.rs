@@ -1,6 +1,8 @@
 //! The parts of the committed openapi.yaml that the tests hold the code to: its
 //! operations with their documented statuses, and the properties of its schemas and
 //! their enums.
+// Each test crate that includes this module uses a part of it.
+#![allow(dead_code)]
 
 use std::collections::BTreeMap;
 

@@ -1,7 +1,8 @@
 //! The worker: claims a job, trains it through the engine's loop with the database as
 //! its sink (metrics, heartbeats, checkpoints), then stores the policy and finishes the
 //! job, or hands it back. Training runs on a blocking thread; the store is reached
-//! through the async runtime's handle.
+//! through the async runtime's handle. Evaluations, which someone is usually waiting for
+//! and which last seconds, are claimed before jobs.
 
 use std::time::Duration;
 
@@ -80,14 +81,26 @@ pub async fn run(store: Store, cfg: RunnerConfig, mut shutdown: watch::Receiver<
     }
 }
 
-/// Reaps expired leases and trains the next job, if there is one; `Ok(false)` when the
-/// queue is empty.
+/// Reaps expired leases and runs the next evaluation or else trains the next job, if
+/// there is one; `Ok(false)` when both queues are empty.
 async fn next_job(
     store: &Store,
     cfg: &RunnerConfig,
     shutdown: &watch::Receiver<bool>,
 ) -> Result<bool, StoreError> {
     store.reap(cfg.backoff.as_millis() as i64).await?;
+    if let Some(claim) = store
+        .claim_evaluation(&cfg.name, cfg.lease.as_millis() as i64)
+        .await?
+    {
+        let (id, attempt) = (claim.id.clone(), claim.attempt);
+        let outcome = tokio::task::spawn_blocking(move || jobs::evaluation::run(&claim))
+            .await
+            // A panic would come back on every attempt: fail the evaluation with it.
+            .unwrap_or_else(|e| Err(error("panicked", e)));
+        store.finish_evaluation(&id, attempt, outcome).await?;
+        return Ok(true);
+    }
     let Some(claim) = store.claim(&cfg.name, cfg.lease.as_millis() as i64).await? else {
         return Ok(false);
     };

@@ -1,12 +1,13 @@
 //! The job store on SQLite: it owns every table and every fenced write. One file per
 //! concern: jobs and their queue, sweeps, leases, metrics and events, artifacts (checkpoints and
-//! policies), keys, idempotency, and the queue figures for monitoring.
+//! policies), evaluations, keys, idempotency, and the queue figures for monitoring.
 //!
 //! Many processes share one database file: WAL, a busy timeout, short write transactions,
 //! and every write a worker makes is fenced by its attempt number ([`LIVE_ATTEMPT`]), so
 //! a worker whose lease was taken over changes nothing.
 
 mod artifacts;
+mod evaluations;
 mod history;
 mod idempotency;
 mod jobs;
@@ -22,6 +23,10 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 use sqlx::SqlitePool;
 
 pub use artifacts::{Evaluation, StoredPolicy};
+pub use evaluations::{
+    EvaluationClaim, EvaluationRecord, EvaluationRequest, EvaluationResult, ModuleSource,
+    MAX_EVALUATION_ATTEMPTS,
+};
 pub use history::Event;
 pub use idempotency::Reservation;
 pub use jobs::{Claim, Job, JobError, JobProgress, Status};
@@ -340,5 +345,79 @@ mod tests {
             Beat::Continue
         );
         assert!(store.finish("j", 2, Status::Succeeded, None).await.unwrap());
+    }
+
+    /// A worker that dies mid-evaluation loses its claim when the lease runs out; after
+    /// `MAX_EVALUATION_ATTEMPTS` lost claims the evaluation fails, and a stale attempt
+    /// writes nothing.
+    #[tokio::test]
+    async fn an_evaluation_whose_worker_keeps_dying_fails_and_stale_attempts_write_nothing() {
+        use engine::evaluation::{Sampling, SamplingMode};
+        let dir = tempfile::tempdir().unwrap();
+        let store = temp_store(dir.path()).await;
+        let request = EvaluationRequest {
+            task: "pendulum".into(),
+            episodes: 1,
+            record: 0,
+            sampling: Sampling {
+                mode: SamplingMode::Deterministic,
+                seed: 0,
+                goal_achievement: None,
+            },
+            task_params: Default::default(),
+            job_id: None,
+            source: ModuleSource::Upload,
+            wall_seconds: 0,
+        };
+        let spec = JobSpec::defaults_for("pendulum").unwrap();
+        let made = store
+            .create_evaluation("t", "e", &request, &spec, b"module")
+            .await
+            .unwrap();
+        assert_eq!((made.status, made.attempt), (Status::Queued, 0));
+        assert!(store.evaluation("other", "e").await.unwrap().is_none());
+        for attempt in 1..=MAX_EVALUATION_ATTEMPTS {
+            // A lease of -1 ms has run out as soon as it is taken.
+            let claim = store.claim_evaluation("w", -1).await.unwrap().unwrap();
+            assert_eq!((claim.id.as_str(), claim.attempt), ("e", attempt));
+            assert_eq!(claim.wasm, b"module");
+            assert_eq!(claim.request, request);
+        }
+        assert!(store.claim_evaluation("w", -1).await.unwrap().is_none());
+        let e = store.evaluation("t", "e").await.unwrap().unwrap();
+        assert_eq!(e.status, Status::Failed);
+        assert_eq!(e.error.unwrap().code, "worker_lost");
+        let late = Err(JobError {
+            code: "sandbox".into(),
+            message: "late".into(),
+        });
+        assert!(!store.finish_evaluation("e", 3, late).await.unwrap());
+
+        store
+            .create_evaluation("t", "f", &request, &spec, b"module")
+            .await
+            .unwrap();
+        let first = store.claim_evaluation("w1", -1).await.unwrap().unwrap();
+        let second = store.claim_evaluation("w2", 60_000).await.unwrap().unwrap();
+        assert_eq!((first.attempt, second.attempt), (1, 2));
+        let result = EvaluationResult {
+            mean_return: 1.0,
+            mean_goal_achievement: 0.5,
+            episodes: vec![],
+        };
+        assert!(!store
+            .finish_evaluation("f", 1, Ok((result.clone(), None)))
+            .await
+            .unwrap());
+        assert!(store
+            .finish_evaluation("f", 2, Ok((result.clone(), None)))
+            .await
+            .unwrap());
+        let f = store.evaluation("t", "f").await.unwrap().unwrap();
+        assert_eq!(
+            (f.status, f.result, f.recorded),
+            (Status::Succeeded, Some(result), false)
+        );
+        assert!(store.recording("t", "f").await.unwrap().is_none());
     }
 }

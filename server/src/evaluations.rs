@@ -1,0 +1,367 @@
+//! `/v1/evaluations`: a policy module (a job's, or uploaded) run on fresh episodes of a
+//! task by a worker, in the sandbox, with per-episode results and optionally recorded
+//! episodes for a replay. The module is checked here, when it is submitted: one the
+//! sandbox refuses, or whose sizes or metadata do not fit the task, is a 422 with the
+//! reason, and never reaches a worker.
+
+use axum::body::Bytes;
+use axum::extract::rejection::{BytesRejection, QueryRejection};
+use axum::extract::{Path, Query, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use engine::evaluation::{Sampling, SamplingMode};
+use engine::spec::Problem as FieldProblem;
+use engine::tasks::{self, TaskParams};
+use jobs::store::{EvaluationRecord, EvaluationRequest, ModuleSource, Status};
+use serde::{Deserialize, Serialize};
+
+use crate::auth::Tenant;
+use crate::policy::stored_policy;
+use crate::{bad_query, query, AppState, PageRequest, Problem, BODY_LIMIT};
+
+/// What a request may say, beside the module; every field optional but `job_id` (in a
+/// JSON body) and `task` (for an uploaded module without metadata).
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Asked {
+    /// JSON bodies only: the job whose policy runs.
+    job_id: Option<String>,
+    /// JSON bodies only: `final` (default) or `checkpoint`.
+    source: Option<ModuleSource>,
+    task: Option<String>,
+    episodes: Option<usize>,
+    seed: Option<u64>,
+    mode: Option<SamplingMode>,
+    goal_achievement: Option<f32>,
+    /// In a JSON body an object; in the query string of an upload, that object as JSON.
+    task_params: Option<serde_json::Value>,
+    record: Option<usize>,
+}
+
+fn field(field: &str, message: impl Into<String>) -> FieldProblem {
+    FieldProblem {
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
+/// The module's checked, compiled form and the request it is run under.
+async fn admit(
+    s: &AppState,
+    asked: Asked,
+    wasm: &[u8],
+    job: Option<(String, ModuleSource, String)>,
+) -> Result<(EvaluationRequest, engine::spec::JobSpec), Problem> {
+    let limits = &s.limits;
+    let mut problems = Vec::new();
+    let episodes = asked.episodes.unwrap_or(10);
+    if !(1..=limits.max_evaluation_episodes).contains(&episodes) {
+        problems.push(field(
+            "episodes",
+            format!("must be in 1..={}", limits.max_evaluation_episodes),
+        ));
+    }
+    let record = asked.record.unwrap_or(0);
+    let most = limits.max_recorded_episodes.min(episodes);
+    if record > most {
+        problems.push(field(
+            "record",
+            format!(
+                "must be at most {most} (the episodes asked for, and this server's limit of {})",
+                limits.max_recorded_episodes
+            ),
+        ));
+    }
+    if let Some(g) = asked.goal_achievement {
+        if !(0.0..=1.0).contains(&g) {
+            problems.push(field("goal_achievement", "must be in [0, 1]"));
+        }
+    }
+    let task_params: Option<TaskParams> = match asked.task_params {
+        Some(v) => match serde_json::from_value(v) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                problems.push(field("task_params", e.to_string()));
+                None
+            }
+        },
+        None => None,
+    };
+    let policy = s
+        .sandbox
+        .check(wasm)
+        .map_err(|e| Problem::fields(vec![field("module", e.to_string())]))?;
+    let (job_id, source, job_task) = match job {
+        Some((id, source, task)) => (Some(id), source, Some(task)),
+        None => (None, ModuleSource::Upload, None),
+    };
+    let metadata_task = policy.metadata.as_ref().map(|m| m.task.clone());
+    let Some(task) = asked.task.or(job_task).or(metadata_task) else {
+        problems.push(field(
+            "task",
+            "required: the module's metadata does not name its task",
+        ));
+        return Err(Problem::fields(problems));
+    };
+    if tasks::info(&task).is_none() {
+        problems.push(field(
+            "task",
+            format!(
+                "unknown task `{task}`; the tasks are {}",
+                tasks::names().join(", ")
+            ),
+        ));
+        return Err(Problem::fields(problems));
+    }
+    if !problems.is_empty() {
+        return Err(Problem::fields(problems));
+    }
+    let spec = jobs::evaluation::spec_for(policy.metadata.as_ref(), &task, task_params)
+        .map_err(Problem::fields)?;
+    engine::export::fits(&policy, &task)
+        .map_err(|e| Problem::fields(vec![field("module", e.to_string())]))?;
+    let request = EvaluationRequest {
+        task,
+        episodes,
+        record,
+        sampling: Sampling {
+            mode: asked.mode.unwrap_or_default(),
+            seed: asked.seed.unwrap_or(0),
+            goal_achievement: asked.goal_achievement,
+        },
+        task_params: spec.task_params.clone(),
+        job_id,
+        source,
+        wall_seconds: limits.evaluation_wall_seconds,
+    };
+    Ok((request, spec))
+}
+
+/// The body as a module (`application/wasm`) or as JSON naming a job.
+enum Body<'a> {
+    Module(&'a [u8]),
+    Json(&'a str),
+}
+
+fn body<'a>(
+    s: &AppState,
+    headers: &HeaderMap,
+    body: &'a Result<Bytes, BytesRejection>,
+) -> Result<Body<'a>, Problem> {
+    let bytes = body.as_ref().map_err(|e| {
+        Problem::new(
+            e.status(),
+            "body-rejected",
+            "The request body was rejected",
+            format!(
+                "{} (a module may be up to {} bytes)",
+                e.body_text(),
+                s.limits.max_module_bytes
+            ),
+        )
+    })?;
+    let ct = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("application/json");
+    if ct.starts_with("application/wasm") {
+        return Ok(Body::Module(bytes));
+    }
+    if !ct.starts_with("application/json") {
+        return Err(Problem::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported-media-type",
+            "Unsupported media type",
+            "send a job's evaluation as application/json, or a module as application/wasm",
+        ));
+    }
+    if bytes.len() > BODY_LIMIT {
+        return Err(Problem::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "body-rejected",
+            "The request body was rejected",
+            format!("a JSON body may be up to {BODY_LIMIT} bytes"),
+        ));
+    }
+    std::str::from_utf8(bytes)
+        .map(Body::Json)
+        .map_err(|_| Problem::invalid("the body is not UTF-8", vec![]))
+}
+
+fn parse_json(text: &str) -> Result<Asked, Problem> {
+    let de = &mut serde_json::Deserializer::from_str(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let path = if path == "." { String::new() } else { path };
+        Problem::fields(vec![field(&path, e.into_inner().to_string())])
+    })
+}
+
+/// `POST /v1/evaluations`
+pub async fn create(
+    State(s): State<AppState>,
+    Tenant(tenant): Tenant,
+    headers: HeaderMap,
+    q: Result<Query<Asked>, QueryRejection>,
+    raw: Result<Bytes, BytesRejection>,
+) -> Result<Response, Problem> {
+    let (asked, wasm, job) = match body(&s, &headers, &raw)? {
+        Body::Module(wasm) => {
+            let mut asked = query(q)?;
+            if asked.job_id.is_some() || asked.source.is_some() {
+                return Err(bad_query(
+                    "job_id",
+                    "an uploaded module is evaluated by itself: name a job in a JSON body instead",
+                ));
+            }
+            // The query string carries task_params as JSON text.
+            if let Some(serde_json::Value::String(t)) = &asked.task_params {
+                asked.task_params = Some(
+                    serde_json::from_str(t)
+                        .map_err(|e| bad_query("task_params", &format!("not JSON: {e}")))?,
+                );
+            }
+            (asked, wasm.to_vec(), None)
+        }
+        Body::Json(text) => {
+            if !query(q)?.is_empty() {
+                return Err(bad_query(
+                    "query",
+                    "with a JSON body, every parameter goes in the body",
+                ));
+            }
+            let asked = parse_json(text)?;
+            let Some(id) = asked.job_id.clone() else {
+                return Err(Problem::fields(vec![field(
+                    "job_id",
+                    "required (or upload a module as application/wasm)",
+                )]));
+            };
+            let source = asked.source.unwrap_or(ModuleSource::Final);
+            let source_name = match source {
+                ModuleSource::Final => "final",
+                ModuleSource::Checkpoint => "checkpoint",
+                ModuleSource::Upload => {
+                    return Err(Problem::fields(vec![field(
+                        "source",
+                        "must be final or checkpoint",
+                    )]))
+                }
+            };
+            let job = crate::tenant_job(&s.store, &tenant, &id).await?;
+            let p = stored_policy(&s, &tenant, &id, Some(source_name)).await?;
+            (asked, p.wasm, Some((id, source, job.task)))
+        }
+    };
+    let (request, spec) = admit(&s, asked, &wasm, job).await?;
+    let id = uuid::Uuid::new_v4().to_string();
+    let made = s
+        .store
+        .create_evaluation(&tenant, &id, &request, &spec, &wasm)
+        .await?;
+    Ok((
+        StatusCode::CREATED,
+        [(header::LOCATION, format!("/v1/evaluations/{id}"))],
+        Json(made),
+    )
+        .into_response())
+}
+
+impl Asked {
+    fn is_empty(&self) -> bool {
+        self.job_id.is_none()
+            && self.source.is_none()
+            && self.task.is_none()
+            && self.episodes.is_none()
+            && self.seed.is_none()
+            && self.mode.is_none()
+            && self.goal_achievement.is_none()
+            && self.task_params.is_none()
+            && self.record.is_none()
+    }
+}
+
+async fn tenant_evaluation(
+    s: &AppState,
+    tenant: &str,
+    id: &str,
+) -> Result<EvaluationRecord, Problem> {
+    s.store
+        .evaluation(tenant, id)
+        .await?
+        .ok_or_else(|| Problem::not_found("such evaluation"))
+}
+
+/// `GET /v1/evaluations/{id}`
+pub async fn get(
+    State(s): State<AppState>,
+    Tenant(tenant): Tenant,
+    Path(id): Path<String>,
+) -> Result<Json<EvaluationRecord>, Problem> {
+    Ok(Json(tenant_evaluation(&s, &tenant, &id).await?))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ListQuery {
+    after: Option<String>,
+    limit: Option<i64>,
+}
+
+#[derive(Serialize)]
+pub struct EvaluationPage {
+    evaluations: Vec<EvaluationRecord>,
+    has_more: bool,
+    next_cursor: Option<String>,
+}
+
+/// `GET /v1/evaluations`
+pub async fn list(
+    State(s): State<AppState>,
+    Tenant(tenant): Tenant,
+    q: Result<Query<ListQuery>, QueryRejection>,
+) -> Result<Json<EvaluationPage>, Problem> {
+    let q = query(q)?;
+    let page = PageRequest::new(q.after.as_deref(), q.limit)?;
+    let rows = s
+        .store
+        .list_evaluations(&tenant, page.before, page.limit + 1)
+        .await?;
+    let (evaluations, has_more, next_cursor) = page.split(rows, |e| e.seq);
+    Ok(Json(EvaluationPage {
+        evaluations,
+        has_more,
+        next_cursor,
+    }))
+}
+
+/// `GET /v1/evaluations/{id}/recording`: the recorded episodes, as
+/// `gage policy eval --record` writes them.
+pub async fn recording(
+    State(s): State<AppState>,
+    Tenant(tenant): Tenant,
+    Path(id): Path<String>,
+) -> Result<Response, Problem> {
+    let e = tenant_evaluation(&s, &tenant, &id).await?;
+    if e.request.record == 0 {
+        return Err(Problem::not_found("recording: the evaluation records none"));
+    }
+    if !e.status.is_final() {
+        return Err(Problem::new(
+            StatusCode::CONFLICT,
+            "recording-not-ready",
+            "The evaluation has not finished",
+            format!("evaluation {id} is {}", e.status.as_str()),
+        ));
+    }
+    if e.status != Status::Succeeded {
+        return Err(Problem::not_found("recording: the evaluation failed"));
+    }
+    let bytes = s
+        .store
+        .recording(&tenant, &id)
+        .await?
+        .ok_or_else(|| Problem::not_found("such recording"))?;
+    Ok(([(header::CONTENT_TYPE, "application/json")], bytes).into_response())
+}
