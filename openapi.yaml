@@ -477,6 +477,19 @@ paths:
             application/json:
               schema: { $ref: "#/components/schemas/Evaluation" }
         "404": { $ref: "#/components/responses/Problem" }
+  /v1/evaluations/{id}/module.wasm:
+    get:
+      operationId: getEvaluationModule
+      description: The policy module the evaluation runs (a replay runs it again in the browser).
+      parameters: [{ $ref: "#/components/parameters/EvaluationId" }]
+      responses:
+        "401": { $ref: "#/components/responses/Problem" }
+        "200":
+          description: The module
+          content:
+            application/wasm:
+              schema: { type: string, format: binary }
+        "404": { $ref: "#/components/responses/Problem" }
   /v1/evaluations/{id}/recording:
     get:
       operationId: getEvaluationRecording

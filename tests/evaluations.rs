@@ -145,6 +145,14 @@ async fn a_jobs_policy_is_evaluated_on_a_worker_with_recorded_episodes_that_repl
             "episode {i}"
         );
     }
+    let module = app
+        .get(&format!(
+            "/v1/evaluations/{}/module.wasm",
+            e["id"].as_str().unwrap()
+        ))
+        .await;
+    let policy = app.get(&format!("/v1/jobs/{job}/policy.wasm")).await;
+    assert_eq!(module.body, policy.body, "the job's final policy");
     let list = app.get("/v1/evaluations?limit=1").await.json();
     assert_eq!(list["evaluations"][0]["id"], e["id"]);
     assert_eq!(list["has_more"], true);
@@ -195,12 +203,16 @@ async fn an_uploaded_module_is_evaluated_and_a_refused_one_says_why() {
             > e["result"]["mean_return"].as_f64().unwrap()
     );
 
+    // Larger than axum's default body limit of 2 MB, within the server's module limit.
+    let mut large = b"\0asm\x01\0\0\0".to_vec();
+    large.resize(3 << 20, 0);
     for (module, reason) in [
         (IMPORTS_A_FUNCTION, "imports `env::spy`"),
         (
             &b"\0asm\x01\0\0\0junk"[..],
             "not a valid WebAssembly module",
         ),
+        (&large[..], "not a valid WebAssembly module"),
     ] {
         let refused = app
             .send(upload("/v1/evaluations?task=pendulum", module))
@@ -292,6 +304,7 @@ async fn tenants_see_only_their_own_evaluations() {
     for path in [
         format!("/v1/evaluations/{id}"),
         format!("/v1/evaluations/{id}/recording"),
+        format!("/v1/evaluations/{id}/module.wasm"),
     ] {
         assert_eq!(send("GET", &path, &b, None).await.status, 404, "{path}");
     }
@@ -305,6 +318,7 @@ async fn tenants_see_only_their_own_evaluations() {
 async fn an_evaluation_past_its_wall_time_fails_with_the_reason() {
     let limits = Limits {
         evaluation_wall_seconds: 0,
+        max_module_bytes: 1000,
         ..Limits::default()
     };
     let app = App::start_with(1, limits).await;
@@ -317,6 +331,10 @@ async fn an_evaluation_past_its_wall_time_fails_with_the_reason() {
     assert_eq!(e["status"], "failed");
     assert_eq!(e["error"]["code"], "wall_time_limit");
     assert_eq!(e["result"], Value::Null);
+    let too_big = app
+        .send(upload("/v1/evaluations?task=pendulum", &[0; 1001]))
+        .await;
+    assert_eq!(too_big.status, 413, "{}", too_big.text());
 }
 
 #[tokio::test(flavor = "multi_thread")]

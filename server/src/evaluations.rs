@@ -336,6 +336,21 @@ pub async fn list(
     }))
 }
 
+/// `GET /v1/evaluations/{id}/module.wasm`: the module the evaluation runs, which a replay
+/// runs again in the browser.
+pub async fn module(
+    State(s): State<AppState>,
+    Tenant(tenant): Tenant,
+    Path(id): Path<String>,
+) -> Result<Response, Problem> {
+    let wasm = s
+        .store
+        .evaluation_module(&tenant, &id)
+        .await?
+        .ok_or_else(|| Problem::not_found("such evaluation"))?;
+    Ok(([(header::CONTENT_TYPE, "application/wasm")], wasm).into_response())
+}
+
 /// `GET /v1/evaluations/{id}/recording`: the recorded episodes, as
 /// `gage policy eval --record` writes them.
 pub async fn recording(

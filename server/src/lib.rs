@@ -13,7 +13,7 @@ mod sweeps;
 use std::time::Duration;
 
 use axum::extract::rejection::{BytesRejection, QueryRejection};
-use axum::extract::{Path, Query, State};
+use axum::extract::{DefaultBodyLimit, Path, Query, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::middleware::{from_fn_with_state, map_response};
 use axum::response::{IntoResponse, Response};
@@ -79,6 +79,7 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/tasks/{name}", get(get_task))
         .route("/v1/tasks/{name}/scene", get(task_scene))
         .route("/v1/evaluations/{id}", get(evaluations::get))
+        .route("/v1/evaluations/{id}/module.wasm", get(evaluations::module))
         .route(
             "/v1/evaluations/{id}/recording",
             get(evaluations::recording),
@@ -91,10 +92,13 @@ pub fn router(state: AppState) -> Router {
         // Refuses an over-long Content-Length before reading the body.
         .layer(RequestBodyLimitLayer::new(BODY_LIMIT))
         // An uploaded module may be larger than any JSON body.
-        .route(
-            "/v1/evaluations",
-            post(evaluations::create)
-                .get(evaluations::list)
+        .merge(
+            Router::new()
+                .route(
+                    "/v1/evaluations",
+                    post(evaluations::create).get(evaluations::list),
+                )
+                .layer(DefaultBodyLimit::max(state.limits.max_module_bytes))
                 .layer(RequestBodyLimitLayer::new(state.limits.max_module_bytes)),
         )
         .layer(TimeoutLayer::with_status_code(

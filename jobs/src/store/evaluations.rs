@@ -183,6 +183,16 @@ impl Store {
         Ok(row.map(|r| r.try_get("recording")).transpose()?)
     }
 
+    /// The module the tenant's evaluation runs.
+    pub async fn evaluation_module(&self, tenant: &str, id: &str) -> Result<Option<Vec<u8>>> {
+        let row = sqlx::query("SELECT wasm FROM evaluations WHERE id = ? AND tenant = ?")
+            .bind(id)
+            .bind(tenant)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(|r| r.try_get("wasm")).transpose()?)
+    }
+
     /// Hands the oldest waiting evaluation to `worker`: a queued one, or one whose lease
     /// ran out. One that has lost its worker [`MAX_EVALUATION_ATTEMPTS`] times fails.
     pub async fn claim_evaluation(
