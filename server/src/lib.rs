@@ -1,5 +1,5 @@
-//! The HTTP API under /v1: jobs, their metrics, events and curves, sweeps, the task
-//! catalog, health.
+//! The HTTP API under /v1: jobs, their metrics, events and curves, sweeps, evaluations,
+//! the task catalog, health; and the web UI at `/`.
 
 mod auth;
 mod curves;
@@ -9,6 +9,7 @@ mod problem;
 mod prometheus;
 mod stream;
 mod sweeps;
+mod ui;
 
 use std::time::Duration;
 
@@ -84,6 +85,8 @@ pub fn router(state: AppState) -> Router {
             "/v1/evaluations/{id}/recording",
             get(evaluations::recording),
         )
+        .route("/", get(ui::index))
+        .route("/ui/{file}", get(ui::asset))
         .route("/healthz", get(|| async { Json(json!({"status": "ok"})) }))
         .route("/readyz", get(ready))
         .route("/metrics", get(prometheus::render))

@@ -1,0 +1,100 @@
+// The web UI in headless Chromium (Debian's, at /usr/bin/chromium), driven by
+// playwright-core: run by tests/ui.rs against a service it started, with an API key, a
+// trained job, a job still training and a hostile module.
+//
+//   node ui.mjs BASE_URL API_KEY TRAINED_JOB RUNNING_JOB HOSTILE_MODULE SCREENSHOT_DIR
+//
+// Exits non-zero, with the reason, when the UI does not do what it must.
+
+import { chromium } from "playwright-core";
+import { readFileSync, mkdirSync } from "node:fs";
+import { join } from "node:path";
+
+const [base, key, trained, running, hostile, shots] = process.argv.slice(2);
+mkdirSync(shots, { recursive: true });
+
+const browser = await chromium.launch({
+  executablePath: "/usr/bin/chromium",
+  args: [
+    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    // WebGL on the CPU: headless Chromium has no GPU here.
+    "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
+  ],
+});
+const page = await browser.newPage({ viewport: { width: 1280, height: 900 } });
+const problems = [];
+let keyed = false;
+page.on("pageerror", (e) => problems.push(`page error: ${e.message}`));
+page.on("request", (r) => {
+  if (r.url().includes(key)) problems.push(`the API key is in a URL: ${r.url()}`);
+  const api = r.url().startsWith(`${base}/v1/`);
+  if (keyed && api && r.headers().authorization !== `Bearer ${key}`) {
+    problems.push(`no Bearer key on ${r.url()}`);
+  }
+});
+
+function check(condition, message) {
+  if (!condition) throw new Error(message);
+}
+
+try {
+  // The key, entered once, is kept for the session.
+  await page.goto(`${base}/`);
+  await page.fill("#key", key);
+  keyed = true;
+  await page.click("#key-form button");
+  await page.waitForSelector(`tr[data-job="${trained}"]`);
+  await page.waitForSelector(`tr[data-job="${running}"]`);
+  await page.screenshot({ path: join(shots, "jobs.png") });
+  check(await page.evaluate(() => sessionStorage.getItem("gage-api-key")) === key, "the key is not in sessionStorage");
+
+  // The running job's return curve grows while it trains.
+  await page.goto(`${base}/#/jobs/${running}`);
+  const points = () => page.$eval("#chart-return", (svg) => Number(svg.dataset.points)).catch(() => 0);
+  await page.waitForFunction(() => Number(document.querySelector("#chart-return")?.dataset.points) > 0);
+  const first = await points();
+  await page.waitForFunction((n) => Number(document.querySelector("#chart-return")?.dataset.points) > n + 2,
+    first, { timeout: 90_000 });
+  check(await page.$("#chart-sigma"), "no sigma chart");
+  const xs = await page.$eval("#chart-return polyline",
+    (line) => line.getAttribute("points").split(" ").map((p) => Number(p.split(",")[0])));
+  check(xs.every((x, i) => i === 0 || x > xs[i - 1]), `the return curve goes back: ${xs}`);
+  await page.screenshot({ path: join(shots, "job.png") });
+
+  // "Evaluate" on the trained job records an episode; the replay reruns the module here.
+  await page.goto(`${base}/#/jobs/${trained}`);
+  await page.click("#evaluate");
+  await page.waitForURL(/#\/evaluations\//);
+  await page.waitForSelector("#bitcheck[data-steps]", { timeout: 60_000 });
+  const [matching, steps] = await page.$eval("#bitcheck", (p) => [Number(p.dataset.matching), Number(p.dataset.steps)]);
+  check(steps === 200, `the pendulum episode has ${steps} steps, not 200`);
+  check(matching === steps, `only ${matching} of ${steps} actions are bit-identical`);
+  check((await page.textContent("#webgl")) === "", "no WebGL: the bodies were not drawn");
+  await page.click("#play");
+  await page.waitForFunction(() => Number(document.querySelector("#scene").dataset.step) >= 30);
+  await page.click("#play");
+  await page.screenshot({ path: join(shots, "replay.png") });
+
+  // An uploaded hostile module is refused, and the page says why.
+  await page.goto(`${base}/#/evaluations`);
+  await page.setInputFiles("#module", {
+    name: "hostile.wasm", mimeType: "application/wasm", buffer: readFileSync(hostile),
+  });
+  await page.fill("#upload-task", "pendulum");
+  await page.click("#upload button[type=submit]");
+  await page.waitForFunction(() => document.querySelector("#upload-error").textContent.includes("imports"));
+  const refusal = await page.textContent("#upload-error");
+  check(refusal.includes("module: the module imports `env::spy`"), `the refusal says: ${refusal}`);
+  await page.screenshot({ path: join(shots, "upload.png") });
+
+  check(problems.length === 0, problems.join("\n"));
+  console.log(JSON.stringify({ ok: true, first_points: first, matching, steps }));
+} catch (e) {
+  await page.screenshot({ path: join(shots, "failure.png") }).catch(() => {});
+  console.error(e.stack ?? String(e));
+  if (problems.length) console.error(problems.join("\n"));
+  process.exitCode = 1;
+} finally {
+  await browser.close();
+}
