@@ -1,5 +1,5 @@
 //! The web UI in a real browser: the service on a loopback port with an API key, one job
-//! trained and one training, and tests/browser/ui.mjs driving Debian's Chromium through
+//! trained, one training and a sweep, and tests/browser/ui.mjs driving Debian's Chromium through
 //! it (playwright-core, installed by scripts/test). Screenshots land in target/ui/.
 
 use std::process::Command;
@@ -34,7 +34,7 @@ async fn the_web_ui_shows_jobs_live_curves_replays_and_refusals_in_chromium() {
     let app = App::start(2).await;
     let key = app.store.create_key("ui").await.unwrap();
     let auth = format!("Bearer {key}");
-    let submit = |spec: Value| {
+    let submit = |path: &'static str, spec: Value| {
         let body = spec.to_string();
         let auth = auth.clone();
         let app = &app;
@@ -42,7 +42,7 @@ async fn the_web_ui_shows_jobs_live_curves_replays_and_refusals_in_chromium() {
             let r = app
                 .send(request(
                     "POST",
-                    "/v1/jobs",
+                    path,
                     &[("authorization", &auth)],
                     Some(&body),
                 ))
@@ -51,7 +51,7 @@ async fn the_web_ui_shows_jobs_live_curves_replays_and_refusals_in_chromium() {
             r.json()["id"].as_str().unwrap().to_string()
         }
     };
-    let trained = submit(small_job(2048)).await;
+    let trained = submit("/v1/jobs", small_job(2048)).await;
     let deadline = Instant::now() + Duration::from_secs(120);
     loop {
         let path = format!("/v1/jobs/{trained}");
@@ -67,7 +67,10 @@ async fn the_web_ui_shows_jobs_live_curves_replays_and_refusals_in_chromium() {
     }
     let mut long = small_job(2_000_000);
     long["seed"] = json!(5);
-    let running = submit(long).await;
+    let running = submit("/v1/jobs", long).await;
+    let grid = json!({"name": "ui", "base": small_job(4096), "grid": {"ppo.lam": [0.9, 0.95]},
+                      "seeds": 1});
+    let sweep = submit("/v1/sweeps", grid).await;
     let base = app.listen().await;
     let shots = concat!(env!("CARGO_MANIFEST_DIR"), "/target/ui");
     let hostile = app.dir().join("hostile.wasm");
@@ -79,6 +82,7 @@ async fn the_web_ui_shows_jobs_live_curves_replays_and_refusals_in_chromium() {
         &key,
         &trained,
         &running,
+        &sweep,
         hostile.to_str().unwrap(),
         shots,
     ]

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::auth::Tenant;
 use crate::policy::stored_policy;
-use crate::{bad_query, query, AppState, PageRequest, Problem, BODY_LIMIT};
+use crate::{bad_query, query, AppState, PageQuery, PageRequest, Problem, BODY_LIMIT};
 
 /// What a request may say, beside the module; every field optional but `job_id` (in a
 /// JSON body) and `task` (for an uploaded module without metadata).
@@ -302,13 +302,6 @@ pub async fn get(
     Ok(Json(tenant_evaluation(&s, &tenant, &id).await?))
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ListQuery {
-    after: Option<String>,
-    limit: Option<i64>,
-}
-
 #[derive(Serialize)]
 pub struct EvaluationPage {
     evaluations: Vec<EvaluationRecord>,
@@ -320,7 +313,7 @@ pub struct EvaluationPage {
 pub async fn list(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
-    q: Result<Query<ListQuery>, QueryRejection>,
+    q: Result<Query<PageQuery>, QueryRejection>,
 ) -> Result<Json<EvaluationPage>, Problem> {
     let q = query(q)?;
     let page = PageRequest::new(q.after.as_deref(), q.limit)?;

@@ -394,6 +394,14 @@ async fn list_jobs(
     }))
 }
 
+/// The query of a list without filters.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct PageQuery {
+    after: Option<String>,
+    limit: Option<i64>,
+}
+
 /// A page asked for by `after` (a cursor) and `limit` (1..=100, 20 by default).
 struct PageRequest {
     /// The `seq` the page starts below.

@@ -13,11 +13,11 @@ use engine::sweep::summary::{self, ConfigurationSummary, Outcome};
 use engine::sweep::{Expansion, SweepSpec};
 use engine::train::MetricsRow;
 use jobs::store::{sha256_hex, ChildCounts, Job, JobProgress, NewChild, Status, Store, Sweep};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use crate::auth::Tenant;
 use crate::{
-    abandon_on_error, admit_active, json_text, query, reserve_key, AppState, Idempotent,
+    abandon_on_error, admit_active, json_text, query, reserve_key, AppState, Idempotent, PageQuery,
     PageRequest, Problem,
 };
 
@@ -251,17 +251,10 @@ pub struct SweepPage {
     next_cursor: Option<String>,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ListQuery {
-    after: Option<String>,
-    limit: Option<i64>,
-}
-
 pub async fn list(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
-    q: Result<Query<ListQuery>, QueryRejection>,
+    q: Result<Query<PageQuery>, QueryRejection>,
 ) -> Result<Json<SweepPage>, Problem> {
     let q = query(q)?;
     let page = PageRequest::new(q.after.as_deref(), q.limit)?;

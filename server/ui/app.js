@@ -184,6 +184,9 @@ async function jobPage(id) {
     <div class="actions">
       <button id="download">Download policy.wasm</button>
       <label>Episodes <input id="episodes" type="number" min="1" value="5" style="width:4em"></label>
+      <label>Mode <select id="mode"><option value="deterministic">deterministic</option>
+        <option value="stochastic">GAGE sampling</option></select></label>
+      <label>at g <input id="g" type="number" min="0" max="1" step="0.05" placeholder="export's" style="width:5em"></label>
       <button id="evaluate">Evaluate and record</button>
       <span id="action-error" class="error"></span>
     </div>
@@ -213,10 +216,15 @@ async function jobPage(id) {
     download(`/v1/jobs/${id}/policy.wasm`, `policy-${id}.wasm`).catch((e) => { actionError.textContent = e.message; });
   page.querySelector("#evaluate").onclick = async () => {
     try {
-      const episodes = Number(page.querySelector("#episodes").value);
+      const asked = {
+        job_id: id, record: 1,
+        episodes: Number(page.querySelector("#episodes").value),
+        mode: page.querySelector("#mode").value,
+      };
+      const g = page.querySelector("#g").value;
+      if (g !== "") asked.goal_achievement = Number(g);
       const e = await json("/v1/evaluations", {
-        method: "POST", headers: { "Content-Type": "application/json" },
-        body: JSON.stringify({ job_id: id, episodes, record: 1 }),
+        method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(asked),
       });
       location.hash = `#/evaluations/${e.id}`;
     } catch (e) { actionError.textContent = e.message; }
@@ -324,7 +332,8 @@ async function evaluationPage(id) {
   let e;
   for (;;) {
     e = await json(`/v1/evaluations/${id}`);
-    page.querySelector("#summary").innerHTML = html`${e.task}, ${e.mode}, seed ${e.seed}:
+    const at = e.goal_achievement === null ? "" : ` at g = ${e.goal_achievement}`;
+    page.querySelector("#summary").innerHTML = html`${e.task}, ${e.mode}${at}, seed ${e.seed}:
       <span id="evaluation-status" class="status-${e.status}">${e.status}</span>` +
       (e.error ? html` — ${e.error.code}: ${e.error.message}` : "");
     if (e.status === "succeeded" || e.status === "failed") break;

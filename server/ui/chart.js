@@ -32,10 +32,25 @@ function tick(v) {
  * The chart's `data-points` attribute is its first series' length (the tests read it).
  */
 export function lineChart({ title, series, width = 360, height = 200, cursor }) {
-  const pad = { l: 52, r: 10, t: 22, b: 26 };
+  // The legend follows the title, on as many lines as it needs.
+  const lines = [[]];
+  let x = 52 + 7 * title.length + 14;
+  for (const s of series) {
+    const w = 7 * s.name.length + 12;
+    if (x + w > width && lines[lines.length - 1].length) { lines.push([]); x = 52; }
+    lines[lines.length - 1].push([s, x]);
+    x += w;
+  }
+  const pad = { l: 52, r: 10, t: 10 + 12 * lines.length, b: 26 };
   const svg = el("svg", { width, height, class: "chart", viewBox: `0 0 ${width} ${height}` });
   svg.dataset.points = String(series[0]?.points.length ?? 0);
   svg.append(el("text", { x: pad.l, y: 14, "font-weight": "600" }, title));
+  lines.forEach((line, i) => {
+    for (const [s, lx] of line) {
+      // A style, not a fill attribute, so that the stylesheet does not grey it out.
+      svg.append(el("text", { x: lx, y: 14 + 12 * i, style: `fill: ${s.color}` }, s.name));
+    }
+  });
   const xs = series.flatMap((s) => s.points.map((p) => p[0]));
   const ys = series.flatMap((s) => s.points.map((p) => p[1]));
   const [x0, x1] = extent(xs);
@@ -49,16 +64,11 @@ export function lineChart({ title, series, width = 360, height = 200, cursor }) 
   }
   svg.append(el("text", { x: sx(x0), y: height - 8, "text-anchor": "start" }, tick(x0)));
   svg.append(el("text", { x: sx(x1), y: height - 8, "text-anchor": "end" }, tick(x1)));
-  // The legend follows the title; a style (not a fill attribute) so that CSS does not
-  // grey it out.
-  let legend = pad.l + 7 * title.length + 14;
   for (const s of series) {
     const pts = s.points.filter((p) => Number.isFinite(p[1]))
       .map((p) => `${sx(p[0]).toFixed(1)},${sy(p[1]).toFixed(1)}`).join(" ");
     svg.append(el("polyline", { points: pts, fill: "none", stroke: s.color, "stroke-width": 1.5,
       "stroke-dasharray": s.dashed ? "4 3" : "none", "data-series": s.name }));
-    svg.append(el("text", { x: legend, y: 14, style: `fill: ${s.color}` }, s.name));
-    legend += 7 * s.name.length + 12;
   }
   if (cursor !== undefined && xs.length) {
     svg.append(el("line", { x1: sx(cursor), x2: sx(cursor), y1: pad.t, y2: height - pad.b,

@@ -145,7 +145,17 @@ export function replay(root, scene, recording, module) {
   const v = view(canvas, scene);
   $("webgl").textContent = v ? "" : "This browser has no WebGL: the bodies are not drawn.";
   const follow = lead(scene);
-  let episode = 0, t = 0, timer = null;
+  let episode = 0, t = 0, timer = null, aim = null;
+
+  // Where the camera looks: a robot that travels is followed; a cart or a pendulum that
+  // stays within a few metres is watched from one place, so that its motion shows.
+  const framing = () => {
+    const xs = steps().map((s) => s.poses[follow][0]);
+    const ys = steps().map((s) => s.poses[follow][1]);
+    const span = Math.max(...xs) - Math.min(...xs);
+    const mid = (a) => (Math.max(...a) + Math.min(...a)) / 2;
+    return span > 3 ? null : [mid(xs), mid(ys), 0, Math.max(2.5, 1.6 * span)];
+  };
 
   const steps = () => recording.episodes[episode].steps;
   const draw = () => {
@@ -154,8 +164,8 @@ export function replay(root, scene, recording, module) {
     $("step").textContent = `step ${t + 1} of ${steps().length}, reward ${s.reward.toFixed(3)}`;
     if (v) {
       s.poses.forEach((p, i) => setPose(v.bodies[i], p));
-      const c = s.poses[follow];
-      v.camera.position.set(c[0] + 2.5, c[1] + 1.6, c[2] + 3.5);
+      const c = aim ?? [...s.poses[follow].slice(0, 3), 3];
+      v.camera.position.set(c[0] + 0.5 * c[3], c[1] + 0.4 * c[3], c[2] + c[3]);
       v.camera.lookAt(c[0], c[1], c[2]);
       v.renderer.render(v.world, v.camera);
     }
@@ -196,6 +206,7 @@ export function replay(root, scene, recording, module) {
     stop();
     t = 0;
     $("scrub").max = String(steps().length - 1);
+    aim = framing();
     check();
     draw();
   };

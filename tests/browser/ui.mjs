@@ -1,8 +1,8 @@
 // The web UI in headless Chromium (Debian's, at /usr/bin/chromium), driven by
 // playwright-core: run by tests/ui.rs against a service it started, with an API key, a
-// trained job, a job still training and a hostile module.
+// trained job, a job still training, a sweep of two configurations and a hostile module.
 //
-//   node ui.mjs BASE_URL API_KEY TRAINED_JOB RUNNING_JOB HOSTILE_MODULE SCREENSHOT_DIR
+//   node ui.mjs BASE_URL API_KEY TRAINED_JOB RUNNING_JOB SWEEP HOSTILE_MODULE SCREENSHOT_DIR
 //
 // Exits non-zero, with the reason, when the UI does not do what it must.
 
@@ -10,7 +10,7 @@ import { chromium } from "playwright-core";
 import { readFileSync, mkdirSync } from "node:fs";
 import { join } from "node:path";
 
-const [base, key, trained, running, hostile, shots] = process.argv.slice(2);
+const [base, key, trained, running, sweep, hostile, shots] = process.argv.slice(2);
 mkdirSync(shots, { recursive: true });
 
 const browser = await chromium.launch({
@@ -62,19 +62,31 @@ try {
   check(xs.every((x, i) => i === 0 || x > xs[i - 1]), `the return curve goes back: ${xs}`);
   await page.screenshot({ path: join(shots, "job.png") });
 
-  // "Evaluate" on the trained job records an episode; the replay reruns the module here.
+  // "Evaluate" on the trained job, sampling with GAGE at g = 0.3, records an episode; the
+  // replay reruns the module here, its sampler seeded as the worker's was.
   await page.goto(`${base}/#/jobs/${trained}`);
+  await page.selectOption("#mode", "stochastic");
+  await page.fill("#g", "0.3");
   await page.click("#evaluate");
   await page.waitForURL(/#\/evaluations\//);
   await page.waitForSelector("#bitcheck[data-steps]", { timeout: 60_000 });
   const [matching, steps] = await page.$eval("#bitcheck", (p) => [Number(p.dataset.matching), Number(p.dataset.steps)]);
   check(steps === 200, `the pendulum episode has ${steps} steps, not 200`);
   check(matching === steps, `only ${matching} of ${steps} actions are bit-identical`);
+  check((await page.textContent("#summary")).includes("stochastic"), "the evaluation did not sample");
   check((await page.textContent("#webgl")) === "", "no WebGL: the bodies were not drawn");
   await page.click("#play");
   await page.waitForFunction(() => Number(document.querySelector("#scene").dataset.step) >= 30);
   await page.click("#play");
   await page.screenshot({ path: join(shots, "replay.png") });
+
+  // The sweep: a row per configuration, and its curves.
+  await page.goto(`${base}/#/sweeps/${sweep}`);
+  await page.waitForSelector("#table tbody tr");
+  const configurations = await page.$$eval("#table tbody tr", (rows) => rows.length);
+  check(configurations === 2, `the sweep table has ${configurations} rows, not 2`);
+  await page.waitForSelector("#curves svg");
+  await page.screenshot({ path: join(shots, "sweep.png") });
 
   // An uploaded hostile module is refused, and the page says why.
   await page.goto(`${base}/#/evaluations`);

@@ -42,6 +42,7 @@ pub const EPISODE_STEPS: usize = 200;
 pub struct Decoy {
     info: TaskInfo,
     world: World,
+    ground: RigidBodyHandle,
     cart: RigidBodyHandle,
     rail: MultibodyJointHandle,
 }
@@ -67,6 +68,7 @@ impl Decoy {
         Self {
             info: info(),
             world: World::new(w),
+            ground,
             cart,
             rail,
         }
@@ -132,12 +134,27 @@ impl Task for Decoy {
         &self.world.physics
     }
 
-    /// The cart, drawn: it carries mass properties only.
+    /// The cart (it carries mass properties only), the rail, and the two zones as pads
+    /// under it.
     fn visuals(&self) -> Vec<(RigidBodyHandle, Part)> {
         let cart = Shape::Cuboid {
             half_extents: [0.1, 0.05, 0.05],
         };
-        vec![(self.cart, Part::at_origin(cart))]
+        let pad = |x: f32, half: [f32; 3], y: f32| Part {
+            shape: Shape::Cuboid { half_extents: half },
+            translation: [x, y, 0.0],
+            rotation: [0.0, 0.0, 0.0, 1.0],
+        };
+        let rail_half = (RAIL[1] - RAIL[0]) / 2.0;
+        vec![
+            (self.cart, Part::at_origin(cart)),
+            (
+                self.ground,
+                pad(RAIL[0] + rail_half, [rail_half, 0.005, 0.02], -0.06),
+            ),
+            (self.ground, pad(DECOY_X, [ZONE, 0.01, 0.15], -0.07)),
+            (self.ground, pad(GOAL_X, [ZONE, 0.01, 0.15], -0.07)),
+        ]
     }
 
     /// At rest within 5 cm of the middle.

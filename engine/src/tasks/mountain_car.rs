@@ -50,6 +50,7 @@ pub const EPISODE_STEPS: usize = 500;
 pub struct MountainCar {
     info: TaskInfo,
     world: World,
+    pivot: RigidBodyHandle,
     car: RigidBodyHandle,
     arm: MultibodyJointHandle,
     /// Whether the car has passed the flag in this episode.
@@ -84,6 +85,7 @@ impl MountainCar {
         Self {
             info: info(),
             world: World::new(w),
+            pivot,
             car,
             arm,
             flag: false,
@@ -151,9 +153,45 @@ impl Task for MountainCar {
         &self.world.physics
     }
 
-    /// The car, drawn: a point mass on the arc.
+    /// The car, a point mass, as a ball; the valley, from the left wall to past the flag,
+    /// as 40 short planks on the pivot; the flag as a post.
     fn visuals(&self) -> Vec<(RigidBodyHandle, Part)> {
-        vec![(self.car, Part::at_origin(Shape::Ball { radius: 0.05 }))]
+        let mut parts = vec![(self.car, Part::at_origin(Shape::Ball { radius: 0.05 }))];
+        let (from, to, n) = (PHI_LEFT, PHI_GOAL + 0.2, 40);
+        let plank = RADIUS * (to - from) / n as f32;
+        for i in 0..n {
+            let phi = from + (i as f32 + 0.5) * (to - from) / n as f32;
+            // The car's centre runs on the arc: the planks lie just under it.
+            let r = RADIUS + 0.06;
+            let turn = Rotation::from_rotation_z(phi);
+            parts.push((
+                self.pivot,
+                Part {
+                    shape: Shape::Cuboid {
+                        half_extents: [plank / 2.0, 0.01, 0.1],
+                    },
+                    translation: [r * phi.sin(), -r * phi.cos(), 0.0],
+                    rotation: [turn.x, turn.y, turn.z, turn.w],
+                },
+            ));
+        }
+        let flag = Rotation::from_rotation_z(PHI_GOAL);
+        parts.push((
+            self.pivot,
+            Part {
+                shape: Shape::Cuboid {
+                    half_extents: [0.01, 0.15, 0.01],
+                },
+                // Standing on the track at the flag, towards the pivot.
+                translation: [
+                    (RADIUS - 0.15) * PHI_GOAL.sin(),
+                    -(RADIUS - 0.15) * PHI_GOAL.cos(),
+                    0.0,
+                ],
+                rotation: [flag.x, flag.y, flag.z, flag.w],
+            },
+        ));
+        parts
     }
 
     /// At rest near the bottom, within 0.1 rad of it (Gymnasium starts at rest near its

@@ -141,13 +141,7 @@ impl Store {
 
     /// The tenant's evaluation; `None` also for another tenant's.
     pub async fn evaluation(&self, tenant: &str, id: &str) -> Result<Option<EvaluationRecord>> {
-        let row = sqlx::query(&format!(
-            "SELECT {COLUMNS} FROM evaluations WHERE id = ? AND tenant = ?"
-        ))
-        .bind(id)
-        .bind(tenant)
-        .fetch_optional(&self.pool)
-        .await?;
+        let row = self.tenant_row("evaluations", COLUMNS, tenant, id).await?;
         row.as_ref().map(from_row).transpose()
     }
 
@@ -158,15 +152,9 @@ impl Store {
         before: Option<i64>,
         limit: i64,
     ) -> Result<Vec<EvaluationRecord>> {
-        let rows = sqlx::query(&format!(
-            "SELECT {COLUMNS} FROM evaluations WHERE tenant = ? AND seq < ? \
-             ORDER BY seq DESC LIMIT ?"
-        ))
-        .bind(tenant)
-        .bind(before.unwrap_or(i64::MAX))
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
+        let rows = self
+            .tenant_page("evaluations", COLUMNS, tenant, before, limit)
+            .await?;
         rows.iter().map(from_row).collect()
     }
 

@@ -19,7 +19,9 @@ mod sweeps;
 use std::str::FromStr;
 use std::time::Duration;
 
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteRow, SqliteSynchronous,
+};
 use sqlx::SqlitePool;
 
 pub use artifacts::{Evaluation, StoredPolicy};
@@ -94,6 +96,44 @@ impl Store {
     pub async fn ping(&self) -> Result<()> {
         sqlx::query("SELECT 1").execute(&self.pool).await?;
         Ok(())
+    }
+
+    /// The tenant's row of `table` with `id` (its `columns`); another tenant's is `None`,
+    /// as a missing one.
+    async fn tenant_row(
+        &self,
+        table: &str,
+        columns: &str,
+        tenant: &str,
+        id: &str,
+    ) -> Result<Option<SqliteRow>> {
+        let sql = format!("SELECT {columns} FROM {table} WHERE id = ? AND tenant = ?");
+        Ok(sqlx::query(&sql)
+            .bind(id)
+            .bind(tenant)
+            .fetch_optional(&self.pool)
+            .await?)
+    }
+
+    /// A page of the tenant's rows of `table`, newest first, below `before` (the `seq` of
+    /// the previous page's last row).
+    async fn tenant_page(
+        &self,
+        table: &str,
+        columns: &str,
+        tenant: &str,
+        before: Option<i64>,
+        limit: i64,
+    ) -> Result<Vec<SqliteRow>> {
+        let sql = format!(
+            "SELECT {columns} FROM {table} WHERE tenant = ? AND seq < ? ORDER BY seq DESC LIMIT ?"
+        );
+        Ok(sqlx::query(&sql)
+            .bind(tenant)
+            .bind(before.unwrap_or(i64::MAX))
+            .bind(limit)
+            .fetch_all(&self.pool)
+            .await?)
     }
 }
 

@@ -157,13 +157,7 @@ impl Store {
 
     /// A tenant's sweep; another tenant's is `None`, as a missing one.
     pub async fn get_sweep(&self, tenant: &str, id: &str) -> Result<Option<Sweep>> {
-        let row = sqlx::query(&format!(
-            "SELECT {SWEEP_COLUMNS} FROM sweeps WHERE id = ? AND tenant = ?"
-        ))
-        .bind(id)
-        .bind(tenant)
-        .fetch_optional(&self.pool)
-        .await?;
+        let row = self.tenant_row("sweeps", SWEEP_COLUMNS, tenant, id).await?;
         row.as_ref().map(sweep_from_row).transpose()
     }
 
@@ -174,15 +168,9 @@ impl Store {
         before: Option<i64>,
         limit: i64,
     ) -> Result<Vec<Sweep>> {
-        let rows = sqlx::query(&format!(
-            "SELECT {SWEEP_COLUMNS} FROM sweeps WHERE tenant = ? AND seq < ? \
-             ORDER BY seq DESC LIMIT ?"
-        ))
-        .bind(tenant)
-        .bind(before.unwrap_or(i64::MAX))
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
+        let rows = self
+            .tenant_page("sweeps", SWEEP_COLUMNS, tenant, before, limit)
+            .await?;
         rows.iter().map(sweep_from_row).collect()
     }
 
