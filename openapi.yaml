@@ -451,6 +451,7 @@ paths:
         "413": { $ref: "#/components/responses/Problem" }
         "415": { $ref: "#/components/responses/Problem" }
         "422": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
     get:
       operationId: listEvaluations
       description: The tenant's evaluations, newest first.
@@ -844,7 +845,7 @@ components:
         memory_per_env_bytes: { type: integer, description: "An upper estimate of one environment copy's memory, used by admission control" }
     Limits:
       type: object
-      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, max_active_jobs_per_tenant, default_max_attempts, max_evaluation_episodes, max_recorded_episodes, max_module_bytes, evaluation_wall_seconds, active_jobs]
+      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, max_active_jobs_per_tenant, default_max_attempts, max_evaluation_episodes, max_recorded_episodes, max_module_bytes, evaluation_wall_seconds, max_active_evaluations_per_tenant, active_jobs]
       properties:
         max_job_memory_bytes: { type: integer, description: "A job's estimated peak memory" }
         max_job_env_steps: { type: integer, description: "A job's environment steps (PPO counts whole rollouts)" }
@@ -855,6 +856,7 @@ components:
         max_recorded_episodes: { type: integer, description: Episodes one evaluation may record }
         max_module_bytes: { type: integer, description: Largest module an evaluation may upload }
         evaluation_wall_seconds: { type: integer, description: Wall-time limit of one evaluation attempt }
+        max_active_evaluations_per_tenant: { type: integer, description: "Queued plus running evaluations per tenant; more is a 429" }
         active_jobs: { type: integer, description: "The calling tenant's queued and running jobs" }
     PolicyInfo:
       type: object

@@ -131,6 +131,9 @@ struct LimitsArgs {
     /// Wall-time limit of one evaluation attempt, in seconds.
     #[arg(long, default_value_t = Limits::default().evaluation_wall_seconds)]
     evaluation_wall_seconds: u64,
+    /// Queued plus running evaluations per tenant; more is a 429.
+    #[arg(long, default_value_t = Limits::default().max_active_evaluations_per_tenant)]
+    max_active_evaluations_per_tenant: i64,
 }
 
 impl LimitsArgs {
@@ -145,6 +148,7 @@ impl LimitsArgs {
             max_recorded_episodes: self.max_recorded_episodes,
             max_module_bytes: self.max_module_mb << 20,
             evaluation_wall_seconds: self.evaluation_wall_seconds,
+            max_active_evaluations_per_tenant: self.max_active_evaluations_per_tenant,
         }
     }
 }

@@ -319,6 +319,7 @@ async fn an_evaluation_past_its_wall_time_fails_with_the_reason() {
     let limits = Limits {
         evaluation_wall_seconds: 0,
         max_module_bytes: 1000,
+        max_active_evaluations_per_tenant: 1,
         ..Limits::default()
     };
     let app = App::start_with(1, limits).await;
@@ -331,6 +332,18 @@ async fn an_evaluation_past_its_wall_time_fails_with_the_reason() {
     assert_eq!(e["status"], "failed");
     assert_eq!(e["error"]["code"], "wall_time_limit");
     assert_eq!(e["result"], Value::Null);
+    // One at a time: a second while the first waits is told to retry.
+    app.stop_workers();
+    // A worker looking at the queue as it was told finishes that look (milliseconds, and
+    // the queue is empty) and stops; none is left to take the next evaluation.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let asked = json!({"job_id": job, "source": "checkpoint"});
+    let first = app.post("/v1/evaluations", &asked).await;
+    assert_eq!(first.status, 201, "{}", first.text());
+    assert_eq!(first.json()["source"], "checkpoint");
+    let second = app.post("/v1/evaluations", &asked).await;
+    assert_eq!(second.status, 429, "{}", second.text());
+    assert_eq!(second.header("retry-after"), "5");
     let too_big = app
         .send(upload("/v1/evaluations?task=pendulum", &[0; 1001]))
         .await;

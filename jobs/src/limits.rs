@@ -30,6 +30,9 @@ pub struct Limits {
     pub max_module_bytes: usize,
     /// Wall-time limit of one evaluation attempt on a worker.
     pub evaluation_wall_seconds: u64,
+    /// Queued plus running evaluations one tenant may have; more is a 429. Workers take
+    /// evaluations before jobs, so without a cap one tenant's could hold off training.
+    pub max_active_evaluations_per_tenant: i64,
 }
 
 impl Default for Limits {
@@ -44,6 +47,7 @@ impl Default for Limits {
             max_recorded_episodes: 5,
             max_module_bytes: 16 << 20,
             evaluation_wall_seconds: 120,
+            max_active_evaluations_per_tenant: 20,
         }
     }
 }

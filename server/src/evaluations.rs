@@ -20,6 +20,10 @@ use crate::auth::Tenant;
 use crate::policy::stored_policy;
 use crate::{bad_query, query, AppState, PageQuery, PageRequest, Problem, BODY_LIMIT};
 
+/// Seconds a client over its active-evaluation cap is told to wait: evaluations last
+/// seconds.
+const EVALUATIONS_RETRY_SECONDS: u64 = 5;
+
 /// What a request may say, beside the module; every field optional but `job_id` (in a
 /// JSON body) and `task` (for an uploaded module without metadata).
 #[derive(Deserialize, Default)]
@@ -255,6 +259,20 @@ pub async fn create(
         }
     };
     let (request, spec) = admit(&s, asked, &wasm, job).await?;
+    let active = s.store.active_evaluations(&tenant).await?;
+    let cap = s.limits.max_active_evaluations_per_tenant;
+    if active >= cap {
+        return Err(Problem::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "too-many-evaluations",
+            "Too many active evaluations",
+            format!(
+                "this tenant has {active} queued or running evaluations; the limit is {cap}; \
+                 retry when some have finished"
+            ),
+        )
+        .retry_after(EVALUATIONS_RETRY_SECONDS));
+    }
     let id = uuid::Uuid::new_v4().to_string();
     let made = s
         .store

@@ -168,6 +168,11 @@ impl App {
         self.store.events(id, 0, 1000).await.unwrap()
     }
 
+    /// Tells the embedded workers to stop; they finish what they hold first.
+    pub fn stop_workers(&self) {
+        let _ = self.stop.send(true);
+    }
+
     pub async fn event_kinds(&self, id: &str) -> Vec<String> {
         self.events(id).await.into_iter().map(|e| e.kind).collect()
     }
