@@ -50,12 +50,20 @@ fn field(field: &str, message: impl Into<String>) -> FieldProblem {
     }
 }
 
-/// The module's checked, compiled form and the request it is run under.
+/// The job an evaluated module came from.
+struct FromJob {
+    id: String,
+    source: ModuleSource,
+    task: String,
+}
+
+/// The request, every default filled in, and the spec its episodes run under; or every
+/// problem with it, each naming its field.
 async fn admit(
     s: &AppState,
     asked: Asked,
     wasm: &[u8],
-    job: Option<(String, ModuleSource, String)>,
+    job: Option<FromJob>,
 ) -> Result<(EvaluationRequest, engine::spec::JobSpec), Problem> {
     let limits = &s.limits;
     let mut problems = Vec::new();
@@ -97,7 +105,7 @@ async fn admit(
         .check(wasm)
         .map_err(|e| Problem::fields(vec![field("module", e.to_string())]))?;
     let (job_id, source, job_task) = match job {
-        Some((id, source, task)) => (Some(id), source, Some(task)),
+        Some(j) => (Some(j.id), j.source, Some(j.task)),
         None => (None, ModuleSource::Upload, None),
     };
     let metadata_task = policy.metadata.as_ref().map(|m| m.task.clone());
@@ -255,7 +263,12 @@ pub async fn create(
             };
             let job = crate::tenant_job(&s.store, &tenant, &id).await?;
             let p = stored_policy(&s, &tenant, &id, Some(source_name)).await?;
-            (asked, p.wasm, Some((id, source, job.task)))
+            let from = FromJob {
+                id,
+                source,
+                task: job.task,
+            };
+            (asked, p.wasm, Some(from))
         }
     };
     let (request, spec) = admit(&s, asked, &wasm, job).await?;
