@@ -84,6 +84,7 @@ pub async fn serve(args: ServeArgs) -> Result<()> {
     }
     // Tests and scripts read the bound port from this line.
     println!("listening on http://{addr}");
+    tracing::info!("the web UI is at http://{addr}/");
     let stop = shutdown_signal();
     let workers = spawn_workers(&store, &args.runner, args.workers, &stop);
     let app = server::router(server::AppState::new(store, args.limits)?);
