@@ -425,7 +425,7 @@ paths:
       parameters:
         - { name: task, in: query, required: false, schema: { type: string }, description: "Uploads: the task (default: the one the module's metadata names)" }
         - { name: episodes, in: query, required: false, schema: { type: integer, minimum: 1, default: 10 } }
-        - { name: seed, in: query, required: false, schema: { type: integer, format: int64, minimum: 0, default: 0 } }
+        - { name: seed, in: query, required: false, schema: { type: integer, format: int64, minimum: 0, maximum: 9007199254740991, default: 0 } }
         - { name: mode, in: query, required: false, schema: { type: string, enum: [deterministic, stochastic], default: deterministic } }
         - { name: goal_achievement, in: query, required: false, schema: { type: number, minimum: 0, maximum: 1 } }
         - { name: task_params, in: query, required: false, schema: { type: string }, description: "Uploads: task parameters as JSON text, e.g. {\"weights\":{\"torque\":0}}" }
@@ -845,7 +845,7 @@ components:
         memory_per_env_bytes: { type: integer, description: "An upper estimate of one environment copy's memory, used by admission control" }
     Limits:
       type: object
-      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, max_active_jobs_per_tenant, default_max_attempts, max_evaluation_episodes, max_recorded_episodes, max_module_bytes, evaluation_wall_seconds, max_active_evaluations_per_tenant, active_jobs]
+      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, max_active_jobs_per_tenant, default_max_attempts, max_evaluation_episodes, max_recorded_episodes, max_module_bytes, evaluation_wall_seconds, max_active_evaluations_per_tenant, max_recorded_steps, active_jobs]
       properties:
         max_job_memory_bytes: { type: integer, description: "A job's estimated peak memory" }
         max_job_env_steps: { type: integer, description: "A job's environment steps (PPO counts whole rollouts)" }
@@ -857,6 +857,7 @@ components:
         max_module_bytes: { type: integer, description: Largest module an evaluation may upload }
         evaluation_wall_seconds: { type: integer, description: Wall-time limit of one evaluation attempt }
         max_active_evaluations_per_tenant: { type: integer, description: "Queued plus running evaluations per tenant; more is a 429" }
+        max_recorded_steps: { type: integer, description: "Steps one evaluation may record (recorded episodes times their length)" }
         active_jobs: { type: integer, description: "The calling tenant's queued and running jobs" }
     PolicyInfo:
       type: object
@@ -928,7 +929,7 @@ components:
         source: { type: string, enum: [final, checkpoint], default: final }
         task: { type: string, description: "Default: the job's task" }
         episodes: { type: integer, minimum: 1, default: 10 }
-        seed: { type: integer, format: int64, minimum: 0, default: 0, description: "Seeds the episodes' initial states; episode i's module sampler gets seed + i" }
+        seed: { type: integer, format: int64, minimum: 0, maximum: 9007199254740991, default: 0, description: "Seeds the episodes' initial states; episode i's module sampler gets seed + i (at most 2^53 - 1, which a browser reads exactly)" }
         mode: { type: string, enum: [deterministic, stochastic], default: deterministic }
         goal_achievement: { type: number, minimum: 0, maximum: 1, description: Moves the sampling floor to this goal achievement }
         task_params: { type: object, description: "Replaces the module's task parameters (episode_length, weights)" }

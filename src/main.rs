@@ -134,6 +134,9 @@ struct LimitsArgs {
     /// Queued plus running evaluations per tenant; more is a 429.
     #[arg(long, default_value_t = Limits::default().max_active_evaluations_per_tenant)]
     max_active_evaluations_per_tenant: i64,
+    /// Steps one evaluation may record (recorded episodes times their length).
+    #[arg(long, default_value_t = Limits::default().max_recorded_steps)]
+    max_recorded_steps: usize,
 }
 
 impl LimitsArgs {
@@ -149,6 +152,7 @@ impl LimitsArgs {
             max_module_bytes: self.max_module_mb << 20,
             evaluation_wall_seconds: self.evaluation_wall_seconds,
             max_active_evaluations_per_tenant: self.max_active_evaluations_per_tenant,
+            max_recorded_steps: self.max_recorded_steps,
         }
     }
 }

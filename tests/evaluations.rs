@@ -225,6 +225,33 @@ async fn an_uploaded_module_is_evaluated_and_a_refused_one_says_why() {
         .await;
     assert_eq!(field_of(&wrong_task), "task");
     assert!(wrong_task.text().contains("trained on `pendulum`"));
+    // A return that overflows fails the evaluation, rather than storing what JSON cannot
+    // hold.
+    let overflow = encoded(r#"{"weights":{"torque":3e38}}"#);
+    let e3 = finished(
+        &app,
+        app.send(upload(
+            &format!("/v1/evaluations?episodes=1&task_params={overflow}"),
+            &wasm,
+        ))
+        .await,
+    )
+    .await;
+    assert_eq!(e3["status"], "failed", "{e3}");
+    assert_eq!(e3["error"]["code"], "non_finite_result");
+    // A recording past the server's step limit, and a seed a browser cannot read exactly.
+    let long = encoded(r#"{"episode_length":5000}"#);
+    let too_long = app
+        .send(upload(
+            &format!("/v1/evaluations?episodes=5&record=5&task_params={long}"),
+            &wasm,
+        ))
+        .await;
+    assert_eq!(field_of(&too_long), "task_params.episode_length");
+    let seed = app
+        .send(upload("/v1/evaluations?seed=9007199254740992", &wasm))
+        .await;
+    assert_eq!(field_of(&seed), "seed");
     let unknown_weight = app
         .send(upload(
             &format!(
@@ -332,6 +359,10 @@ async fn an_evaluation_past_its_wall_time_fails_with_the_reason() {
     assert_eq!(e["status"], "failed");
     assert_eq!(e["error"]["code"], "wall_time_limit");
     assert_eq!(e["result"], Value::Null);
+    let too_big = app
+        .send(upload("/v1/evaluations?task=pendulum", &[0; 1001]))
+        .await;
+    assert_eq!(too_big.status, 413, "{}", too_big.text());
     // One at a time: a second while the first waits is told to retry.
     app.stop_workers();
     // A worker looking at the queue as it was told finishes that look (milliseconds, and
@@ -344,10 +375,6 @@ async fn an_evaluation_past_its_wall_time_fails_with_the_reason() {
     let second = app.post("/v1/evaluations", &asked).await;
     assert_eq!(second.status, 429, "{}", second.text());
     assert_eq!(second.header("retry-after"), "5");
-    let too_big = app
-        .send(upload("/v1/evaluations?task=pendulum", &[0; 1001]))
-        .await;
-    assert_eq!(too_big.status, 413, "{}", too_big.text());
 }
 
 #[tokio::test(flavor = "multi_thread")]

@@ -105,14 +105,16 @@ pub fn run_module(
         sampling.seed,
         record,
         |obs, shown| -> Result<Vec<f32>, ExportError> {
-            if budget
-                .deadline
-                .is_some_and(|d| std::time::Instant::now() > d)
-            {
-                return Err(ExportError::OutOfTime);
-            }
             let mut out = Vec::with_capacity(obs.len() / info.obs_dim() * bounds.len());
             for (i, (row, session)) in obs.chunks(info.obs_dim()).zip(&mut sessions).enumerate() {
+                // Before every call: each may take its whole fuel budget, and a step calls
+                // every episode's instance.
+                if budget
+                    .deadline
+                    .is_some_and(|d| std::time::Instant::now() > d)
+                {
+                    return Err(ExportError::OutOfTime);
+                }
                 session.act_into(row, mode, &mut action)?;
                 if let Some(s) = shown.get_mut(i) {
                     s.clone_from(&action);

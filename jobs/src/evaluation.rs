@@ -35,12 +35,24 @@ pub fn spec_for(
                 format!("the module was trained on `{}`, not `{task}`", m.task),
             ))
         }
-        Some(m) => serde_json::from_value::<JobSpec>(m.spec.clone()).map_err(|e| {
-            problem(
-                "module",
-                format!("the module's gage.policy spec is not a job spec: {e}"),
-            )
-        })?,
+        Some(m) => {
+            let spec = serde_json::from_value::<JobSpec>(m.spec.clone()).map_err(|e| {
+                problem(
+                    "module",
+                    format!("the module's gage.policy spec is not a job spec: {e}"),
+                )
+            })?;
+            if spec.task != m.task {
+                return Err(problem(
+                    "module",
+                    format!(
+                        "the module's metadata names `{}` and its spec `{}`",
+                        m.task, spec.task
+                    ),
+                ));
+            }
+            spec
+        }
         None => JobSpec::defaults_for(task).map_err(|e| e.problems)?,
     };
     if let Some(params) = task_params {
@@ -96,6 +108,19 @@ pub fn run(claim: &EvaluationClaim) -> Result<(EvaluationResult, Option<Recordin
         ExportError::Host(e) => sandbox(e),
         e => failed("evaluation_failed", e),
     })?;
+    // JSON has no infinities or NaN: a result with one would be stored as null and fail
+    // every later read. Huge reward weights or a module's huge actions get there.
+    let finite = |e: &engine::evaluation::EpisodeResult| {
+        e.ret.is_finite()
+            && e.goal_achievement.is_finite()
+            && e.metrics.values().all(|m| m.is_finite())
+    };
+    if let Some(i) = run.episodes.iter().position(|e| !finite(e)) {
+        return Err(failed(
+            "non_finite_result",
+            format!("episode {i}'s return, goal achievement or a metric is not finite"),
+        ));
+    }
     let (mean_return, mean_goal_achievement) = run.means();
     let result = EvaluationResult {
         mean_return,
@@ -103,4 +128,37 @@ pub fn run(claim: &EvaluationClaim) -> Result<(EvaluationResult, Option<Recordin
         episodes: run.episodes,
     };
     Ok((result, run.recording))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_module_is_evaluated_under_its_own_spec_on_its_own_task() {
+        let mut m = Metadata::bare("pendulum", "ppo", 0.0);
+        assert_eq!(
+            spec_for(Some(&m), "pendulum", None).unwrap(),
+            JobSpec::defaults_for("pendulum").unwrap(),
+            "a bare module: the task's defaults"
+        );
+        m.spec = serde_json::json!({"task": "pendulum", "total_steps": 9, "seed": 3});
+        assert_eq!(spec_for(Some(&m), "pendulum", None).unwrap().seed, 3);
+        let wrong = spec_for(Some(&m), "cartpole", None).unwrap_err();
+        assert_eq!(wrong[0].field, "task");
+        m.spec = serde_json::json!({"task": "cartpole", "total_steps": 9});
+        let split = spec_for(Some(&m), "pendulum", None).unwrap_err();
+        assert_eq!(split[0].field, "module");
+        assert!(split[0]
+            .message
+            .contains("`pendulum` and its spec `cartpole`"));
+        let mut weights = std::collections::BTreeMap::new();
+        weights.insert("nope".to_string(), 1.0);
+        let params = TaskParams {
+            weights,
+            ..TaskParams::default()
+        };
+        let unknown = spec_for(None, "pendulum", Some(params)).unwrap_err();
+        assert!(unknown[0].field.starts_with("task_params"), "{unknown:?}");
+    }
 }

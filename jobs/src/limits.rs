@@ -33,6 +33,9 @@ pub struct Limits {
     /// Queued plus running evaluations one tenant may have; more is a 429. Workers take
     /// evaluations before jobs, so without a cap one tenant's could hold off training.
     pub max_active_evaluations_per_tenant: i64,
+    /// Steps one evaluation may record (recorded episodes times their length): a worker
+    /// holds the recording in memory, about 1.5 KB of JSON per locomotion step.
+    pub max_recorded_steps: usize,
 }
 
 impl Default for Limits {
@@ -48,6 +51,7 @@ impl Default for Limits {
             max_module_bytes: 16 << 20,
             evaluation_wall_seconds: 120,
             max_active_evaluations_per_tenant: 20,
+            max_recorded_steps: 20_000,
         }
     }
 }

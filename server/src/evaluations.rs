@@ -20,6 +20,10 @@ use crate::auth::Tenant;
 use crate::policy::stored_policy;
 use crate::{bad_query, query, AppState, PageQuery, PageRequest, Problem, BODY_LIMIT};
 
+/// The largest seed: the largest integer a JSON number carries exactly into JavaScript,
+/// where a replay seeds the module again.
+const MAX_SEED: u64 = (1 << 53) - 1;
+
 /// Seconds a client over its active-evaluation cap is told to wait: evaluations last
 /// seconds.
 const EVALUATIONS_RETRY_SECONDS: u64 = 5;
@@ -90,6 +94,13 @@ async fn admit(
             problems.push(field("goal_achievement", "must be in [0, 1]"));
         }
     }
+    let seed = asked.seed.unwrap_or(0);
+    if seed > MAX_SEED {
+        problems.push(field(
+            "seed",
+            format!("must be at most {MAX_SEED}, so that a browser reads it exactly"),
+        ));
+    }
     let task_params: Option<TaskParams> = match asked.task_params {
         Some(v) => match serde_json::from_value(v) {
             Ok(p) => Some(p),
@@ -100,9 +111,11 @@ async fn admit(
         },
         None => None,
     };
-    let policy = s
-        .sandbox
-        .check(wasm)
+    // Compiling a module (up to the module limit) is CPU work: off the async threads.
+    let (sandbox, bytes) = (s.sandbox.clone(), wasm.to_vec());
+    let policy = tokio::task::spawn_blocking(move || sandbox.check(&bytes))
+        .await
+        .map_err(|e| Problem::internal(e.to_string()))?
         .map_err(|e| Problem::fields(vec![field("module", e.to_string())]))?;
     let (job_id, source, job_task) = match job {
         Some(j) => (Some(j.id), j.source, Some(j.task)),
@@ -131,7 +144,25 @@ async fn admit(
     }
     let spec = jobs::evaluation::spec_for(policy.metadata.as_ref(), &task, task_params)
         .map_err(Problem::fields)?;
-    engine::export::fits(&policy, &task)
+    let length = spec
+        .task_params
+        .episode_length
+        .or(tasks::info(&task).map(|i| i.default_episode_length))
+        .unwrap_or(0);
+    if record * length > limits.max_recorded_steps {
+        return Err(Problem::fields(vec![field(
+            "task_params.episode_length",
+            format!(
+                "{record} recorded episodes of {length} steps pass this server's limit of {} \
+                 recorded steps",
+                limits.max_recorded_steps
+            ),
+        )]));
+    }
+    let (checked, task_name) = (policy.clone(), task.clone());
+    tokio::task::spawn_blocking(move || engine::export::fits(&checked, &task_name))
+        .await
+        .map_err(|e| Problem::internal(e.to_string()))?
         .map_err(|e| Problem::fields(vec![field("module", e.to_string())]))?;
     let request = EvaluationRequest {
         task,
@@ -139,7 +170,7 @@ async fn admit(
         record,
         sampling: Sampling {
             mode: asked.mode.unwrap_or_default(),
-            seed: asked.seed.unwrap_or(0),
+            seed,
             goal_achievement: asked.goal_achievement,
         },
         task_params: spec.task_params.clone(),
@@ -218,6 +249,21 @@ pub async fn create(
     q: Result<Query<Asked>, QueryRejection>,
     raw: Result<Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
+    // Before any module is compiled.
+    let active = s.store.active_evaluations(&tenant).await?;
+    let cap = s.limits.max_active_evaluations_per_tenant;
+    if active >= cap {
+        return Err(Problem::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "too-many-evaluations",
+            "Too many active evaluations",
+            format!(
+                "this tenant has {active} queued or running evaluations; the limit is {cap}; \
+                 retry when some have finished"
+            ),
+        )
+        .retry_after(EVALUATIONS_RETRY_SECONDS));
+    }
     let (asked, wasm, job) = match body(&s, &headers, &raw)? {
         Body::Module(wasm) => {
             let mut asked = query(q)?;
@@ -272,20 +318,6 @@ pub async fn create(
         }
     };
     let (request, spec) = admit(&s, asked, &wasm, job).await?;
-    let active = s.store.active_evaluations(&tenant).await?;
-    let cap = s.limits.max_active_evaluations_per_tenant;
-    if active >= cap {
-        return Err(Problem::new(
-            StatusCode::TOO_MANY_REQUESTS,
-            "too-many-evaluations",
-            "Too many active evaluations",
-            format!(
-                "this tenant has {active} queued or running evaluations; the limit is {cap}; \
-                 retry when some have finished"
-            ),
-        )
-        .retry_after(EVALUATIONS_RETRY_SECONDS));
-    }
     let id = uuid::Uuid::new_v4().to_string();
     let made = s
         .store
