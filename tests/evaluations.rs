@@ -72,6 +72,11 @@ async fn finished(app: &App, reply: app::Reply) -> Value {
     }
 }
 
+/// Uploads `wasm` to `path` and polls the evaluation until it has finished.
+async fn uploaded(app: &App, path: &str, wasm: &[u8]) -> Value {
+    finished(app, app.send(upload(path, wasm)).await).await
+}
+
 fn field_of(reply: &app::Reply) -> String {
     assert_eq!(reply.status, 422, "{}", reply.text());
     reply.json()["errors"][0]["field"]
@@ -175,12 +180,7 @@ async fn an_uploaded_module_is_evaluated_and_a_refused_one_says_why() {
     let app = App::start(1).await;
     let job = trained_job(&app).await;
     let wasm = app.get(&format!("/v1/jobs/{job}/policy.wasm")).await.body;
-    let e = finished(
-        &app,
-        app.send(upload("/v1/evaluations?episodes=2&record=1", &wasm))
-            .await,
-    )
-    .await;
+    let e = uploaded(&app, "/v1/evaluations?episodes=2&record=1", &wasm).await;
     assert_eq!(e["status"], "succeeded", "{e}");
     assert_eq!(e["source"], "upload");
     assert_eq!(e["task"], "pendulum", "from the module's metadata");
@@ -188,13 +188,10 @@ async fn an_uploaded_module_is_evaluated_and_a_refused_one_says_why() {
 
     // Other reward weights: the energy term costs nothing, so the return rises.
     let params = encoded(r#"{"weights":{"torque":0}}"#);
-    let e2 = finished(
+    let e2 = uploaded(
         &app,
-        app.send(upload(
-            &format!("/v1/evaluations?episodes=2&task_params={params}"),
-            &wasm,
-        ))
-        .await,
+        &format!("/v1/evaluations?episodes=2&task_params={params}"),
+        &wasm,
     )
     .await;
     assert_eq!(e2["task_params"]["weights"]["torque"], 0.0, "{e2}");
@@ -228,13 +225,10 @@ async fn an_uploaded_module_is_evaluated_and_a_refused_one_says_why() {
     // A return that overflows fails the evaluation, rather than storing what JSON cannot
     // hold.
     let overflow = encoded(r#"{"weights":{"torque":3e38}}"#);
-    let e3 = finished(
+    let e3 = uploaded(
         &app,
-        app.send(upload(
-            &format!("/v1/evaluations?episodes=1&task_params={overflow}"),
-            &wasm,
-        ))
-        .await,
+        &format!("/v1/evaluations?episodes=1&task_params={overflow}"),
+        &wasm,
     )
     .await;
     assert_eq!(e3["status"], "failed", "{e3}");

@@ -129,7 +129,7 @@ async fn admit(
         ));
         return Err(Problem::fields(problems));
     };
-    if tasks::info(&task).is_none() {
+    let Some(info) = tasks::info(&task) else {
         problems.push(field(
             "task",
             format!(
@@ -138,7 +138,7 @@ async fn admit(
             ),
         ));
         return Err(Problem::fields(problems));
-    }
+    };
     if !problems.is_empty() {
         return Err(Problem::fields(problems));
     }
@@ -147,8 +147,7 @@ async fn admit(
     let length = spec
         .task_params
         .episode_length
-        .or(tasks::info(&task).map(|i| i.default_episode_length))
-        .unwrap_or(0);
+        .unwrap_or(info.default_episode_length);
     if record * length > limits.max_recorded_steps {
         return Err(Problem::fields(vec![field(
             "task_params.episode_length",
