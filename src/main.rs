@@ -38,6 +38,7 @@ enum Command {
     Serve {
         #[arg(long, default_value = "127.0.0.1:8080")]
         listen: SocketAddr,
+        /// The store: `sqlite://FILE` (one machine) or `postgres://USER@HOST/DB` (many).
         #[arg(long, default_value = "sqlite://gage.db")]
         database: String,
         /// Embedded worker tasks (0: the API alone).
@@ -50,6 +51,7 @@ enum Command {
     },
     /// Run a worker process against a shared database.
     Worker {
+        /// The store: `sqlite://FILE` (one machine) or `postgres://USER@HOST/DB` (many).
         #[arg(long, default_value = "sqlite://gage.db")]
         database: String,
         /// Jobs this process trains at once.
@@ -94,6 +96,7 @@ enum KeysCommand {
     Create {
         #[arg(long)]
         tenant: String,
+        /// The store: `sqlite://FILE` (one machine) or `postgres://USER@HOST/DB` (many).
         #[arg(long, default_value = "sqlite://gage.db")]
         database: String,
     },

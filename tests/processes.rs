@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use jobs::store::{Job, Status};
 use rand::Rng;
-use serde_json::json;
+use serde_json::{json, Value};
 
 mod app;
 mod common;
@@ -587,4 +587,115 @@ async fn a_job_killed_before_every_checkpoint_fails_after_max_attempts() {
         "{}",
         error.message
     );
+}
+
+/// One HTTP/1.0 request to `host` (the body, if any, as JSON); the status and the body.
+fn http(host: &str, method: &str, path: &str, body: Option<&Value>) -> (u16, Value) {
+    let mut conn = std::net::TcpStream::connect(host).expect("the server listens");
+    let body = body.map_or(String::new(), |b| b.to_string());
+    write!(
+        conn,
+        "{method} {path} HTTP/1.0\r\nHost: {host}\r\nContent-Type: application/json\r\n\
+         Content-Length: {}\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut reply = String::new();
+    std::io::Read::read_to_string(&mut conn, &mut reply).unwrap();
+    let status = reply[9..12].parse().unwrap();
+    let body = reply.split_once("\r\n\r\n").map_or("", |(_, b)| b);
+    (status, serde_json::from_str(body).unwrap_or(Value::Null))
+}
+
+/// Many machines, as processes that share nothing but the database URL: two API servers
+/// and three worker processes. Jobs submitted to either server run once each on some
+/// worker, and either server reports every job the same.
+#[tokio::test(flavor = "multi_thread")]
+async fn two_api_servers_and_three_workers_share_only_the_database() {
+    let app = App::start(0).await;
+    let (_a, host_a) = serve_process(&app.database(), "127.0.0.1:0");
+    let (_b, host_b) = serve_process(&app.database(), "127.0.0.1:0");
+    let _workers: Vec<Proc> = (0..3).map(|_| worker_process(&app)).collect();
+    let mut ids = Vec::new();
+    for i in 0..6 {
+        let host = [&host_a, &host_b][i % 2];
+        let (status, job) = http(host, "POST", "/v1/jobs", Some(&small_job(8 * 1024)));
+        assert_eq!(status, 201, "{job}");
+        ids.push(job["id"].as_str().unwrap().to_string());
+    }
+    let mut workers = std::collections::BTreeSet::new();
+    for id in &ids {
+        let job = app.wait_for(id, succeeded, 180).await;
+        assert_eq!(job.attempt, 1, "job {id} ran once");
+        assert_eq!(app.iterations(id).await, (1..=8).collect::<Vec<u64>>());
+        let (worker, _) = holder(&app, id).await.unwrap();
+        workers.insert(worker);
+        let from_a = http(&host_a, "GET", &format!("/v1/jobs/{id}"), None);
+        let from_b = http(&host_b, "GET", &format!("/v1/jobs/{id}"), None);
+        assert_eq!(from_a.0, 200);
+        assert_eq!(from_a, from_b, "both servers report job {id} the same");
+        assert_eq!(from_a.1["status"], json!("succeeded"));
+    }
+    assert!(
+        workers.len() >= 2,
+        "the jobs spread over workers: {workers:?}"
+    );
+}
+
+/// PostgreSQL stops and starts again (a fast restart, as a failover or an upgrade does)
+/// while a job trains: the worker and the API server reconnect by themselves, the worker
+/// goes on with the same attempt, the job succeeds, and no metric row or event is lost or
+/// stored twice. It restarts the cluster every other test uses, so it runs on its own. Run by `scripts/test`
+/// on its throw-away cluster, which this test restarts (`scripts/pg-scratch`).
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "PostgreSQL only: scripts/test runs it with GAGE_TEST_DATABASE set"]
+async fn a_postgres_restart_mid_job_loses_no_job_and_no_metric_row() {
+    let server = std::env::var(jobs::scratch::ENV)
+        .unwrap_or_else(|_| panic!("{} names the PostgreSQL server", jobs::scratch::ENV));
+    let cluster = server
+        .split_once("host=")
+        .map(|(_, dir)| dir.split('&').next().unwrap().to_string())
+        .expect("a scripts/pg-scratch cluster, reached on its socket directory");
+    const ITERATIONS: u64 = 80;
+    let app = App::start(0).await;
+    let (_api, host) = serve_process(&app.database(), "127.0.0.1:0");
+    let _worker = worker_process(&app);
+    let (status, job) = http(
+        &host,
+        "POST",
+        "/v1/jobs",
+        Some(&small_job(ITERATIONS * 1024)),
+    );
+    assert_eq!(status, 201, "{job}");
+    let id = job["id"].as_str().unwrap().to_string();
+    // Restart once the job is under way with a checkpoint, and well before it ends.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while checkpoint_iteration(&app, &id).await < 4 {
+        assert!(Instant::now() < deadline, "no checkpoint in 2 minutes");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let restart = Command::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/pg-scratch"))
+        .args(["restart", &cluster])
+        .status()
+        .unwrap();
+    assert!(restart.success(), "pg-scratch restart");
+    assert!(
+        app.iterations(&id).await.len() < ITERATIONS as usize,
+        "the job was still training at the restart: give it more work"
+    );
+    let job = app.wait_for(&id, succeeded, 300).await;
+    assert_eq!(
+        app.iterations(&id).await,
+        (1..=ITERATIONS).collect::<Vec<u64>>(),
+        "every metric row once"
+    );
+    let events = app.events(&id).await;
+    let kinds: Vec<&str> = events.iter().map(|e| e.kind.as_str()).collect();
+    let count = |k: &str| kinds.iter().filter(|&&x| x == k).count();
+    assert_eq!(count("queued"), 1, "{kinds:?}");
+    assert_eq!(count("succeeded"), 1, "{kinds:?}");
+    assert_eq!(job.attempt, 1, "the worker rode out the restart: {kinds:?}");
+    // The API server reconnected too.
+    let (status, seen) = http(&host, "GET", &format!("/v1/jobs/{id}"), None);
+    assert_eq!((status, &seen["status"]), (200, &json!("succeeded")));
 }

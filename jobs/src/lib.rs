@@ -4,4 +4,5 @@
 pub mod evaluation;
 pub mod limits;
 pub mod policy;
+pub mod scratch;
 pub mod store;

@@ -9,16 +9,19 @@ use axum::extract::{Path, State};
 use axum::http::HeaderMap;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use futures_util::stream::{self, Stream};
-use jobs::store::{JobProgress, Store};
+use jobs::store::{JobProgress, Store, Subscription};
 
 use crate::auth::Tenant;
 use crate::{AppState, Problem};
 
-/// How often the stream looks for news in the store.
+/// How often the stream looks for news in the store; on PostgreSQL the job's notifications
+/// end the wait early, and the stream looks every `NOTIFIED_POLL` in case one was lost.
 const POLL: Duration = Duration::from_millis(250);
+const NOTIFIED_POLL: Duration = Duration::from_secs(5);
 
 struct Cursor {
     store: Store,
+    news: Subscription,
     tenant: String,
     id: String,
     after: i64,
@@ -71,7 +74,12 @@ impl Cursor {
                 self.pending.reverse();
                 return true;
             }
-            tokio::time::sleep(POLL).await;
+            let poll = if self.news.notified() {
+                NOTIFIED_POLL
+            } else {
+                POLL
+            };
+            self.news.wait(poll).await;
         }
     }
 }
@@ -89,6 +97,7 @@ pub async fn job_events_stream(
         .and_then(|v| v.trim().parse::<i64>().ok())
         .unwrap_or(0);
     let cursor = Cursor {
+        news: s.store.subscribe_job(&id),
         store: s.store.clone(),
         tenant,
         id,

@@ -30,6 +30,7 @@ pub struct App {
     router: Router,
     stop: watch::Sender<bool>,
     dir: tempfile::TempDir,
+    database: String,
 }
 
 impl App {
@@ -42,7 +43,9 @@ impl App {
     pub async fn start_with(workers: usize, limits: Limits) -> App {
         size_thread_pools();
         let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&database_url(dir.path())).await.unwrap();
+        // SQLite in `dir`, or a fresh PostgreSQL database when the run names a server.
+        let database = jobs::scratch::database(dir.path()).await.unwrap();
+        let store = Store::open(&database).await.unwrap();
         let state = server::AppState::new(store.clone(), limits).unwrap();
         let (stop, shutdown) = watch::channel(false);
         for i in 0..workers {
@@ -59,17 +62,18 @@ impl App {
             router: server::router(state),
             stop,
             dir,
+            database,
         }
     }
 
-    /// The directory that holds the database.
+    /// The test's scratch directory (which holds the database when it is SQLite).
     pub fn dir(&self) -> &Path {
         self.dir.path()
     }
 
     /// The database URL, for `gage` processes on the same store.
     pub fn database(&self) -> String {
-        database_url(self.dir.path())
+        self.database.clone()
     }
 
     pub async fn send(&self, req: Request<Body>) -> Reply {
@@ -199,10 +203,6 @@ fn size_thread_pools() {
             .build_global()
             .expect("nothing used rayon before the first App");
     });
-}
-
-fn database_url(dir: &Path) -> String {
-    format!("sqlite://{}", dir.join("gage.db").display())
 }
 
 /// A response, read whole.

@@ -13,13 +13,19 @@ use jobs::store::{Beat, Claim, JobError, JobProgress, Status, Store, StoreError}
 use tokio::runtime::Handle;
 use tokio::sync::watch;
 
+/// How often a worker woken by the database's notifications still looks at the queue: for
+/// what nothing announces (an expired lease to reap, a retry's delay running out, a
+/// notification lost while the connection was down).
+pub const NOTIFIED_POLL: Duration = Duration::from_secs(5);
+
 #[derive(Clone, Debug)]
 pub struct RunnerConfig {
     /// Names this worker in the job's events.
     pub name: String,
     /// A lease not renewed for this long is taken over by another worker.
     pub lease: Duration,
-    /// Idle wait between looks at the queue.
+    /// Idle wait between looks at the queue. On PostgreSQL a notification ends the wait
+    /// when work is queued, and the worker looks at least every [`NOTIFIED_POLL`].
     pub poll: Duration,
     /// Iterations between checkpoints written to the database.
     pub checkpoint_every: u64,
@@ -53,30 +59,36 @@ impl Default for RunnerConfig {
 /// held, if any, goes back to the queue when its lease expires (the reaper applies the
 /// backoff and `max_attempts`) and resumes from its checkpoint.
 pub async fn run(store: Store, cfg: RunnerConfig, mut shutdown: watch::Receiver<bool>) {
+    // Subscribed before the first look, so work queued meanwhile is not missed.
+    let mut queue = store.subscribe_queue();
+    let idle = if queue.notified() {
+        NOTIFIED_POLL.max(cfg.poll)
+    } else {
+        cfg.poll
+    };
     let mut failures = 0u32;
     loop {
         if *shutdown.borrow() {
             return;
         }
-        let wait = match next_job(&store, &cfg, &shutdown).await {
-            Ok(true) => {
-                failures = 0;
-                continue;
-            }
+        match next_job(&store, &cfg, &shutdown).await {
+            Ok(true) => failures = 0,
             Ok(false) => {
                 failures = 0;
-                cfg.poll
+                tokio::select! {
+                    _ = queue.wait(idle) => {}
+                    _ = shutdown.changed() => {}
+                }
             }
             Err(e) => {
                 failures += 1;
                 let wait = cfg.poll * 2u32.pow(failures.min(5));
                 tracing::warn!(worker = %cfg.name, error = %e, retry_in = ?wait, "store error");
-                wait
+                tokio::select! {
+                    _ = tokio::time::sleep(wait) => {}
+                    _ = shutdown.changed() => {}
+                }
             }
-        };
-        tokio::select! {
-            _ = tokio::time::sleep(wait) => {}
-            _ = shutdown.changed() => {}
         }
     }
 }
@@ -182,26 +194,51 @@ struct Database<'a> {
     shutdown: &'a watch::Receiver<bool>,
 }
 
+/// How long a training attempt rides out a database it cannot reach (a restart or a
+/// failover takes seconds) before it gives up and leaves the job to its lease's expiry.
+const RECONNECT_FOR: Duration = Duration::from_secs(60);
+
+impl Database<'_> {
+    /// Runs a store call, repeating it while the database is out of reach. Repeating is
+    /// safe: every write is fenced by the attempt and stores the same row again (upserts),
+    /// and once the lease has passed to another worker the fence refuses it.
+    fn call<T, F>(&self, call: impl Fn() -> F) -> Result<T, StoreError>
+    where
+        F: std::future::Future<Output = Result<T, StoreError>>,
+    {
+        let deadline = std::time::Instant::now() + RECONNECT_FOR;
+        let mut wait = Duration::from_millis(100);
+        loop {
+            match self.handle.block_on(call()) {
+                Err(e) if e.is_connection() && std::time::Instant::now() < deadline => {
+                    tracing::warn!(job = %self.claim.id, error = %e, retry_in = ?wait, "database out of reach");
+                    std::thread::sleep(wait);
+                    wait = (wait * 2).min(Duration::from_secs(2));
+                }
+                done => return done,
+            }
+        }
+    }
+}
+
 impl Sink for Database<'_> {
     type Error = StoreError;
 
     fn record(&mut self, m: &Metrics) -> Result<Next, StoreError> {
         let (id, attempt) = (self.claim.id.as_str(), self.claim.attempt);
-        if !self.handle.block_on(
-            self.store
-                .write_metrics(id, attempt, std::slice::from_ref(m)),
-        )? {
+        let rows = std::slice::from_ref(m);
+        if !self.call(|| self.store.write_metrics(id, attempt, rows))? {
             return Ok(Next::Stop); // another attempt owns the job now
         }
         let progress = progress(m, self.claim.spec.total_steps);
-        let beat = self
-            .store
-            .heartbeat(id, attempt, self.lease_ms, Some(&progress));
-        Ok(match self.handle.block_on(beat)? {
+        let beat = || {
+            self.store
+                .heartbeat(id, attempt, self.lease_ms, Some(&progress))
+        };
+        Ok(match self.call(beat)? {
             Beat::Lost => Next::Stop,
             Beat::Cancel => {
-                self.handle
-                    .block_on(self.store.finish(id, attempt, Status::Cancelled, None))?;
+                self.call(|| self.store.finish(id, attempt, Status::Cancelled, None))?;
                 Next::Stop
             }
             // A stopping worker checkpoints and hands the job back.
@@ -212,8 +249,7 @@ impl Sink for Database<'_> {
 
     fn checkpoint(&mut self, ck: &Checkpoint) -> Result<bool, StoreError> {
         let (id, attempt) = (self.claim.id.as_str(), self.claim.attempt);
-        self.handle
-            .block_on(self.store.save_checkpoint(id, attempt, ck))
+        self.call(|| self.store.save_checkpoint(id, attempt, ck))
     }
 }
 

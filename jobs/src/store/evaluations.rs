@@ -84,9 +84,10 @@ pub struct EvaluationClaim {
 }
 
 const COLUMNS: &str = "seq, id, status, request, sha256, attempt, created_at, started_at, \
-     finished_at, result, recording IS NOT NULL AS recorded, error_code, error_message";
+     finished_at, result, CASE WHEN recording IS NULL THEN 0 ELSE 1 END AS recorded, \
+     error_code, error_message";
 
-fn from_row(r: &sqlx::sqlite::SqliteRow) -> Result<EvaluationRecord> {
+fn from_row(r: &sqlx::any::AnyRow) -> Result<EvaluationRecord> {
     let status: String = r.try_get("status")?;
     let result: Option<String> = r.try_get("result")?;
     let code: Option<String> = r.try_get("error_code")?;
@@ -101,7 +102,8 @@ fn from_row(r: &sqlx::sqlite::SqliteRow) -> Result<EvaluationRecord> {
         started_at: r.try_get("started_at")?,
         finished_at: r.try_get("finished_at")?,
         result: result.map(|t| serde_json::from_str(&t)).transpose()?,
-        recorded: r.try_get("recorded")?,
+        // An integer on both backends (a comparison would be a bool on PostgreSQL only).
+        recorded: r.try_get::<i64, _>("recorded")? != 0,
         error: code.map(|code| JobError {
             code,
             message: r.try_get("error_message").unwrap_or_default(),
@@ -121,10 +123,10 @@ impl Store {
         spec: &JobSpec,
         wasm: &[u8],
     ) -> Result<EvaluationRecord> {
-        sqlx::query(
+        sqlx::query(&self.sql(
             "INSERT INTO evaluations (id, tenant, status, request, spec, wasm, sha256, wall_ms, \
              created_at) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
-        )
+        ))
         .bind(id)
         .bind(tenant)
         .bind(serde_json::to_string(request)?)
@@ -160,10 +162,10 @@ impl Store {
 
     /// The tenant's evaluation's recorded episodes (JSON), if it stored any.
     pub async fn recording(&self, tenant: &str, id: &str) -> Result<Option<Vec<u8>>> {
-        let row = sqlx::query(
+        let row = sqlx::query(&self.sql(
             "SELECT recording FROM evaluations WHERE id = ? AND tenant = ? \
              AND recording IS NOT NULL",
-        )
+        ))
         .bind(id)
         .bind(tenant)
         .fetch_optional(&self.pool)
@@ -173,10 +175,10 @@ impl Store {
 
     /// The tenant's queued and running evaluations.
     pub async fn active_evaluations(&self, tenant: &str) -> Result<i64> {
-        let row = sqlx::query(
+        let row = sqlx::query(&self.sql(
             "SELECT COUNT(*) AS n FROM evaluations WHERE tenant = ? \
              AND status IN ('queued', 'running')",
-        )
+        ))
         .bind(tenant)
         .fetch_one(&self.pool)
         .await?;
@@ -185,11 +187,12 @@ impl Store {
 
     /// The module the tenant's evaluation runs.
     pub async fn evaluation_module(&self, tenant: &str, id: &str) -> Result<Option<Vec<u8>>> {
-        let row = sqlx::query("SELECT wasm FROM evaluations WHERE id = ? AND tenant = ?")
-            .bind(id)
-            .bind(tenant)
-            .fetch_optional(&self.pool)
-            .await?;
+        let row =
+            sqlx::query(&self.sql("SELECT wasm FROM evaluations WHERE id = ? AND tenant = ?"))
+                .bind(id)
+                .bind(tenant)
+                .fetch_optional(&self.pool)
+                .await?;
         Ok(row.map(|r| r.try_get("wasm")).transpose()?)
     }
 
@@ -201,11 +204,11 @@ impl Store {
         lease_ms: i64,
     ) -> Result<Option<EvaluationClaim>> {
         let now = now_ms();
-        sqlx::query(
+        sqlx::query(&self.sql(
             "UPDATE evaluations SET status = 'failed', finished_at = ?, \
              error_code = 'worker_lost', error_message = ? \
              WHERE status = 'running' AND lease_until < ? AND attempt >= ?",
-        )
+        ))
         .bind(now)
         .bind(format!(
             "the evaluation's worker stopped answering {MAX_EVALUATION_ATTEMPTS} times"
@@ -214,13 +217,14 @@ impl Store {
         .bind(MAX_EVALUATION_ATTEMPTS)
         .execute(&self.pool)
         .await?;
-        let row = sqlx::query(
+        let skip_locked = self.skip_locked();
+        let row = sqlx::query(&self.sql(&format!(
             "UPDATE evaluations SET status = 'running', attempt = attempt + 1, worker = ?, \
              lease_until = ? + wall_ms + ?, started_at = COALESCE(started_at, ?) \
              WHERE seq = (SELECT seq FROM evaluations WHERE status = 'queued' \
-               OR (status = 'running' AND lease_until < ?) ORDER BY seq LIMIT 1) \
+               OR (status = 'running' AND lease_until < ?) ORDER BY seq LIMIT 1{skip_locked}) \
              RETURNING id, attempt, request, spec, wasm",
-        )
+        )))
         .bind(worker)
         .bind(now)
         .bind(lease_ms)
@@ -257,10 +261,10 @@ impl Store {
             ),
             Err(e) => (Status::Failed, None, None, Some(e)),
         };
-        let done = sqlx::query(&format!(
+        let done = sqlx::query(&self.sql(&format!(
             "UPDATE evaluations SET status = ?, finished_at = ?, result = ?, recording = ?, \
              error_code = ?, error_message = ?, lease_until = NULL WHERE {LIVE}"
-        ))
+        )))
         .bind(status.as_str())
         .bind(now_ms())
         .bind(result)

@@ -22,7 +22,7 @@ impl Store {
         kind: &str,
         detail: serde_json::Value,
     ) -> Result<()> {
-        sqlx::query("INSERT INTO events (job_id, at, kind, detail) VALUES (?, ?, ?, ?)")
+        sqlx::query(&self.sql("INSERT INTO events (job_id, at, kind, detail) VALUES (?, ?, ?, ?)"))
             .bind(job_id)
             .bind(now_ms())
             .bind(kind)
@@ -40,11 +40,12 @@ impl Store {
     pub async fn write_metrics(&self, id: &str, attempt: i64, rows: &[Metrics]) -> Result<bool> {
         for m in rows {
             let row = serde_json::to_string(&MetricsRow::from(m))?;
-            let done = sqlx::query(&format!(
-                "INSERT OR REPLACE INTO metrics (job_id, iteration, env_steps, row) \
-                 SELECT id, ?, ?, ? FROM jobs \
-                 WHERE {LIVE_ATTEMPT}",
-            ))
+            let done = sqlx::query(&self.sql(&format!(
+                "INSERT INTO metrics (job_id, iteration, env_steps, row) \
+                 SELECT id, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT} \
+                 ON CONFLICT (job_id, iteration) DO UPDATE SET env_steps = excluded.env_steps, \
+                 row = excluded.row",
+            )))
             .bind(m.iteration as i64)
             .bind(m.env_steps as i64)
             .bind(row)
@@ -61,9 +62,9 @@ impl Store {
 
     /// Metric rows with `env_steps > after_step`, oldest first.
     pub async fn metrics(&self, id: &str, after_step: i64, limit: i64) -> Result<Vec<MetricsRow>> {
-        let rows = sqlx::query(
+        let rows = sqlx::query(&self.sql(
             "SELECT row FROM metrics WHERE job_id = ? AND env_steps > ? ORDER BY iteration LIMIT ?",
-        )
+        ))
         .bind(id)
         .bind(after_step)
         .bind(limit)
@@ -76,7 +77,7 @@ impl Store {
 
     /// Events with `seq > after`, oldest first.
     pub async fn events(&self, id: &str, after: i64, limit: i64) -> Result<Vec<Event>> {
-        let rows = sqlx::query("SELECT seq, at, kind, detail FROM events WHERE job_id = ? AND seq > ? ORDER BY seq LIMIT ?")
+        let rows = sqlx::query(&self.sql("SELECT seq, at, kind, detail FROM events WHERE job_id = ? AND seq > ? ORDER BY seq LIMIT ?"))
             .bind(id)
             .bind(after)
             .bind(limit)

@@ -25,10 +25,10 @@ impl Store {
         key: &str,
         request_hash: &str,
     ) -> Result<Reservation> {
-        let inserted = sqlx::query(
+        let inserted = sqlx::query(&self.sql(
             "INSERT INTO idempotency (tenant, key, request_hash, created_at) VALUES (?, ?, ?, ?) \
              ON CONFLICT (tenant, key) DO NOTHING",
-        )
+        ))
         .bind(tenant)
         .bind(key)
         .bind(request_hash)
@@ -38,10 +38,10 @@ impl Store {
         if inserted.rows_affected() == 1 {
             return Ok(Reservation::New);
         }
-        let row = sqlx::query(
+        let row = sqlx::query(&self.sql(
             "SELECT request_hash, COALESCE(job_id, sweep_id) AS created FROM idempotency \
              WHERE tenant = ? AND key = ?",
-        )
+        ))
         .bind(tenant)
         .bind(key)
         .fetch_one(&self.pool)
@@ -57,7 +57,7 @@ impl Store {
 
     /// Links a reserved idempotency key to the job it created.
     pub async fn complete_idempotency(&self, tenant: &str, key: &str, job_id: &str) -> Result<()> {
-        sqlx::query("UPDATE idempotency SET job_id = ? WHERE tenant = ? AND key = ?")
+        sqlx::query(&self.sql("UPDATE idempotency SET job_id = ? WHERE tenant = ? AND key = ?"))
             .bind(job_id)
             .bind(tenant)
             .bind(key)
@@ -68,10 +68,10 @@ impl Store {
 
     /// Frees a reservation whose request failed, so the client may retry with the key.
     pub async fn abandon_idempotency(&self, tenant: &str, key: &str) -> Result<()> {
-        sqlx::query(
+        sqlx::query(&self.sql(
             "DELETE FROM idempotency WHERE tenant = ? AND key = ? AND job_id IS NULL \
              AND sweep_id IS NULL",
-        )
+        ))
         .bind(tenant)
         .bind(key)
         .execute(&self.pool)

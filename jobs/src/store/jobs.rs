@@ -6,7 +6,7 @@ use sqlx::Row;
 
 use engine::spec::JobSpec;
 
-use super::{now_ms, Result, Store};
+use super::{now_ms, Backend, Result, Store};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -114,7 +114,7 @@ pub(super) const JOB_COLUMNS: &str =
     "seq, id, tenant, status, task, spec, attempt, max_attempts, stalled_attempts, created_at, \
      started_at, finished_at, progress, error_code, error_message, sweep_id, configuration";
 
-pub(super) fn job_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<Job> {
+pub(super) fn job_from_row(r: &sqlx::any::AnyRow) -> Result<Job> {
     let status: String = r.try_get("status")?;
     let progress: Option<String> = r.try_get("progress")?;
     let code: Option<String> = r.try_get("error_code")?;
@@ -153,10 +153,10 @@ impl Store {
         let now = now_ms();
         // The job and its first event commit together, so no worker can log `running` first.
         let mut tx = self.pool.begin().await?;
-        let row = sqlx::query(&format!(
+        let row = sqlx::query(&self.sql(&format!(
             "INSERT INTO jobs (id, tenant, status, task, spec, max_attempts, created_at) \
              VALUES (?, ?, 'queued', ?, ?, ?, ?) RETURNING {JOB_COLUMNS}"
-        ))
+        )))
         .bind(id)
         .bind(tenant)
         .bind(&spec.task)
@@ -165,20 +165,23 @@ impl Store {
         .bind(now)
         .fetch_one(&mut *tx)
         .await?;
-        sqlx::query("INSERT INTO events (job_id, at, kind, detail) VALUES (?, ?, 'queued', '{}')")
-            .bind(id)
-            .bind(now)
-            .execute(&mut *tx)
-            .await?;
+        sqlx::query(
+            &self
+                .sql("INSERT INTO events (job_id, at, kind, detail) VALUES (?, ?, 'queued', '{}')"),
+        )
+        .bind(id)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
         tx.commit().await?;
         job_from_row(&row)
     }
 
     /// A tenant's job; another tenant's job is `None`, as a missing one.
     pub async fn get_job(&self, tenant: &str, id: &str) -> Result<Option<Job>> {
-        let row = sqlx::query(&format!(
+        let row = sqlx::query(&self.sql(&format!(
             "SELECT {JOB_COLUMNS} FROM jobs WHERE id = ? AND tenant = ?"
-        ))
+        )))
         .bind(id)
         .bind(tenant)
         .fetch_optional(&self.pool)
@@ -195,10 +198,10 @@ impl Store {
         status: Option<Status>,
         task: Option<&str>,
     ) -> Result<Vec<Job>> {
-        let rows = sqlx::query(&format!(
+        let rows = sqlx::query(&self.sql(&format!(
             "SELECT {JOB_COLUMNS} FROM jobs WHERE tenant = ? AND seq < ? \
              AND (? IS NULL OR status = ?) AND (? IS NULL OR task = ?) ORDER BY seq DESC LIMIT ?"
-        ))
+        )))
         .bind(tenant)
         .bind(before.unwrap_or(i64::MAX))
         .bind(status.map(Status::as_str))
@@ -213,10 +216,10 @@ impl Store {
 
     /// The tenant's queued and running jobs.
     pub async fn active_jobs(&self, tenant: &str) -> Result<i64> {
-        let row = sqlx::query(
+        let row = sqlx::query(&self.sql(
             "SELECT COUNT(*) AS n FROM jobs WHERE tenant = ? \
              AND status IN ('queued', 'running', 'cancelling')",
-        )
+        ))
         .bind(tenant)
         .fetch_one(&self.pool)
         .await?;
@@ -227,11 +230,11 @@ impl Store {
     /// `cancelling` for its worker to honour. Returns the job as it now is, or `None`.
     pub async fn request_cancel(&self, tenant: &str, id: &str) -> Result<Option<Job>> {
         let now = now_ms();
-        sqlx::query(
+        sqlx::query(&self.sql(
             "UPDATE jobs SET status = CASE status WHEN 'queued' THEN 'cancelled' ELSE 'cancelling' END, \
              finished_at = CASE status WHEN 'queued' THEN ? ELSE finished_at END \
              WHERE id = ? AND tenant = ? AND status IN ('queued', 'running')",
-        )
+        ))
         .bind(now)
         .bind(id)
         .bind(tenant)
@@ -253,23 +256,30 @@ impl Store {
     /// queued jobs do not hold back another's one, and with one worker the tenants take
     /// turns. Within the tenant the same between its streams, each sweep one and its lone
     /// jobs together another: the stream served longest ago, then its oldest job.
+    ///
+    /// On PostgreSQL concurrent claims skip each other's rows (`FOR UPDATE SKIP LOCKED`)
+    /// and number themselves from a sequence; SQLite runs one write at a time.
     pub async fn claim(&self, worker: &str, lease_ms: i64) -> Result<Option<Claim>> {
         let now = now_ms();
-        let row = sqlx::query(
+        let next_claim = match self.backend {
+            Backend::Sqlite => "(SELECT COALESCE(MAX(claimed_seq), 0) + 1 FROM jobs)",
+            Backend::Postgres => "nextval('jobs_claimed_seq')",
+        };
+        let skip_locked = self.skip_locked();
+        let row = sqlx::query(&self.sql(&format!(
             "UPDATE jobs SET status = 'running', attempt = attempt + 1, worker = ?, lease_until = ?, \
-             started_at = COALESCE(started_at, ?), \
-             claimed_seq = (SELECT COALESCE(MAX(claimed_seq), 0) + 1 FROM jobs) \
+             started_at = COALESCE(started_at, ?), claimed_seq = {next_claim} \
              WHERE seq = (SELECT q.seq FROM jobs q WHERE q.status = 'queued' AND q.not_before <= ? \
                ORDER BY \
                  (SELECT COUNT(*) FROM jobs r WHERE r.tenant = q.tenant \
                     AND r.status IN ('running', 'cancelling')), \
                  (SELECT COALESCE(MAX(r.claimed_seq), 0) FROM jobs r WHERE r.tenant = q.tenant), \
                  (SELECT COALESCE(MAX(r.claimed_seq), 0) FROM jobs r WHERE r.tenant = q.tenant \
-                    AND r.sweep_id IS q.sweep_id), \
+                    AND r.sweep_id IS NOT DISTINCT FROM q.sweep_id), \
                  q.seq \
-               LIMIT 1) \
+               LIMIT 1{skip_locked}) \
              RETURNING id, attempt, spec",
-        )
+        )))
         .bind(worker)
         .bind(now + lease_ms)
         .bind(now)

@@ -11,7 +11,7 @@ impl Store {
         let mut bytes = [0u8; 24];
         rand::rng().fill_bytes(&mut bytes);
         let key = format!("gage_{}", hex::encode(bytes));
-        sqlx::query("INSERT INTO api_keys (hash, tenant, created_at) VALUES (?, ?, ?)")
+        sqlx::query(&self.sql("INSERT INTO api_keys (hash, tenant, created_at) VALUES (?, ?, ?)"))
             .bind(sha256_hex(key.as_bytes()))
             .bind(tenant)
             .bind(now_ms())
@@ -21,7 +21,7 @@ impl Store {
     }
 
     pub async fn has_keys(&self) -> Result<bool> {
-        Ok(sqlx::query("SELECT 1 FROM api_keys LIMIT 1")
+        Ok(sqlx::query(&self.sql("SELECT 1 FROM api_keys LIMIT 1"))
             .fetch_optional(&self.pool)
             .await?
             .is_some())
@@ -29,7 +29,7 @@ impl Store {
 
     /// The tenant a key belongs to, or `None` for an unknown key.
     pub async fn tenant_for_key(&self, key: &str) -> Result<Option<String>> {
-        let row = sqlx::query("SELECT tenant FROM api_keys WHERE hash = ?")
+        let row = sqlx::query(&self.sql("SELECT tenant FROM api_keys WHERE hash = ?"))
             .bind(sha256_hex(key.as_bytes()))
             .fetch_optional(&self.pool)
             .await?;

@@ -25,10 +25,10 @@ impl Store {
         progress: Option<&JobProgress>,
     ) -> Result<Beat> {
         let progress = progress.map(serde_json::to_string).transpose()?;
-        let row = sqlx::query(&format!(
+        let row = sqlx::query(&self.sql(&format!(
             "UPDATE jobs SET lease_until = ?, progress = COALESCE(?, progress) \
              WHERE {LIVE_ATTEMPT} RETURNING status",
-        ))
+        )))
         .bind(now_ms() + lease_ms)
         .bind(progress)
         .bind(id)
@@ -50,10 +50,10 @@ impl Store {
         status: Status,
         error: Option<&JobError>,
     ) -> Result<bool> {
-        let done = sqlx::query(&format!(
+        let done = sqlx::query(&self.sql(&format!(
             "UPDATE jobs SET status = ?, finished_at = ?, lease_until = NULL, error_code = ?, error_message = ? \
              WHERE {LIVE_ATTEMPT}",
-        ))
+        )))
         .bind(status.as_str())
         .bind(now_ms())
         .bind(error.map(|e| e.code.as_str()))
@@ -77,10 +77,10 @@ impl Store {
 
     /// Hands a running job back to the queue at once (graceful shutdown).
     pub async fn release(&self, id: &str, attempt: i64) -> Result<bool> {
-        let done = sqlx::query(
+        let done = sqlx::query(&self.sql(
             "UPDATE jobs SET status = 'queued', lease_until = NULL, worker = NULL \
              WHERE id = ? AND attempt = ? AND status = 'running'",
-        )
+        ))
         .bind(id)
         .bind(attempt)
         .execute(&self.pool)
@@ -102,10 +102,10 @@ impl Store {
     /// row died that way, keeping the reason. Returns how many jobs it touched.
     pub async fn reap(&self, backoff_ms: i64) -> Result<u64> {
         let now = now_ms();
-        let expired = sqlx::query(
+        let expired = sqlx::query(&self.sql(
             "SELECT id, attempt, max_attempts, stalled_attempts, status FROM jobs \
              WHERE status IN ('running', 'cancelling') AND lease_until < ?",
-        )
+        ))
         .bind(now)
         .fetch_all(&self.pool)
         .await?;
@@ -129,12 +129,12 @@ impl Store {
                      (the worker stopped renewing its lease each time)"
                 )
             });
-            let done = sqlx::query(&format!(
+            let done = sqlx::query(&self.sql(&format!(
                 "UPDATE jobs SET status = ?, lease_until = NULL, worker = NULL, not_before = ?, \
                  stalled_attempts = ?, error_code = ?, error_message = ?, \
                  finished_at = CASE WHEN ? = 'queued' THEN NULL ELSE ? END \
                  WHERE {LIVE_ATTEMPT} AND lease_until < ?",
-            ))
+            )))
             .bind(next)
             .bind(now + backoff_ms * stalled)
             .bind(stalled)

@@ -1,10 +1,17 @@
-//! The job store on SQLite: it owns every table and every fenced write. One file per
-//! concern: jobs and their queue, sweeps, leases, metrics and events, artifacts (checkpoints and
-//! policies), evaluations, keys, idempotency, and the queue figures for monitoring.
+//! The job store, on SQLite or PostgreSQL (chosen by the database URL's scheme): it owns
+//! every table and every fenced write. One file per concern: jobs and their queue, sweeps,
+//! leases, metrics and events, artifacts (checkpoints and policies), evaluations, keys,
+//! idempotency, the queue figures for monitoring, and the wake-ups of listeners.
 //!
-//! Many processes share one database file: WAL, a busy timeout, short write transactions,
-//! and every write a worker makes is fenced by its attempt number ([`LIVE_ATTEMPT`]), so
-//! a worker whose lease was taken over changes nothing.
+//! Many processes share one database: every write a worker makes is fenced by its attempt
+//! number ([`LIVE_ATTEMPT`]), so a worker whose lease was taken over changes nothing. On
+//! SQLite (one machine) that means WAL, a busy timeout and short write transactions; on
+//! PostgreSQL (many machines) claims skip rows another claim holds, and notifications wake
+//! idle workers and event streams.
+//!
+//! The SQL is written once, with `?` placeholders, in the dialect both backends share
+//! (`ON CONFLICT`, `RETURNING`, `IS NOT DISTINCT FROM`); [`Store::sql`] numbers the
+//! placeholders for PostgreSQL. Only the claims differ (see `jobs.rs`).
 
 mod artifacts;
 mod evaluations;
@@ -16,13 +23,13 @@ mod leases;
 mod stats;
 mod sweeps;
 
-use std::str::FromStr;
-use std::time::Duration;
+mod wake;
 
-use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteRow, SqliteSynchronous,
-};
-use sqlx::SqlitePool;
+use std::borrow::Cow;
+use std::sync::Arc;
+
+use sqlx::any::{AnyPoolOptions, AnyRow};
+use sqlx::{AnyPool, Executor};
 
 pub use artifacts::{Evaluation, StoredPolicy};
 pub use evaluations::{
@@ -35,6 +42,7 @@ pub use jobs::{Claim, Job, JobError, JobProgress, Status};
 pub use leases::Beat;
 pub use stats::QueueStats;
 pub use sweeps::{ChildCounts, NewChild, Sweep};
+pub use wake::Subscription;
 
 /// Attempts a job gets when its leases keep expiring, unless the server is told otherwise.
 pub const DEFAULT_MAX_ATTEMPTS: i64 = 3;
@@ -47,6 +55,8 @@ const LIVE_ATTEMPT: &str = "id = ? AND attempt = ? AND status IN ('running', 'ca
 pub enum StoreError {
     #[error("database error: {0}")]
     Db(#[from] sqlx::Error),
+    #[error("the database URL {0:?} names neither sqlite:// nor postgres://")]
+    Url(String),
     #[error("migration failed: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
     #[error("stored JSON is invalid: {0}")]
@@ -54,6 +64,27 @@ pub enum StoreError {
     /// A stored checkpoint that does not decode: retrying will not mend it.
     #[error("the stored checkpoint is unusable: {0}")]
     BadCheckpoint(engine::train::TrainError),
+}
+
+impl StoreError {
+    /// Whether the database was out of reach (the connection lost, the server restarting
+    /// or failing over), so that the same call may succeed once it is back.
+    pub fn is_connection(&self) -> bool {
+        match self {
+            StoreError::Db(
+                sqlx::Error::Io(_)
+                | sqlx::Error::Tls(_)
+                | sqlx::Error::Protocol(_)
+                | sqlx::Error::PoolTimedOut,
+            ) => true,
+            // PostgreSQL's classes 08 (connection exception) and 57P (shutting down,
+            // starting up, terminated by the administrator).
+            StoreError::Db(sqlx::Error::Database(e)) => e
+                .code()
+                .is_some_and(|c| c.starts_with("08") || c.starts_with("57P")),
+            _ => false,
+        }
+    }
 }
 
 pub type Result<T> = std::result::Result<T, StoreError>;
@@ -71,26 +102,100 @@ pub fn sha256_hex(data: &[u8]) -> String {
     hex::encode(sha2::Sha256::digest(data))
 }
 
-#[derive(Clone)]
-pub struct Store {
-    pool: SqlitePool,
+/// Which database a [`Store`] runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    /// One file on one machine: the embedded default.
+    Sqlite,
+    /// One server for many machines.
+    Postgres,
 }
 
+impl Backend {
+    /// The backend a database URL names by its scheme.
+    pub fn of(url: &str) -> Option<Backend> {
+        let scheme = url.split(':').next().unwrap_or_default();
+        match scheme {
+            "sqlite" => Some(Backend::Sqlite),
+            "postgres" | "postgresql" => Some(Backend::Postgres),
+            _ => None,
+        }
+    }
+}
+
+#[derive(Clone)]
+pub struct Store {
+    pool: AnyPool,
+    backend: Backend,
+    /// PostgreSQL's notifications, fanned out to this process's listeners.
+    wake: Option<Arc<wake::Wake>>,
+}
+
+/// Connections one process keeps to the database. PostgreSQL's default of 100 connections
+/// then serves about 25 processes (API servers and workers together); a larger fleet
+/// raises the server's `max_connections`.
+const POOL_CONNECTIONS: u32 = 4;
+
 impl Store {
-    /// Opens (creating if needed) the database and brings its schema up to date.
+    /// Opens (creating a SQLite file if needed) the database that `url` names
+    /// (`sqlite://FILE` or `postgres://...`) and brings its schema up to date.
     pub async fn open(url: &str) -> Result<Self> {
-        let options = SqliteConnectOptions::from_str(url)?
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(SqliteSynchronous::Normal)
-            .busy_timeout(Duration::from_secs(10))
-            .foreign_keys(true);
-        let pool = SqlitePoolOptions::new()
-            .max_connections(8)
-            .connect_with(options)
-            .await?;
-        sqlx::migrate!("../migrations").run(&pool).await?;
-        Ok(Self { pool })
+        sqlx::any::install_default_drivers();
+        let backend = Backend::of(url).ok_or_else(|| StoreError::Url(url.to_string()))?;
+        let (pool, wake) = match backend {
+            Backend::Sqlite => (open_sqlite(url).await?, None),
+            Backend::Postgres => {
+                let pool = AnyPoolOptions::new()
+                    .max_connections(POOL_CONNECTIONS)
+                    .connect(url)
+                    .await?;
+                (pool, Some(wake::Wake::start(url).await?))
+            }
+        };
+        match backend {
+            Backend::Sqlite => sqlx::migrate!("../migrations/sqlite").run(&pool).await?,
+            Backend::Postgres => sqlx::migrate!("../migrations/postgres").run(&pool).await?,
+        }
+        Ok(Self {
+            pool,
+            backend,
+            wake,
+        })
+    }
+
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// The lock clause of a claim's row choice: on PostgreSQL a claim skips the rows that
+    /// concurrent claims hold (so sixteen workers claiming at once take sixteen jobs, with
+    /// no waiting and no double claim); SQLite serializes writers and needs none.
+    fn skip_locked(&self) -> &'static str {
+        match self.backend {
+            Backend::Sqlite => "",
+            Backend::Postgres => " FOR UPDATE SKIP LOCKED",
+        }
+    }
+
+    /// `sql` for this backend: PostgreSQL numbers its placeholders (`$1`, `$2`, ...) where
+    /// SQLite takes `?`. No statement of the store has a `?` inside a string literal.
+    fn sql<'a>(&self, sql: &'a str) -> Cow<'a, str> {
+        match self.backend {
+            Backend::Sqlite => Cow::Borrowed(sql),
+            Backend::Postgres => {
+                let mut out = String::with_capacity(sql.len() + 16);
+                let mut n = 0;
+                for c in sql.chars() {
+                    if c == '?' {
+                        n += 1;
+                        out.push_str(&format!("${n}"));
+                    } else {
+                        out.push(c);
+                    }
+                }
+                Cow::Owned(out)
+            }
+        }
     }
 
     pub async fn ping(&self) -> Result<()> {
@@ -106,9 +211,9 @@ impl Store {
         columns: &str,
         tenant: &str,
         id: &str,
-    ) -> Result<Option<SqliteRow>> {
+    ) -> Result<Option<AnyRow>> {
         let sql = format!("SELECT {columns} FROM {table} WHERE id = ? AND tenant = ?");
-        Ok(sqlx::query(&sql)
+        Ok(sqlx::query(&self.sql(&sql))
             .bind(id)
             .bind(tenant)
             .fetch_optional(&self.pool)
@@ -124,11 +229,11 @@ impl Store {
         tenant: &str,
         before: Option<i64>,
         limit: i64,
-    ) -> Result<Vec<SqliteRow>> {
+    ) -> Result<Vec<AnyRow>> {
         let sql = format!(
             "SELECT {columns} FROM {table} WHERE tenant = ? AND seq < ? ORDER BY seq DESC LIMIT ?"
         );
-        Ok(sqlx::query(&sql)
+        Ok(sqlx::query(&self.sql(&sql))
             .bind(tenant)
             .bind(before.unwrap_or(i64::MAX))
             .bind(limit)
@@ -137,11 +242,40 @@ impl Store {
     }
 }
 
+/// SQLite through the generic driver: the file is created when missing (`mode=rwc`), and
+/// each connection is set up for many processes on one file: WAL (readers do not block
+/// the writer), a 10 s busy timeout (a writer waits its turn rather than failing),
+/// synchronous NORMAL (safe with WAL), and foreign keys.
+async fn open_sqlite(url: &str) -> Result<AnyPool> {
+    let url = if url.contains("mode=") {
+        url.to_string()
+    } else if url.contains('?') {
+        format!("{url}&mode=rwc")
+    } else {
+        format!("{url}?mode=rwc")
+    };
+    Ok(AnyPoolOptions::new()
+        .max_connections(8)
+        .after_connect(|conn, _| {
+            Box::pin(async move {
+                conn.execute(
+                    "PRAGMA journal_mode = WAL; PRAGMA busy_timeout = 10000; \
+                     PRAGMA synchronous = NORMAL; PRAGMA foreign_keys = ON;",
+                )
+                .await?;
+                Ok(())
+            })
+        })
+        .connect(&url)
+        .await?)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use engine::spec::JobSpec;
     use engine::train::{Checkpoint, Metrics, MetricsRow, Trainer};
+    use sqlx::Row;
 
     fn metrics(iteration: u64) -> Metrics {
         Metrics {
@@ -160,9 +294,8 @@ mod tests {
     }
 
     async fn temp_store(dir: &std::path::Path) -> Store {
-        Store::open(&format!("sqlite://{}", dir.join("t.db").display()))
-            .await
-            .unwrap()
+        let url = crate::scratch::database(dir).await.unwrap();
+        Store::open(&url).await.unwrap()
     }
 
     #[tokio::test]
@@ -273,6 +406,51 @@ mod tests {
         );
         let children = store.sweep_children("big").await.unwrap();
         assert_eq!(ChildCounts::of(&children).status(), Status::Succeeded);
+    }
+
+    /// Sixteen workers, each on its own connection pool as on sixteen machines, claim at
+    /// once until the queue is empty: every job is claimed exactly once.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+    async fn concurrent_claimers_take_every_job_exactly_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let url = crate::scratch::database(dir.path()).await.unwrap();
+        let store = Store::open(&url).await.unwrap();
+        let spec = JobSpec::from_json(r#"{"task": "pendulum", "total_steps": 10}"#).unwrap();
+        let jobs = 64;
+        for i in 0..jobs {
+            let id = format!("j{i}");
+            let tenant = ["a", "b", "c"][i % 3];
+            store
+                .create_job(tenant, &id, &spec, DEFAULT_MAX_ATTEMPTS)
+                .await
+                .unwrap();
+        }
+        let mut workers = Vec::new();
+        for w in 0..16 {
+            let store = Store::open(&url).await.unwrap();
+            workers.push(tokio::spawn(async move {
+                let mut mine = Vec::new();
+                while let Some(c) = store.claim(&format!("w{w}"), 60_000).await.unwrap() {
+                    mine.push(c.id);
+                }
+                mine
+            }));
+        }
+        let mut claimed = Vec::new();
+        for w in workers {
+            claimed.extend(w.await.unwrap());
+        }
+        claimed.sort();
+        let mut expected: Vec<String> = (0..jobs).map(|i| format!("j{i}")).collect();
+        expected.sort();
+        assert_eq!(claimed, expected, "each job once");
+        let running: i64 = sqlx::query("SELECT COUNT(*) AS n FROM jobs WHERE status = 'running'")
+            .fetch_one(&store.pool)
+            .await
+            .unwrap()
+            .try_get("n")
+            .unwrap();
+        assert_eq!(running, jobs as i64);
     }
 
     fn tiny_checkpoint() -> (JobSpec, Checkpoint) {

@@ -20,19 +20,19 @@ impl Store {
     /// Figures for the Prometheus endpoint, across tenants.
     pub async fn queue_stats(&self) -> Result<QueueStats> {
         let now = now_ms();
-        let rows = sqlx::query("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status")
+        let rows = sqlx::query(&self.sql("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status"))
             .fetch_all(&self.pool)
             .await?;
         let mut by_status = Vec::new();
         for r in rows {
             by_status.push((r.try_get::<String, _>("status")?, r.try_get::<i64, _>("n")?));
         }
-        let r = sqlx::query(
+        let r = sqlx::query(&self.sql(
             "SELECT (SELECT MIN(created_at) FROM jobs WHERE status = 'queued') AS oldest, \
              (SELECT COUNT(*) FROM jobs WHERE started_at IS NOT NULL) AS started, \
-             (SELECT COALESCE(SUM(started_at - created_at), 0) FROM jobs WHERE started_at IS NOT NULL) AS waited, \
+             (SELECT CAST(COALESCE(SUM(started_at - created_at), 0) AS BIGINT) FROM jobs WHERE started_at IS NOT NULL) AS waited, \
              (SELECT MIN(lease_until) FROM jobs WHERE status IN ('running', 'cancelling')) AS lease",
-        )
+        ))
         .fetch_one(&self.pool)
         .await?;
         let oldest: Option<i64> = r.try_get("oldest")?;

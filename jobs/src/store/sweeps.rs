@@ -86,7 +86,7 @@ impl ChildCounts {
 
 const SWEEP_COLUMNS: &str = "seq, id, name, created_at, spec";
 
-fn sweep_from_row(r: &sqlx::sqlite::SqliteRow) -> Result<Sweep> {
+fn sweep_from_row(r: &sqlx::any::AnyRow) -> Result<Sweep> {
     Ok(Sweep {
         seq: r.try_get("seq")?,
         id: r.try_get("id")?,
@@ -110,10 +110,10 @@ impl Store {
     ) -> Result<Sweep> {
         let now = now_ms();
         let mut tx = self.pool.begin().await?;
-        let row = sqlx::query(&format!(
+        let row = sqlx::query(&self.sql(&format!(
             "INSERT INTO sweeps (id, tenant, name, spec, created_at) VALUES (?, ?, ?, ?, ?) \
              RETURNING {SWEEP_COLUMNS}"
-        ))
+        )))
         .bind(id)
         .bind(tenant)
         .bind(name)
@@ -122,10 +122,10 @@ impl Store {
         .fetch_one(&mut *tx)
         .await?;
         for c in children {
-            sqlx::query(
+            sqlx::query(&self.sql(
                 "INSERT INTO jobs (id, tenant, status, task, spec, max_attempts, created_at, \
                  sweep_id, configuration) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
-            )
+            ))
             .bind(&c.id)
             .bind(tenant)
             .bind(&c.spec.task)
@@ -136,20 +136,26 @@ impl Store {
             .bind(c.configuration as i64)
             .execute(&mut *tx)
             .await?;
-            sqlx::query("INSERT INTO events (job_id, at, kind, detail) VALUES (?, ?, 'queued', ?)")
-                .bind(&c.id)
-                .bind(now)
-                .bind(serde_json::json!({ "sweep_id": id }).to_string())
-                .execute(&mut *tx)
-                .await?;
+            sqlx::query(
+                &self.sql(
+                    "INSERT INTO events (job_id, at, kind, detail) VALUES (?, ?, 'queued', ?)",
+                ),
+            )
+            .bind(&c.id)
+            .bind(now)
+            .bind(serde_json::json!({ "sweep_id": id }).to_string())
+            .execute(&mut *tx)
+            .await?;
         }
         if let Some(key) = idempotency_key {
-            sqlx::query("UPDATE idempotency SET sweep_id = ? WHERE tenant = ? AND key = ?")
-                .bind(id)
-                .bind(tenant)
-                .bind(key)
-                .execute(&mut *tx)
-                .await?;
+            sqlx::query(
+                &self.sql("UPDATE idempotency SET sweep_id = ? WHERE tenant = ? AND key = ?"),
+            )
+            .bind(id)
+            .bind(tenant)
+            .bind(key)
+            .execute(&mut *tx)
+            .await?;
         }
         tx.commit().await?;
         sweep_from_row(&row)
@@ -176,9 +182,9 @@ impl Store {
 
     /// The sweep's children, configuration by configuration in creation order.
     pub async fn sweep_children(&self, sweep_id: &str) -> Result<Vec<Job>> {
-        let rows = sqlx::query(&format!(
+        let rows = sqlx::query(&self.sql(&format!(
             "SELECT {JOB_COLUMNS} FROM jobs WHERE sweep_id = ? ORDER BY configuration, seq"
-        ))
+        )))
         .bind(sweep_id)
         .fetch_all(&self.pool)
         .await?;
@@ -191,11 +197,11 @@ impl Store {
     pub async fn cancel_sweep(&self, tenant: &str, sweep_id: &str) -> Result<usize> {
         let now = now_ms();
         let mut tx = self.pool.begin().await?;
-        let ids: Vec<String> = sqlx::query(
+        let ids: Vec<String> = sqlx::query(&self.sql(
             "UPDATE jobs SET status = CASE status WHEN 'queued' THEN 'cancelled' ELSE 'cancelling' END, \
              finished_at = CASE status WHEN 'queued' THEN ? ELSE finished_at END \
              WHERE sweep_id = ? AND tenant = ? AND status IN ('queued', 'running') RETURNING id",
-        )
+        ))
         .bind(now)
         .bind(sweep_id)
         .bind(tenant)
@@ -205,9 +211,9 @@ impl Store {
         .map(|r| r.try_get("id"))
         .collect::<std::result::Result<_, _>>()?;
         for id in &ids {
-            sqlx::query(
+            sqlx::query(&self.sql(
                 "INSERT INTO events (job_id, at, kind, detail) VALUES (?, ?, 'cancel_requested', '{}')",
-            )
+            ))
             .bind(id)
             .bind(now)
             .execute(&mut *tx)
