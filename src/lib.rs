@@ -1,5 +1,5 @@
 //! The `gage` command's library: local training runs, reports, the policy tools, the
-//! benchmarks, and the wiring of the service and its workers. `main.rs` parses the
+//! benchmarks (the engine's and the store's), and the wiring of the service and its workers. `main.rs` parses the
 //! command line and dispatches here.
 
 pub mod bench;
@@ -7,4 +7,5 @@ pub mod local;
 pub mod policy;
 pub mod report;
 pub mod service;
+pub mod store_bench;
 pub mod sweep;

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
-use gage::{bench, local, policy, report, service, sweep};
+use gage::{bench, local, policy, report, service, store_bench, sweep};
 use jobs::limits::Limits;
 use worker::RunnerConfig;
 
@@ -87,6 +87,18 @@ enum Command {
         /// `unit`, and `reference` and `ratio` where the figure has a reference).
         #[arg(long)]
         json: bool,
+    },
+    /// Measure how fast workers claim jobs from a store, failing on a double claim.
+    BenchStore {
+        /// The store: `sqlite://FILE` or `postgres://USER@HOST/DB`.
+        #[arg(long)]
+        database: String,
+        /// Claimers, each with its own connection pool, as on as many machines.
+        #[arg(long, default_value_t = 16)]
+        workers: usize,
+        /// Jobs queued, then claimed until none is left.
+        #[arg(long, default_value_t = 2000)]
+        jobs: usize,
     },
 }
 
@@ -197,7 +209,11 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                // PostgreSQL's notices (such as "relation already exists, skipping" from
+                // each process's migration check) are not news.
+                .unwrap_or_else(|_| {
+                    tracing_subscriber::EnvFilter::new("info,sqlx::postgres::notice=warn")
+                }),
         )
         .with_writer(std::io::stderr)
         .init();
@@ -243,6 +259,11 @@ fn main() -> ExitCode {
             only,
             json,
         } => bench::run(seconds, only.as_deref(), json),
+        Command::BenchStore {
+            database,
+            workers,
+            jobs,
+        } => block_on(store_bench::run(&database, workers, jobs)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
