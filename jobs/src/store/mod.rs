@@ -453,6 +453,37 @@ mod tests {
         assert_eq!(running, jobs as i64);
     }
 
+    /// On PostgreSQL a queued job wakes a waiter on the queue, and a job's change a waiter
+    /// on that job, long before their (10 minute) fallback poll; a waiter on another job
+    /// sleeps on. On SQLite nothing notifies, and the subscriptions say so.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn notifications_wake_waiters_on_postgres() {
+        use std::time::Duration;
+        let dir = tempfile::tempdir().unwrap();
+        let store = temp_store(dir.path()).await;
+        let mut queue = store.subscribe_queue();
+        let mut job = store.subscribe_job("j");
+        let mut other = store.subscribe_job("k");
+        let spec = JobSpec::from_json(r#"{"task": "pendulum", "total_steps": 10}"#).unwrap();
+        match store.backend() {
+            Backend::Sqlite => assert!(!queue.notified() && !job.notified()),
+            Backend::Postgres => {
+                assert!(queue.notified() && job.notified());
+                let long = Duration::from_secs(600);
+                store
+                    .create_job("t", "j", &spec, DEFAULT_MAX_ATTEMPTS)
+                    .await
+                    .unwrap();
+                let woke = tokio::time::timeout(Duration::from_secs(30), queue.wait(long));
+                assert!(woke.await.is_ok(), "the queue's waiter woke");
+                let woke = tokio::time::timeout(Duration::from_secs(30), job.wait(long));
+                assert!(woke.await.is_ok(), "the job's waiter woke");
+                let slept = tokio::time::timeout(Duration::from_secs(1), other.wait(long));
+                assert!(slept.await.is_err(), "another job's waiter slept on");
+            }
+        }
+    }
+
     fn tiny_checkpoint() -> (JobSpec, Checkpoint) {
         let spec = JobSpec::from_json(
             r#"{"task": "pendulum", "total_steps": 10, "num_envs": 2,
