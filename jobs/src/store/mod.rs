@@ -484,6 +484,36 @@ mod tests {
         }
     }
 
+    /// Every SQLite connection of the pool is set up for many processes on one file; a
+    /// PostgreSQL server is one with `SKIP LOCKED` (9.5 or later).
+    #[tokio::test]
+    async fn connections_are_set_up_for_their_backend() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = temp_store(dir.path()).await;
+        let one = |sql: &'static str| {
+            let pool = store.pool.clone();
+            async move {
+                let row = sqlx::query(sql).fetch_one(&pool).await.unwrap();
+                match row.try_get::<i64, _>(0) {
+                    Ok(n) => n.to_string(),
+                    Err(_) => row.try_get::<String, _>(0).unwrap(),
+                }
+            }
+        };
+        match store.backend() {
+            Backend::Sqlite => {
+                assert_eq!(one("PRAGMA journal_mode").await, "wal");
+                assert_eq!(one("PRAGMA busy_timeout").await, "10000");
+                assert_eq!(one("PRAGMA synchronous").await, "1", "NORMAL");
+                assert_eq!(one("PRAGMA foreign_keys").await, "1");
+            }
+            Backend::Postgres => {
+                let version: i64 = one("SHOW server_version_num").await.parse().unwrap();
+                assert!(version >= 90500, "{version}");
+            }
+        }
+    }
+
     fn tiny_checkpoint() -> (JobSpec, Checkpoint) {
         let spec = JobSpec::from_json(
             r#"{"task": "pendulum", "total_steps": 10, "num_envs": 2,
