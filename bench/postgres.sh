@@ -6,7 +6,8 @@
 #     store, 300 jobs stored, and the ratio PostgreSQL / SQLite.
 # PostgreSQL is a throw-away cluster (scripts/pg-scratch) with fsync on and its default
 # synchronous_commit, so each commit waits for the disk; SQLite runs WAL with synchronous
-# NORMAL, which does not sync each commit. All traffic stays on the machine.
+# NORMAL, which does not sync each commit. Each server process keeps its backend's pool:
+# 4 connections to PostgreSQL, 8 to SQLite. All traffic stays on the machine.
 #
 # Usage: bench/postgres.sh [SECONDS]   (needs wrk: apt-get install wrk)
 set -euo pipefail
@@ -44,7 +45,9 @@ measure() {
     END {printf "%.0f %.2f\n", rps, p99}'
 }
 
-# Serves `database` with 300 jobs stored and prints "req/s p99_ms" of GET /v1/jobs/{id}.
+# Serves `database` with 300 jobs stored and writes "req/s p99_ms" of GET /v1/jobs/{id}
+# to the file `$2`. It runs in this shell (not a subshell), so the trap can stop the
+# server whatever fails.
 get_job() {
   local port=$((20000 + RANDOM % 20000))
   local url="http://127.0.0.1:$port"
@@ -57,15 +60,17 @@ get_job() {
   done
   local id
   id=$(curl -sf "$url/v1/jobs?limit=1" | python3 -c 'import json,sys; print(json.load(sys.stdin)["jobs"][0]["id"])')
-  measure "$url/v1/jobs/$id"
+  measure "$url/v1/jobs/$id" >"$2"
   kill $server
   wait $server 2>/dev/null || true
   server=
 }
 
 echo "== GET /v1/jobs/{id}, 300 jobs stored, wrk -t2 -c32 -d${secs}s"
-read -r sqlite_rps sqlite_p99 < <(get_job "sqlite://$work/get.db")
-read -r pg_rps pg_p99 < <(get_job "$(pg_db get)")
+get_job "sqlite://$work/get.db" "$work/sqlite.txt"
+get_job "$(pg_db get)" "$work/pg.txt"
+read -r sqlite_rps sqlite_p99 <"$work/sqlite.txt"
+read -r pg_rps pg_p99 <"$work/pg.txt"
 printf '%-12s %10s %9s\n' "store" "req/s" "p99 ms"
 printf '%-12s %10s %9s\n' "SQLite" "$sqlite_rps" "$sqlite_p99"
 printf '%-12s %10s %9s\n' "PostgreSQL" "$pg_rps" "$pg_p99"

@@ -150,6 +150,29 @@ async fn a_cancelled_job_ends_cancelled() {
     assert_eq!(cancelled.json()["status"], "cancelled");
 }
 
+/// A NUL character, which PostgreSQL's text cannot hold, gets the same answer on both
+/// backends, never a 503: a 404 in a path, a 422 naming the query parameter or the field.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_nul_character_is_refused_the_same_on_every_backend() {
+    let app = App::start(0).await;
+    for path in [
+        "/v1/jobs/%00",
+        "/v1/sweeps/a%00b",
+        "/v1/evaluations/%00/recording",
+    ] {
+        let reply = app.get(path).await;
+        assert_eq!(reply.status, 404, "{path}: {}", reply.text());
+    }
+    let reply = app.get("/v1/jobs?task=pend%00ulum").await;
+    assert_eq!(reply.status, 422, "{}", reply.text());
+    assert_eq!(reply.json()["errors"][0]["field"], json!("task"));
+    let sweep = json!({"name": "a\u{0}b", "base": {"task": "pendulum", "total_steps": 1024},
+                       "grid": {}, "seeds": [1]});
+    let reply = app.post("/v1/sweeps", &sweep).await;
+    assert_eq!(reply.status, 422, "{}", reply.text());
+    assert_eq!(reply.json()["errors"][0]["field"], json!("name"));
+}
+
 #[tokio::test(flavor = "multi_thread")]
 async fn bad_input_gets_a_problem_naming_it_never_a_500() {
     let app = App::start(0).await;

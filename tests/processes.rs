@@ -194,6 +194,11 @@ fn a_server_without_keys_refuses_a_public_address() {
 #[tokio::test(flavor = "multi_thread")]
 async fn a_database_locked_past_the_busy_timeout_does_not_stop_a_worker() {
     require("python3");
+    assert!(
+        !jobs::scratch::on_postgres(),
+        "SQLite's own test (it locks the SQLite file): run it without {}",
+        jobs::scratch::ENV
+    );
     let app = App::start(0).await;
     let mut worker = worker_process(&app);
     // The worker is up once it has run a job.
@@ -619,7 +624,8 @@ async fn two_api_servers_and_three_workers_share_only_the_database() {
     let mut ids = Vec::new();
     for i in 0..6 {
         let host = [&host_a, &host_b][i % 2];
-        let (status, job) = http(host, "POST", "/v1/jobs", Some(&small_job(8 * 1024)));
+        // Jobs of a few seconds each, so that no one worker can take them all.
+        let (status, job) = http(host, "POST", "/v1/jobs", Some(&small_job(40 * 1024)));
         assert_eq!(status, 201, "{job}");
         ids.push(job["id"].as_str().unwrap().to_string());
     }
@@ -627,7 +633,7 @@ async fn two_api_servers_and_three_workers_share_only_the_database() {
     for id in &ids {
         let job = app.wait_for(id, succeeded, 180).await;
         assert_eq!(job.attempt, 1, "job {id} ran once");
-        assert_eq!(app.iterations(id).await, (1..=8).collect::<Vec<u64>>());
+        assert_eq!(app.iterations(id).await, (1..=40).collect::<Vec<u64>>());
         let (worker, _) = holder(&app, id).await.unwrap();
         workers.insert(worker);
         let from_a = http(&host_a, "GET", &format!("/v1/jobs/{id}"), None);

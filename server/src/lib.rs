@@ -4,6 +4,7 @@
 mod auth;
 mod curves;
 mod evaluations;
+mod nul;
 mod policy;
 mod problem;
 mod prometheus;
@@ -16,7 +17,7 @@ use std::time::Duration;
 use axum::extract::rejection::{BytesRejection, QueryRejection};
 use axum::extract::{DefaultBodyLimit, Path, Query, State};
 use axum::http::{header, HeaderMap, StatusCode};
-use axum::middleware::{from_fn_with_state, map_response};
+use axum::middleware::{from_fn, from_fn_with_state, map_response};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
@@ -113,6 +114,7 @@ pub fn router(state: AppState) -> Router {
             "/v1/jobs/{id}/events/stream",
             get(stream::job_events_stream),
         )
+        .layer(from_fn(nul::refuse_nul))
         .layer(map_response(problem::bare_errors_as_problems))
         .layer(from_fn_with_state(
             state.clone(),

@@ -320,9 +320,10 @@ fn train_job(
         Ok(e) => policy.evaluation = Some(e),
         Err(e) => tracing::warn!(job = id, error = %e, "the final policy's evaluation failed"),
     }
-    if !handle.block_on(store.save_policy(id, attempt, &policy))? {
+    // A connection lost here would cost the whole attempt: ride it out as training does.
+    if !sink.call(|| store.save_policy(id, attempt, &policy))? {
         return Ok(());
     }
-    handle.block_on(store.finish(id, attempt, Status::Succeeded, None))?;
+    sink.call(|| store.finish(id, attempt, Status::Succeeded, None))?;
     Ok(())
 }

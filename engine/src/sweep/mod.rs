@@ -248,6 +248,8 @@ impl SweepSpec {
         let mut p = Vec::new();
         if self.name.trim().is_empty() {
             p.push(problem("name", "must not be empty"));
+        } else if self.name.chars().any(char::is_control) {
+            p.push(problem("name", "must not contain control characters"));
         }
         if !self.base.is_object() {
             p.push(problem("base", "must be a job spec object"));

@@ -43,9 +43,10 @@ impl Store {
     /// Stores the checkpoint, fenced by `attempt`; `false` when the attempt is stale.
     pub async fn save_checkpoint(&self, id: &str, attempt: i64, ck: &Checkpoint) -> Result<bool> {
         let state = ck.state_json().map_err(StoreError::BadCheckpoint)?;
+        let lock = self.fence_lock();
         let done = sqlx::query(&self.sql(&format!(
             "INSERT INTO checkpoints (job_id, iteration, weights, state) \
-             SELECT id, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT} \
+             SELECT id, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}{lock} \
              ON CONFLICT (job_id) DO UPDATE SET iteration = excluded.iteration, \
              weights = excluded.weights, state = excluded.state",
         )))
@@ -96,9 +97,10 @@ impl Store {
             Some(r) => r.try_get("iteration")?,
             None => 0,
         };
+        let lock = self.fence_lock();
         sqlx::query(&self.sql(&format!(
             "DELETE FROM metrics WHERE job_id = ? AND iteration > ? \
-             AND EXISTS (SELECT 1 FROM jobs WHERE {LIVE_ATTEMPT})",
+             AND EXISTS (SELECT 1 FROM jobs WHERE {LIVE_ATTEMPT}{lock})",
         )))
         .bind(id)
         .bind(keep)
@@ -120,9 +122,10 @@ impl Store {
     /// Stores the job's compiled policy, fenced by `attempt`; `false` when the attempt is
     /// stale. A later attempt's policy replaces an earlier one.
     pub async fn save_policy(&self, id: &str, attempt: i64, p: &StoredPolicy) -> Result<bool> {
+        let lock = self.fence_lock();
         let done = sqlx::query(&self.sql(&format!(
             "INSERT INTO policies (job_id, sha256, wasm, metadata, created_at, evaluation) \
-             SELECT id, ?, ?, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT} \
+             SELECT id, ?, ?, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}{lock} \
              ON CONFLICT (job_id) DO UPDATE SET sha256 = excluded.sha256, wasm = excluded.wasm, \
              metadata = excluded.metadata, created_at = excluded.created_at, \
              evaluation = excluded.evaluation",

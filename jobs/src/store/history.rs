@@ -22,13 +22,28 @@ impl Store {
         kind: &str,
         detail: serde_json::Value,
     ) -> Result<()> {
-        sqlx::query(&self.sql("INSERT INTO events (job_id, at, kind, detail) VALUES (?, ?, ?, ?)"))
-            .bind(job_id)
-            .bind(now_ms())
-            .bind(kind)
-            .bind(detail.to_string())
-            .execute(&self.pool)
-            .await?;
+        self.event_in(&self.pool, job_id, kind, detail).await
+    }
+
+    /// The same, as part of a transaction (`executor`), which then also holds the row lock.
+    pub(super) async fn event_in<'e>(
+        &self,
+        executor: impl sqlx::Executor<'e, Database = sqlx::Any>,
+        job_id: &str,
+        kind: &str,
+        detail: serde_json::Value,
+    ) -> Result<()> {
+        let lock = self.event_lock();
+        sqlx::query(&self.sql(&format!(
+            "INSERT INTO events (job_id, at, kind, detail) \
+             SELECT id, ?, ?, ? FROM jobs WHERE id = ?{lock}",
+        )))
+        .bind(now_ms())
+        .bind(kind)
+        .bind(detail.to_string())
+        .bind(job_id)
+        .execute(executor)
+        .await?;
         Ok(())
     }
 
@@ -38,11 +53,12 @@ impl Store {
     /// first and wrote after would fail with SQLITE_BUSY (not wait) whenever another
     /// process wrote in between, which several workers on one file do all the time.
     pub async fn write_metrics(&self, id: &str, attempt: i64, rows: &[Metrics]) -> Result<bool> {
+        let lock = self.fence_lock();
         for m in rows {
             let row = serde_json::to_string(&MetricsRow::from(m))?;
             let done = sqlx::query(&self.sql(&format!(
                 "INSERT INTO metrics (job_id, iteration, env_steps, row) \
-                 SELECT id, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT} \
+                 SELECT id, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}{lock} \
                  ON CONFLICT (job_id, iteration) DO UPDATE SET env_steps = excluded.env_steps, \
                  row = excluded.row",
             )))

@@ -50,6 +50,9 @@ impl Store {
         status: Status,
         error: Option<&JobError>,
     ) -> Result<bool> {
+        // The state and its event in one transaction: a worker that repeats this call after
+        // a lost connection finds either both or neither.
+        let mut tx = self.pool.begin().await?;
         let done = sqlx::query(&self.sql(&format!(
             "UPDATE jobs SET status = ?, finished_at = ?, lease_until = NULL, error_code = ?, error_message = ? \
              WHERE {LIVE_ATTEMPT}",
@@ -60,7 +63,7 @@ impl Store {
         .bind(error.map(|e| e.message.as_str()))
         .bind(id)
         .bind(attempt)
-        .execute(&self.pool)
+        .execute(&mut *tx)
         .await?;
         let ok = done.rows_affected() == 1;
         if ok {
@@ -70,8 +73,9 @@ impl Store {
                 }
                 None => serde_json::json!({"attempt": attempt}),
             };
-            self.event(id, status.as_str(), detail).await?;
+            self.event_in(&mut *tx, id, status.as_str(), detail).await?;
         }
+        tx.commit().await?;
         Ok(ok)
     }
 

@@ -177,6 +177,30 @@ impl Store {
         }
     }
 
+    /// The lock a fenced insert or delete takes on its job's row while it checks the
+    /// fence. On PostgreSQL, under READ COMMITTED, a plain read of the row would let a
+    /// stale attempt's write that is already under way commit after the job has passed to
+    /// the next attempt; with the row shared-locked it waits for the claim and then sees
+    /// the new attempt. SQLite runs one write at a time.
+    fn fence_lock(&self) -> &'static str {
+        match self.backend {
+            Backend::Sqlite => "",
+            Backend::Postgres => " FOR SHARE",
+        }
+    }
+
+    /// The lock an event's insert takes on its job's row, so that a job's events are
+    /// numbered in the order they commit. PostgreSQL hands out `seq` at insert and commits
+    /// later, so two writers' events could otherwise become visible out of order, and an
+    /// event stream that has read past the later one (`seq > after`) would never send the
+    /// earlier. SQLite serializes writers.
+    fn event_lock(&self) -> &'static str {
+        match self.backend {
+            Backend::Sqlite => "",
+            Backend::Postgres => " FOR UPDATE",
+        }
+    }
+
     /// `sql` for this backend: PostgreSQL numbers its placeholders (`$1`, `$2`, ...) where
     /// SQLite takes `?`. No statement of the store has a `?` inside a string literal.
     fn sql<'a>(&self, sql: &'a str) -> Cow<'a, str> {
@@ -484,8 +508,9 @@ mod tests {
         }
     }
 
-    /// Every SQLite connection of the pool is set up for many processes on one file; a
-    /// PostgreSQL server is one with `SKIP LOCKED` (9.5 or later).
+    /// A pooled SQLite connection is set up for many processes on one file (`after_connect`
+    /// runs the same PRAGMAs on each); a PostgreSQL server is one with `SKIP LOCKED`,
+    /// `ON CONFLICT` and `EXECUTE FUNCTION` in triggers (11 or later).
     #[tokio::test]
     async fn connections_are_set_up_for_their_backend() {
         let dir = tempfile::tempdir().unwrap();
@@ -509,7 +534,7 @@ mod tests {
             }
             Backend::Postgres => {
                 let version: i64 = one("SHOW server_version_num").await.parse().unwrap();
-                assert!(version >= 90500, "{version}");
+                assert!(version >= 110000, "{version}");
             }
         }
     }
