@@ -162,10 +162,10 @@ async fn sigterm_checkpoints_running_jobs_and_requeues_them() {
     );
 }
 
-#[test]
-fn a_server_without_keys_refuses_a_public_address() {
+#[tokio::test]
+async fn a_server_without_keys_refuses_a_public_address() {
     let dir = tempfile::tempdir().unwrap();
-    let database = format!("sqlite://{}", dir.path().join("gage.db").display());
+    let database = jobs::scratch::database(dir.path()).await.unwrap();
     let serve = [
         "serve",
         "--listen",

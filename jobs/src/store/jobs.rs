@@ -257,37 +257,50 @@ impl Store {
     /// turns. Within the tenant the same between its streams, each sweep one and its lone
     /// jobs together another: the stream served longest ago, then its oldest job.
     ///
-    /// On PostgreSQL concurrent claims skip each other's rows (`FOR UPDATE SKIP LOCKED`)
-    /// and number themselves from a sequence; SQLite runs one write at a time. The stream's
-    /// last claim is looked up by two plain equalities rather than one `IS NOT DISTINCT
-    /// FROM`, which PostgreSQL cannot answer from the index (a claim over 500 queued jobs
-    /// took 42 ms so, 8 ms now).
+    /// A stream's jobs share the first three keys, so they are computed once per stream
+    /// (`streams`), not once per queued job, and the queued jobs are then sorted by their
+    /// stream's keys and their age. `CROSS JOIN` keeps SQLite's loops in that order (its
+    /// planner, 3.46, otherwise ran the grouping once per queued job: 190 ms a claim with
+    /// 500 queued); PostgreSQL plans it as any join.
+    ///
+    /// On PostgreSQL concurrent claims skip each other's rows (`FOR UPDATE SKIP LOCKED`;
+    /// the job's status is checked again once its row is locked, and once more by the
+    /// update) and number themselves from a sequence; SQLite runs one write at a time.
     pub async fn claim(&self, worker: &str, lease_ms: i64) -> Result<Option<Claim>> {
         let now = now_ms();
         let next_claim = match self.backend {
             Backend::Sqlite => "(SELECT COALESCE(MAX(claimed_seq), 0) + 1 FROM jobs)",
             Backend::Postgres => "nextval('jobs_claimed_seq')",
         };
-        let skip_locked = self.skip_locked();
+        let skip_locked = self.skip_locked("j");
         let row = sqlx::query(&self.sql(&format!(
             "UPDATE jobs SET status = 'running', attempt = attempt + 1, worker = ?, lease_until = ?, \
              started_at = COALESCE(started_at, ?), claimed_seq = {next_claim} \
-             WHERE seq = (SELECT q.seq FROM jobs q WHERE q.status = 'queued' AND q.not_before <= ? \
-               ORDER BY \
-                 (SELECT COUNT(*) FROM jobs r WHERE r.tenant = q.tenant \
-                    AND r.status IN ('running', 'cancelling')), \
-                 (SELECT COALESCE(MAX(r.claimed_seq), 0) FROM jobs r WHERE r.tenant = q.tenant), \
-                 CASE WHEN q.sweep_id IS NULL \
-                   THEN (SELECT COALESCE(MAX(r.claimed_seq), 0) FROM jobs r \
-                     WHERE r.tenant = q.tenant AND r.sweep_id IS NULL) \
-                   ELSE (SELECT COALESCE(MAX(r.claimed_seq), 0) FROM jobs r \
-                     WHERE r.tenant = q.tenant AND r.sweep_id = q.sweep_id) END, \
-                 q.seq \
+             WHERE status = 'queued' AND seq = ( \
+               WITH streams AS ( \
+                 SELECT q.tenant, q.sweep_id, \
+                   (SELECT COUNT(*) FROM jobs r WHERE r.tenant = q.tenant \
+                      AND r.status IN ('running', 'cancelling')) AS running, \
+                   (SELECT COALESCE(MAX(r.claimed_seq), 0) FROM jobs r \
+                      WHERE r.tenant = q.tenant) AS tenant_served, \
+                   CASE WHEN q.sweep_id IS NULL \
+                     THEN (SELECT COALESCE(MAX(r.claimed_seq), 0) FROM jobs r \
+                       WHERE r.tenant = q.tenant AND r.sweep_id IS NULL) \
+                     ELSE (SELECT COALESCE(MAX(r.claimed_seq), 0) FROM jobs r \
+                       WHERE r.tenant = q.tenant AND r.sweep_id = q.sweep_id) END \
+                     AS stream_served \
+                 FROM jobs q WHERE q.status = 'queued' AND q.not_before <= ? \
+                 GROUP BY q.tenant, q.sweep_id) \
+               SELECT j.seq FROM streams s CROSS JOIN jobs j \
+               WHERE j.tenant = s.tenant AND COALESCE(j.sweep_id, '') = COALESCE(s.sweep_id, '') \
+                 AND j.status = 'queued' AND j.not_before <= ? \
+               ORDER BY s.running, s.tenant_served, s.stream_served, j.seq \
                LIMIT 1{skip_locked}) \
              RETURNING id, attempt, spec",
         )))
         .bind(worker)
         .bind(now + lease_ms)
+        .bind(now)
         .bind(now)
         .bind(now)
         .fetch_optional(&self.pool)

@@ -170,10 +170,10 @@ impl Store {
     /// The lock clause of a claim's row choice: on PostgreSQL a claim skips the rows that
     /// concurrent claims hold (so sixteen workers claiming at once take sixteen jobs, with
     /// no waiting and no double claim); SQLite serializes writers and needs none.
-    fn skip_locked(&self) -> &'static str {
+    fn skip_locked(&self, table: &str) -> String {
         match self.backend {
-            Backend::Sqlite => "",
-            Backend::Postgres => " FOR UPDATE SKIP LOCKED",
+            Backend::Sqlite => String::new(),
+            Backend::Postgres => format!(" FOR UPDATE OF {table} SKIP LOCKED"),
         }
     }
 
