@@ -16,9 +16,9 @@ secs=${1:-10}
 command -v wrk >/dev/null || { echo "wrk is not installed (apt-get install wrk)" >&2; exit 2; }
 cargo build --release --quiet
 gage=./target/release/gage
-work=$(mktemp -d /tmp/gage-bench.XXXXXX)
-# A directory of its own: the cluster's user must be able to enter it.
-pg_dir=$(mktemp -d /tmp/gage-pg.XXXXXX)
+work=$(mktemp -d)
+# A directory of its own in /tmp, which the cluster's user can enter.
+pg_dir=$(mktemp -d -p /tmp)
 cleanup() {
   kill ${server:-} 2>/dev/null || true
   scripts/pg-scratch stop "$pg_dir" >/dev/null 2>&1 || true

@@ -135,16 +135,11 @@ BEGIN
 END;
 $$ LANGUAGE plpgsql;
 
+-- The trigger's argument names the column that holds the job id (`job_id` on events,
+-- `id` on jobs).
 CREATE FUNCTION gage_notify_job() RETURNS trigger AS $$
 BEGIN
-    PERFORM pg_notify('gage_job', NEW.job_id);
-    RETURN NULL;
-END;
-$$ LANGUAGE plpgsql;
-
-CREATE FUNCTION gage_notify_job_row() RETURNS trigger AS $$
-BEGIN
-    PERFORM pg_notify('gage_job', NEW.id);
+    PERFORM pg_notify('gage_job', to_jsonb(NEW) ->> TG_ARGV[0]);
     RETURN NULL;
 END;
 $$ LANGUAGE plpgsql;
@@ -154,6 +149,6 @@ CREATE TRIGGER jobs_queue_notify AFTER INSERT OR UPDATE OF status ON jobs
 CREATE TRIGGER evaluations_queue_notify AFTER INSERT OR UPDATE OF status ON evaluations
     FOR EACH ROW EXECUTE FUNCTION gage_notify_queue();
 CREATE TRIGGER events_notify AFTER INSERT ON events
-    FOR EACH ROW EXECUTE FUNCTION gage_notify_job();
+    FOR EACH ROW EXECUTE FUNCTION gage_notify_job('job_id');
 CREATE TRIGGER jobs_progress_notify AFTER UPDATE OF progress ON jobs
-    FOR EACH ROW EXECUTE FUNCTION gage_notify_job_row();
+    FOR EACH ROW EXECUTE FUNCTION gage_notify_job('id');

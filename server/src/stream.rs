@@ -15,9 +15,8 @@ use crate::auth::Tenant;
 use crate::{AppState, Problem};
 
 /// How often the stream looks for news in the store; on PostgreSQL the job's notifications
-/// end the wait early, and the stream looks every `NOTIFIED_POLL` in case one was lost.
+/// end the wait early (see `Subscription::wait`).
 const POLL: Duration = Duration::from_millis(250);
-const NOTIFIED_POLL: Duration = Duration::from_secs(5);
 
 struct Cursor {
     store: Store,
@@ -74,12 +73,7 @@ impl Cursor {
                 self.pending.reverse();
                 return true;
             }
-            let poll = if self.news.notified() {
-                NOTIFIED_POLL
-            } else {
-                POLL
-            };
-            self.news.wait(poll).await;
+            self.news.wait(POLL).await;
         }
     }
 }

@@ -13,11 +13,6 @@ use jobs::store::{Beat, Claim, JobError, JobProgress, Status, Store, StoreError}
 use tokio::runtime::Handle;
 use tokio::sync::watch;
 
-/// How often a worker woken by the database's notifications still looks at the queue: for
-/// what nothing announces (an expired lease to reap, a retry's delay running out, a
-/// notification lost while the connection was down).
-pub const NOTIFIED_POLL: Duration = Duration::from_secs(5);
-
 #[derive(Clone, Debug)]
 pub struct RunnerConfig {
     /// Names this worker in the job's events.
@@ -25,7 +20,8 @@ pub struct RunnerConfig {
     /// A lease not renewed for this long is taken over by another worker.
     pub lease: Duration,
     /// Idle wait between looks at the queue. On PostgreSQL a notification ends the wait
-    /// when work is queued, and the worker looks at least every [`NOTIFIED_POLL`].
+    /// when work is queued, and the worker looks at least every
+    /// [`jobs::store::NOTIFIED_POLL`].
     pub poll: Duration,
     /// Iterations between checkpoints written to the database.
     pub checkpoint_every: u64,
@@ -61,11 +57,6 @@ impl Default for RunnerConfig {
 pub async fn run(store: Store, cfg: RunnerConfig, mut shutdown: watch::Receiver<bool>) {
     // Subscribed before the first look, so work queued meanwhile is not missed.
     let mut queue = store.subscribe_queue();
-    let idle = if queue.notified() {
-        NOTIFIED_POLL.max(cfg.poll)
-    } else {
-        cfg.poll
-    };
     let mut failures = 0u32;
     loop {
         if *shutdown.borrow() {
@@ -76,7 +67,7 @@ pub async fn run(store: Store, cfg: RunnerConfig, mut shutdown: watch::Receiver<
             Ok(false) => {
                 failures = 0;
                 tokio::select! {
-                    _ = queue.wait(idle) => {}
+                    _ = queue.wait(cfg.poll) => {}
                     _ = shutdown.changed() => {}
                 }
             }

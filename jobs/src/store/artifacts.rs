@@ -7,7 +7,7 @@ use sqlx::Row;
 
 use engine::train::Checkpoint;
 
-use super::{now_ms, Result, Store, StoreError, LIVE_ATTEMPT};
+use super::{now_ms, Result, Store, StoreError, FENCE_LOCK, LIVE_ATTEMPT};
 
 /// A compiled policy module with its sha256 and metadata (JSON), and for a job's final
 /// policy its deterministic evaluation.
@@ -43,7 +43,7 @@ impl Store {
     /// Stores the checkpoint, fenced by `attempt`; `false` when the attempt is stale.
     pub async fn save_checkpoint(&self, id: &str, attempt: i64, ck: &Checkpoint) -> Result<bool> {
         let state = ck.state_json().map_err(StoreError::BadCheckpoint)?;
-        let lock = self.fence_lock();
+        let lock = self.pg_lock(FENCE_LOCK);
         let done = sqlx::query(&self.sql(&format!(
             "INSERT INTO checkpoints (job_id, iteration, weights, state) \
              SELECT id, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}{lock} \
@@ -97,7 +97,7 @@ impl Store {
             Some(r) => r.try_get("iteration")?,
             None => 0,
         };
-        let lock = self.fence_lock();
+        let lock = self.pg_lock(FENCE_LOCK);
         sqlx::query(&self.sql(&format!(
             "DELETE FROM metrics WHERE job_id = ? AND iteration > ? \
              AND EXISTS (SELECT 1 FROM jobs WHERE {LIVE_ATTEMPT}{lock})",
@@ -122,7 +122,7 @@ impl Store {
     /// Stores the job's compiled policy, fenced by `attempt`; `false` when the attempt is
     /// stale. A later attempt's policy replaces an earlier one.
     pub async fn save_policy(&self, id: &str, attempt: i64, p: &StoredPolicy) -> Result<bool> {
-        let lock = self.fence_lock();
+        let lock = self.pg_lock(FENCE_LOCK);
         let done = sqlx::query(&self.sql(&format!(
             "INSERT INTO policies (job_id, sha256, wasm, metadata, created_at, evaluation) \
              SELECT id, ?, ?, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}{lock} \

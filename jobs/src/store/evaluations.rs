@@ -217,7 +217,7 @@ impl Store {
         .bind(MAX_EVALUATION_ATTEMPTS)
         .execute(&self.pool)
         .await?;
-        let skip_locked = self.skip_locked("evaluations");
+        let skip_locked = self.pg_lock(" FOR UPDATE OF evaluations SKIP LOCKED");
         let row = sqlx::query(&self.sql(&format!(
             "UPDATE evaluations SET status = 'running', attempt = attempt + 1, worker = ?, \
              lease_until = ? + wall_ms + ?, started_at = COALESCE(started_at, ?) \

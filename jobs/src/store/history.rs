@@ -5,7 +5,7 @@ use sqlx::Row;
 
 use engine::train::{Metrics, MetricsRow};
 
-use super::{now_ms, Result, Store, LIVE_ATTEMPT};
+use super::{now_ms, Result, Store, EVENT_LOCK, FENCE_LOCK, LIVE_ATTEMPT};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Event {
@@ -33,7 +33,7 @@ impl Store {
         kind: &str,
         detail: serde_json::Value,
     ) -> Result<()> {
-        let lock = self.event_lock();
+        let lock = self.pg_lock(EVENT_LOCK);
         sqlx::query(&self.sql(&format!(
             "INSERT INTO events (job_id, at, kind, detail) \
              SELECT id, ?, ?, ? FROM jobs WHERE id = ?{lock}",
@@ -53,22 +53,25 @@ impl Store {
     /// first and wrote after would fail with SQLITE_BUSY (not wait) whenever another
     /// process wrote in between, which several workers on one file do all the time.
     pub async fn write_metrics(&self, id: &str, attempt: i64, rows: &[Metrics]) -> Result<bool> {
-        let lock = self.fence_lock();
+        let lock = self.pg_lock(FENCE_LOCK);
+        let sql = self
+            .sql(&format!(
+                "INSERT INTO metrics (job_id, iteration, env_steps, row) \
+             SELECT id, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}{lock} \
+             ON CONFLICT (job_id, iteration) DO UPDATE SET env_steps = excluded.env_steps, \
+             row = excluded.row",
+            ))
+            .into_owned();
         for m in rows {
             let row = serde_json::to_string(&MetricsRow::from(m))?;
-            let done = sqlx::query(&self.sql(&format!(
-                "INSERT INTO metrics (job_id, iteration, env_steps, row) \
-                 SELECT id, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}{lock} \
-                 ON CONFLICT (job_id, iteration) DO UPDATE SET env_steps = excluded.env_steps, \
-                 row = excluded.row",
-            )))
-            .bind(m.iteration as i64)
-            .bind(m.env_steps as i64)
-            .bind(row)
-            .bind(id)
-            .bind(attempt)
-            .execute(&self.pool)
-            .await?;
+            let done = sqlx::query(&sql)
+                .bind(m.iteration as i64)
+                .bind(m.env_steps as i64)
+                .bind(row)
+                .bind(id)
+                .bind(attempt)
+                .execute(&self.pool)
+                .await?;
             if done.rows_affected() == 0 {
                 return Ok(false);
             }

@@ -272,7 +272,7 @@ impl Store {
             Backend::Sqlite => "(SELECT COALESCE(MAX(claimed_seq), 0) + 1 FROM jobs)",
             Backend::Postgres => "nextval('jobs_claimed_seq')",
         };
-        let skip_locked = self.skip_locked("j");
+        let skip_locked = self.pg_lock(" FOR UPDATE OF j SKIP LOCKED");
         let row = sqlx::query(&self.sql(&format!(
             "UPDATE jobs SET status = 'running', attempt = attempt + 1, worker = ?, lease_until = ?, \
              started_at = COALESCE(started_at, ?), claimed_seq = {next_claim} \

@@ -10,8 +10,9 @@
 //! idle workers and event streams.
 //!
 //! The SQL is written once, with `?` placeholders, in the dialect both backends share
-//! (`ON CONFLICT`, `RETURNING`, `IS NOT DISTINCT FROM`); [`Store::sql`] numbers the
-//! placeholders for PostgreSQL. Only the claims differ (see `jobs.rs`).
+//! (`ON CONFLICT`, `RETURNING`, CTEs); [`Store::sql`] numbers the placeholders for
+//! PostgreSQL. What differs: row locks PostgreSQL needs ([`Store::pg_lock`]) and how a
+//! claim numbers itself (see `jobs.rs`).
 
 mod artifacts;
 mod evaluations;
@@ -22,7 +23,6 @@ mod keys;
 mod leases;
 mod stats;
 mod sweeps;
-
 mod wake;
 
 use std::borrow::Cow;
@@ -42,10 +42,22 @@ pub use jobs::{Claim, Job, JobError, JobProgress, Status};
 pub use leases::Beat;
 pub use stats::QueueStats;
 pub use sweeps::{ChildCounts, NewChild, Sweep};
-pub use wake::Subscription;
+pub use wake::{Subscription, NOTIFIED_POLL};
 
 /// Attempts a job gets when its leases keep expiring, unless the server is told otherwise.
 pub const DEFAULT_MAX_ATTEMPTS: i64 = 3;
+
+/// The lock a fenced insert or delete takes on its job's row while it checks the fence.
+/// On PostgreSQL, under READ COMMITTED, a plain read of the row would let a stale
+/// attempt's write that is already under way commit after the job has passed to the next
+/// attempt; with the row shared-locked it waits for the claim and then sees the new one.
+const FENCE_LOCK: &str = " FOR SHARE";
+
+/// The lock an event's insert takes on its job's row, so that a job's events are numbered
+/// in the order they commit. PostgreSQL hands out `seq` at insert and commits later, so
+/// two writers' events could otherwise become visible out of order, and an event stream
+/// that has read past the later one (`seq > after`) would never send the earlier.
+const EVENT_LOCK: &str = " FOR UPDATE";
 
 /// The fence of every write a worker makes: the job is still this attempt's and live.
 /// Binds the job id, then the attempt.
@@ -167,37 +179,13 @@ impl Store {
         self.backend
     }
 
-    /// The lock clause of a claim's row choice: on PostgreSQL a claim skips the rows that
-    /// concurrent claims hold (so sixteen workers claiming at once take sixteen jobs, with
-    /// no waiting and no double claim); SQLite serializes writers and needs none.
-    fn skip_locked(&self, table: &str) -> String {
-        match self.backend {
-            Backend::Sqlite => String::new(),
-            Backend::Postgres => format!(" FOR UPDATE OF {table} SKIP LOCKED"),
-        }
-    }
-
-    /// The lock a fenced insert or delete takes on its job's row while it checks the
-    /// fence. On PostgreSQL, under READ COMMITTED, a plain read of the row would let a
-    /// stale attempt's write that is already under way commit after the job has passed to
-    /// the next attempt; with the row shared-locked it waits for the claim and then sees
-    /// the new attempt. SQLite runs one write at a time.
-    fn fence_lock(&self) -> &'static str {
+    /// `clause` on PostgreSQL, nothing on SQLite: the row locks PostgreSQL needs where
+    /// SQLite, whose writers take turns, gives them for free ([`FENCE_LOCK`],
+    /// [`EVENT_LOCK`], and the claims' `FOR UPDATE ... SKIP LOCKED`).
+    fn pg_lock<'a>(&self, clause: &'a str) -> &'a str {
         match self.backend {
             Backend::Sqlite => "",
-            Backend::Postgres => " FOR SHARE",
-        }
-    }
-
-    /// The lock an event's insert takes on its job's row, so that a job's events are
-    /// numbered in the order they commit. PostgreSQL hands out `seq` at insert and commits
-    /// later, so two writers' events could otherwise become visible out of order, and an
-    /// event stream that has read past the later one (`seq > after`) would never send the
-    /// earlier. SQLite serializes writers.
-    fn event_lock(&self) -> &'static str {
-        match self.backend {
-            Backend::Sqlite => "",
-            Backend::Postgres => " FOR UPDATE",
+            Backend::Postgres => clause,
         }
     }
 

@@ -15,6 +15,11 @@ use super::{Result, Store};
 const QUEUE: &str = "gage_queue";
 const JOB: &str = "gage_job";
 
+/// How often a waiter woken by notifications still looks: for what nothing announces (an
+/// expired lease to reap, a retry's delay running out, a notification lost while the
+/// connection was down).
+pub const NOTIFIED_POLL: Duration = Duration::from_secs(5);
+
 /// Notifications a process keeps for a listener that is busy (reading the store) when
 /// they arrive; a listener that falls further behind just wakes and reads.
 const BACKLOG: usize = 1024;
@@ -77,13 +82,14 @@ impl Subscription {
         self.notes.is_some()
     }
 
-    /// Returns when what this waits for has (probably) changed, or after `timeout`.
-    pub async fn wait(&mut self, timeout: Duration) {
+    /// Returns when what this waits for has (probably) changed. Without notifications
+    /// that is a poll: after `poll`. With them, after at most `poll.max(NOTIFIED_POLL)`.
+    pub async fn wait(&mut self, poll: Duration) {
         let Some(notes) = &mut self.notes else {
-            tokio::time::sleep(timeout).await;
+            tokio::time::sleep(poll).await;
             return;
         };
-        let deadline = tokio::time::Instant::now() + timeout;
+        let deadline = tokio::time::Instant::now() + poll.max(NOTIFIED_POLL);
         loop {
             let note = match tokio::time::timeout_at(deadline, notes.recv()).await {
                 Err(_) => return,
