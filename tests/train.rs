@@ -665,10 +665,21 @@ fn the_experiment_sweep_files_expand() {
         .map(|e| (e.configurations.len(), e.children.len()))
         .collect();
     assert_eq!(sizes, [(2, 10), (2, 10)]);
-    // Figure 3: six torque-penalty weights, entropy 0.01 against GAGE, 10 seeds each.
+    // Figure 3, by file name: cartpole_swingup at five control weights, then pendulum at
+    // six torque weights; entropy 0.01, GAGE and the tuned entropy coefficient, 10 seeds
+    // each. The tuning grid (entropy 0.01 and four more coefficients) runs at one weight
+    // per task, 0.02 on the normalized action (cartpole 0.02, pendulum 0.005).
     let figure3 = experiment_sweeps("experiments/traps/figure3");
-    assert_eq!(figure3.len(), 6);
-    for e in &figure3 {
-        assert_eq!((e.configurations.len(), e.children.len()), (2, 20));
-    }
+    let sizes: Vec<(usize, usize)> = figure3
+        .iter()
+        .map(|e| (e.configurations.len(), e.children.len()))
+        .collect();
+    let (tuning, tuned) = ((6, 60), (3, 30));
+    assert_eq!(
+        sizes,
+        [
+            tuned, tuned, tuning, tuned, tuned, // cartpole_swingup 0.005 ... 0.2
+            tuning, tuned, tuned, tuned, tuned, tuned, // pendulum 0.005 ... 0.64
+        ]
+    );
 }
