@@ -3,6 +3,7 @@
 //! asked to listen on a public address; a database locked by another process; the
 //! Python client generated from openapi.yaml; schemathesis against a served API.
 
+use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -462,16 +463,6 @@ async fn checkpoint_iteration(app: &App, id: &str) -> u64 {
         .map_or(0, |ck| ck.iteration())
 }
 
-/// The iteration `attempt` resumed from (0 when it started afresh).
-async fn resumed_from(app: &App, id: &str, attempt: i64) -> u64 {
-    app.events(id)
-        .await
-        .iter()
-        .find(|e| e.kind == "resumed" && e.detail["attempt"] == json!(attempt))
-        .and_then(|e| e.detail["iteration"].as_u64())
-        .unwrap_or(0)
-}
-
 /// A preemptible fleet: 20 SIGKILLs of randomly chosen workers while 5 jobs train on 3
 /// worker processes, many more kills than `max_attempts` (3). Each kill lands on a worker
 /// whose attempt has stored a checkpoint newer than the one it resumed from, as when
@@ -488,6 +479,7 @@ async fn jobs_succeed_through_twenty_kills_of_their_workers() {
     let mut workers: Vec<Proc> = (0..3).map(|_| worker_process(&app)).collect();
     let mut rng = rand_pcg::Pcg64::new(20, 0);
     let mut kills = 0;
+    let mut first_seen = HashMap::new();
     let deadline = Instant::now() + Duration::from_secs(600);
     while kills < 20 {
         assert!(
@@ -496,23 +488,24 @@ async fn jobs_succeed_through_twenty_kills_of_their_workers() {
         );
         let victim = rng.random_range(0..workers.len());
         let name = format!("worker-{}-0", workers[victim].0.id());
-        let mut held = None;
+        let mut progressed = false;
         for id in &ids {
-            if app.job(id).await.status != Status::Running {
+            let job = app.job(id).await;
+            if job.status != Status::Running {
                 continue;
             }
-            if let Some((worker, attempt)) = holder(&app, id).await {
-                if worker == name {
-                    held = Some((id.clone(), attempt));
-                }
+            // The newest "running" event is the live attempt's only once it is written.
+            if let Some((worker, attempt)) = holder(&app, id).await.filter(|h| h.1 == job.attempt) {
+                // Progress is a checkpoint newer than the one stored when this attempt
+                // was first seen: only the live attempt can write one. (Its "resumed"
+                // event is not the baseline: it follows the "running" event, so in the
+                // gap between them an attempt that has stored nothing looked as if it
+                // had, and a kill there ended an attempt without a checkpoint.)
+                let now = checkpoint_iteration(&app, id).await;
+                let base = *first_seen.entry((id.clone(), attempt)).or_insert(now);
+                progressed |= worker == name && now > base;
             }
         }
-        let progressed = match &held {
-            Some((id, attempt)) => {
-                checkpoint_iteration(&app, id).await > resumed_from(&app, id, *attempt).await
-            }
-            None => false,
-        };
         if !progressed {
             let mut all_done = true;
             for id in &ids {
