@@ -57,9 +57,9 @@ impl Store {
         let sql = self
             .sql(&format!(
                 "INSERT INTO metrics (job_id, iteration, env_steps, row) \
-             SELECT id, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}{lock} \
-             ON CONFLICT (job_id, iteration) DO UPDATE SET env_steps = excluded.env_steps, \
-             row = excluded.row",
+                 SELECT id, ?, ?, ? FROM jobs WHERE {LIVE_ATTEMPT}{lock} \
+                 ON CONFLICT (job_id, iteration) DO UPDATE SET env_steps = excluded.env_steps, \
+                 row = excluded.row",
             ))
             .into_owned();
         for m in rows {
