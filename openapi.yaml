@@ -505,6 +505,94 @@ paths:
               schema: { $ref: "#/components/schemas/Recording" }
         "404": { $ref: "#/components/responses/Problem" }
         "409": { $ref: "#/components/responses/Problem" }
+  /v1/models:
+    post:
+      operationId: createModel
+      description: |
+        Uploads a robot description (MJCF) with the files it names, checks it by loading
+        it, and stores it for the tenant under its content id (the sha256 over the files'
+        paths and contents). One multipart/form-data request: the part named `model` is
+        the description, each part named `file` a file it names (included XML, STL or OBJ
+        meshes); every part's filename is its path relative to the description. Uploading
+        the same files again returns the stored model (200). A model that does not check
+        is a 422 naming `model` or `file`, with the file, line and element where there is
+        one.
+      requestBody:
+        required: true
+        content:
+          multipart/form-data:
+            schema:
+              type: object
+              required: [model]
+              properties:
+                model: { type: string, format: binary, description: "The description (MJCF)" }
+                file: { type: array, items: { type: string, format: binary }, description: "Files the description names" }
+      responses:
+        "401": { $ref: "#/components/responses/Problem" }
+        "200":
+          description: The same files were stored already
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Model" }
+        "201":
+          description: The model, stored
+          headers:
+            Location: { schema: { type: string } }
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Model" }
+        "403": { $ref: "#/components/responses/Problem" }
+        "413": { $ref: "#/components/responses/Problem" }
+        "415": { $ref: "#/components/responses/Problem" }
+        "422": { $ref: "#/components/responses/Problem" }
+    get:
+      operationId: listModels
+      description: The tenant's models, newest first.
+      parameters:
+        - { name: after, in: query, required: false, schema: { type: string, pattern: "^c[0-9a-f]{1,15}$" } }
+        - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 100, default: 20 } }
+      responses:
+        "401": { $ref: "#/components/responses/Problem" }
+        "200":
+          description: One page
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/ModelPage" }
+        "422": { $ref: "#/components/responses/Problem" }
+  /v1/models/{id}:
+    get:
+      operationId: getModel
+      parameters: [{ $ref: "#/components/parameters/ModelId" }]
+      responses:
+        "401": { $ref: "#/components/responses/Problem" }
+        "200":
+          description: The model, with its bodies, joints, actuators, degrees of freedom, mass and time step
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Model" }
+        "404": { $ref: "#/components/responses/Problem" }
+    delete:
+      operationId: deleteModel
+      description: Deletes the model; one that a job trains on stays (409).
+      parameters: [{ $ref: "#/components/parameters/ModelId" }]
+      responses:
+        "401": { $ref: "#/components/responses/Problem" }
+        "204": { description: Deleted }
+        "404": { $ref: "#/components/responses/Problem" }
+        "409": { $ref: "#/components/responses/Problem" }
+  /v1/models/{id}/scene:
+    get:
+      operationId: getModelScene
+      description: The model's bodies as a replay draws them, at the built pose (z is up in a model's scene).
+      parameters: [{ $ref: "#/components/parameters/ModelId" }]
+      responses:
+        "401": { $ref: "#/components/responses/Problem" }
+        "200":
+          description: The scene
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Scene" }
+        "404": { $ref: "#/components/responses/Problem" }
   /healthz:
     get:
       operationId: health
@@ -545,6 +633,7 @@ components:
     JobId: { name: id, in: path, required: true, schema: { type: string } }
     SweepId: { name: id, in: path, required: true, schema: { type: string } }
     EvaluationId: { name: id, in: path, required: true, schema: { type: string } }
+    ModelId: { name: id, in: path, required: true, schema: { type: string } }
     PolicySource:
       name: source
       in: query
@@ -566,7 +655,27 @@ components:
       required: [task, total_steps]
       additionalProperties: false
       properties:
-        task: { type: string, enum: [cartpole, cartpole_swingup, pendulum, mountain_car, decoy, ant_beam, ant_ball_pole, biped_tightrope, ant_dribble, cheetah_flip], description: "A name from /v1/tasks" }
+        task: { type: string, enum: [cartpole, cartpole_swingup, pendulum, mountain_car, decoy, ant_beam, ant_ball_pole, biped_tightrope, ant_dribble, cheetah_flip, forward], description: "A name from /v1/tasks, or with `model` the template over it (forward)" }
+        model:
+          type: object
+          required: [id]
+          additionalProperties: false
+          description: "The tenant's model (POST /v1/models) that the template `task` is over"
+          properties:
+            id: { type: string, description: "The model's id" }
+            forward:
+              type: object
+              additionalProperties: false
+              description: "The forward template (gymnasium v5 locomotion): reward terms forward, healthy, ctrl, speed (the goal term)"
+              properties:
+                frame_skip: { type: integer, minimum: 1, maximum: 100, default: 5 }
+                torso: { type: string, nullable: true, description: "The body whose x velocity is the forward speed (default: the model's first body)" }
+                healthy_z: { type: array, items: { type: number }, minItems: 2, maxItems: 2, nullable: true }
+                healthy_pitch: { type: array, items: { type: number }, minItems: 2, maxItems: 2, nullable: true }
+                terminate_when_unhealthy: { type: boolean, default: true }
+                reset_noise: { type: number, minimum: 0, default: 0.1 }
+                target_speed: { type: number, exclusiveMinimum: true, minimum: 0, default: 1 }
+                velocity_clip: { type: number, exclusiveMinimum: true, minimum: 0, nullable: true }
         task_params:
           type: object
           additionalProperties: false
@@ -845,7 +954,7 @@ components:
         memory_per_env_bytes: { type: integer, description: "An upper estimate of one environment copy's memory, used by admission control" }
     Limits:
       type: object
-      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, max_active_jobs_per_tenant, default_max_attempts, max_evaluation_episodes, max_recorded_episodes, max_module_bytes, evaluation_wall_seconds, max_active_evaluations_per_tenant, max_recorded_steps, active_jobs]
+      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, max_active_jobs_per_tenant, default_max_attempts, max_evaluation_episodes, max_recorded_episodes, max_module_bytes, evaluation_wall_seconds, max_active_evaluations_per_tenant, max_recorded_steps, model, max_models_per_tenant, active_jobs]
       properties:
         max_job_memory_bytes: { type: integer, description: "A job's estimated peak memory" }
         max_job_env_steps: { type: integer, description: "A job's environment steps (PPO counts whole rollouts)" }
@@ -858,6 +967,16 @@ components:
         evaluation_wall_seconds: { type: integer, description: Wall-time limit of one evaluation attempt }
         max_active_evaluations_per_tenant: { type: integer, description: "Queued plus running evaluations per tenant; more is a 429" }
         max_recorded_steps: { type: integer, description: "Steps one evaluation may record (recorded episodes times their length)" }
+        model:
+          type: object
+          description: What one uploaded model may hold
+          required: [max_bytes, max_bodies, max_dof, max_triangles]
+          properties:
+            max_bytes: { type: integer, description: "The files together" }
+            max_bodies: { type: integer }
+            max_dof: { type: integer, description: "Degrees of freedom (MuJoCo's nv)" }
+            max_triangles: { type: integer, description: "Triangles over every mesh file" }
+        max_models_per_tenant: { type: integer, description: "Models one tenant may store; more is a 403" }
         active_jobs: { type: integer, description: "The calling tenant's queued and running jobs" }
     PolicyInfo:
       type: object
@@ -971,6 +1090,62 @@ components:
           properties:
             code: { type: string, description: "sandbox, wall_time_limit, worker_lost, evaluation_failed or panicked" }
             message: { type: string }
+    ModelPage:
+      type: object
+      required: [models, has_more]
+      properties:
+        models: { type: array, items: { $ref: "#/components/schemas/Model" } }
+        has_more: { type: boolean }
+        next_cursor: { type: string, nullable: true }
+    Model:
+      type: object
+      required: [id, name, main, files, bytes, created_at, summary]
+      properties:
+        id: { type: string, description: "sha256 over the files' paths and contents" }
+        name: { type: string, nullable: true }
+        main: { type: string, description: The description's path }
+        files: { type: array, items: { type: string } }
+        bytes: { type: integer }
+        created_at: { type: integer, description: Milliseconds since the Unix epoch }
+        summary:
+          type: object
+          required: [id, name, format, timestep, gravity, total_mass, dof, bodies, joints, actuators]
+          properties:
+            id: { type: string }
+            name: { type: string, nullable: true }
+            format: { type: string, enum: [mjcf, urdf] }
+            timestep: { type: number, description: Seconds per physics step }
+            gravity: { type: array, items: { type: number } }
+            total_mass: { type: number, description: kg }
+            dof: { type: integer, description: "Degrees of freedom (MuJoCo's nv)" }
+            bodies:
+              type: array
+              items:
+                type: object
+                properties:
+                  name: { type: string, nullable: true }
+                  parent: { type: string, nullable: true }
+                  mass: { type: number }
+            joints:
+              type: array
+              items:
+                type: object
+                properties:
+                  name: { type: string, nullable: true }
+                  body: { type: string, nullable: true }
+                  kind: { type: string, enum: [free, ball, hinge, slide] }
+                  range: { type: array, items: { type: number }, nullable: true }
+                  axis: { type: array, items: { type: number } }
+            actuators:
+              type: array
+              items:
+                type: object
+                properties:
+                  name: { type: string }
+                  kind: { type: string, enum: [motor, position] }
+                  joint: { type: string }
+                  ctrl_range: { type: array, items: { type: number } }
+                  gear: { type: number }
     EvaluationPage:
       type: object
       required: [evaluations, has_more]
@@ -1025,9 +1200,10 @@ components:
       maxItems: 7
     Scene:
       type: object
-      required: [task, bodies]
+      required: [task, up, bodies]
       properties:
         task: { type: string }
+        up: { type: array, items: { type: number }, description: "The world's up axis: [0, 1, 0] for the catalog's tasks, [0, 0, 1] for a model's" }
         bodies:
           type: array
           items:
@@ -1045,13 +1221,17 @@ components:
                     shape:
                       type: object
                       required: [type]
-                      description: "cuboid (half_extents), ball (radius) or capsule (a, b, radius), centred on the part's frame"
+                      description: "cuboid (half_extents), ball (radius), capsule (a, b, radius), cylinder along y (half_height, radius), half_space (normal: the ground below the plane through the part's origin) or mesh (vertices, triangles), in the part's frame"
                       properties:
-                        type: { type: string, enum: [cuboid, ball, capsule] }
+                        type: { type: string, enum: [cuboid, ball, capsule, cylinder, half_space, mesh] }
                         half_extents: { type: array, items: { type: number } }
                         radius: { type: number }
                         a: { type: array, items: { type: number } }
                         b: { type: array, items: { type: number } }
+                        half_height: { type: number }
+                        normal: { type: array, items: { type: number } }
+                        vertices: { type: array, items: { type: array, items: { type: number } } }
+                        triangles: { type: array, items: { type: array, items: { type: integer } } }
                     translation: { type: array, items: { type: number } }
                     rotation: { type: array, items: { type: number }, description: "[qx, qy, qz, qw]" }
     Problem:

@@ -18,7 +18,7 @@ use engine::nn::matmul::{matmul, Matrix};
 use engine::nn::Activation;
 use engine::nn::{self, NamedTensor, CHUNK_ROWS};
 use engine::spec::JobSpec;
-use engine::tasks::{self, TaskParams};
+use engine::tasks::{self, TaskParams, TaskSource};
 use engine::train::Trainer;
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
@@ -108,7 +108,8 @@ fn simulation(seconds: f64, threads: usize, out: &Figures) -> Result<()> {
         let info = tasks::info(name).expect("catalog task");
         let mut rng = Pcg64::seed_from_u64(1);
         // One core: a single environment stepped on this thread.
-        let mut one = VecEnv::new(name, &TaskParams::default(), 1, 1, 0).expect("catalog task");
+        let source = TaskSource::catalog(name).expect("catalog task");
+        let mut one = VecEnv::new(&source, &TaskParams::default(), 1, 1, 0);
         let mut a = vec![0.0f32; info.action_dim()];
         let single = median_rate(seconds, 5, || {
             for _ in 0..100 {
@@ -118,7 +119,7 @@ fn simulation(seconds: f64, threads: usize, out: &Figures) -> Result<()> {
             100
         });
         let n = 32 * threads;
-        let mut many = VecEnv::new(name, &TaskParams::default(), n, 1, 0).expect("catalog task");
+        let mut many = VecEnv::new(&source, &TaskParams::default(), n, 1, 0);
         let mut a = vec![0.0f32; n * info.action_dim()];
         let all = median_rate(seconds, 5, || {
             a.iter_mut().for_each(|x| *x = rng.random_range(-1.0..1.0));
@@ -336,8 +337,8 @@ fn ppo_locomotion(seconds: f64, out: &Figures) -> Result<()> {
         "cheetah_flip",
     ] {
         let info = tasks::info(task).context("a catalog task")?;
-        let mut env =
-            VecEnv::new(task, &TaskParams::default(), n, 1, 0).context("a catalog task")?;
+        let source = TaskSource::catalog(task).context("a catalog task")?;
+        let mut env = VecEnv::new(&source, &TaskParams::default(), n, 1, 0);
         let mut rng = Pcg64::seed_from_u64(1);
         let mut a = vec![0.0f32; n * info.action_dim()];
         let sim = median_rate(seconds, 5, || {

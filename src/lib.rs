@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod local;
+pub mod model;
 pub mod policy;
 pub mod report;
 pub mod service;

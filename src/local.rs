@@ -38,6 +38,10 @@ pub struct TrainArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// The robot (MJCF) that the spec's template is over, needed again with --resume;
+    /// the spec's `model.id` may then be left out.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
 }
 
 #[derive(Serialize)]
@@ -57,15 +61,18 @@ struct Summary {
 }
 
 pub fn train(args: TrainArgs) -> Result<()> {
+    // Held for the run: a job spec names its model by id among the loaded ones.
+    let model = args.model.as_deref().map(crate::model::load).transpose()?;
+    let model_id = model.as_ref().map(|m| m.id().to_string());
     let (dir, spec, mut trainer) = match (&args.resume, &args.spec, &args.out) {
         (Some(dir), _, _) => {
-            let (spec, ck) = read_run(dir)?;
+            let (spec, ck) = read_run(dir, model_id.as_deref())?;
             let trainer = Trainer::resume(&spec, &ck)?;
             truncate_metrics(&dir.join("metrics.csv"), ck.iteration())?;
             (dir.clone(), spec, trainer)
         }
         (None, Some(path), Some(out)) => {
-            let spec = read_spec(path)?;
+            let spec = read_spec(path, model_id.as_deref())?;
             fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
             fs::write(out.join("spec.json"), serde_json::to_string_pretty(&spec)?)?;
             let _ = fs::remove_file(out.join("metrics.csv"));
@@ -174,9 +181,21 @@ fn progress(args: &TrainArgs, spec: &JobSpec) -> ProgressBar {
     bar
 }
 
-fn read_spec(path: &Path) -> Result<JobSpec> {
+/// The spec at `path`; with a loaded model, a `model` section without an id takes its.
+fn read_spec(path: &Path, model_id: Option<&str>) -> Result<JobSpec> {
     let text = fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(JobSpec::from_json(&text)?)
+    parse_spec(&text, model_id)
+}
+
+fn parse_spec(text: &str, model_id: Option<&str>) -> Result<JobSpec> {
+    let Some(id) = model_id else {
+        return Ok(JobSpec::from_json(text)?);
+    };
+    let mut value: serde_json::Value = serde_json::from_str(text)?;
+    if let Some(m) = value.get_mut("model").and_then(|m| m.as_object_mut()) {
+        m.entry("id").or_insert_with(|| id.into());
+    }
+    Ok(JobSpec::from_json(&value.to_string())?)
 }
 
 fn append_metrics(path: &Path, m: &Metrics) -> Result<()> {
@@ -228,13 +247,14 @@ fn write_checkpoint(dir: &Path, ck: &Checkpoint) -> Result<()> {
 }
 
 /// The spec and checkpoint of a run directory.
-pub fn read_run(dir: &Path) -> Result<(JobSpec, Checkpoint)> {
+/// A run directory's spec and checkpoint; `model_id` as for [`read_spec`].
+pub fn read_run(dir: &Path, model_id: Option<&str>) -> Result<(JobSpec, Checkpoint)> {
     let ckdir = dir.join("checkpoint");
     let weights = fs::read(ckdir.join("weights.safetensors"))
         .with_context(|| format!("no checkpoint in {}", dir.display()))?;
     let state = fs::read_to_string(ckdir.join("state.json"))?;
     Ok((
-        read_spec(&dir.join("spec.json"))?,
+        read_spec(&dir.join("spec.json"), model_id)?,
         Checkpoint::decode(weights, &state)?,
     ))
 }

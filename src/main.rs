@@ -5,7 +5,8 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
-use gage::{bench, local, policy, report, service, store_bench, sweep};
+use engine::model::ModelLimits;
+use gage::{bench, local, model, policy, report, service, store_bench, sweep};
 use jobs::limits::Limits;
 use worker::RunnerConfig;
 
@@ -59,6 +60,11 @@ enum Command {
         concurrency: usize,
         #[command(flatten)]
         runner: RunnerArgs,
+    },
+    /// Check and describe a robot model (MJCF).
+    Model {
+        #[command(subcommand)]
+        command: model::ModelCommand,
     },
     /// Run or export trained policies as WebAssembly modules.
     Policy {
@@ -152,6 +158,21 @@ struct LimitsArgs {
     /// Steps one evaluation may record (recorded episodes times their length).
     #[arg(long, default_value_t = Limits::default().max_recorded_steps)]
     max_recorded_steps: usize,
+    /// An uploaded model's files together, in MiB.
+    #[arg(long, default_value_t = Limits::default().model.max_bytes >> 20)]
+    max_model_mb: u64,
+    /// An uploaded model's bodies.
+    #[arg(long, default_value_t = Limits::default().model.max_bodies)]
+    max_model_bodies: u64,
+    /// An uploaded model's degrees of freedom.
+    #[arg(long, default_value_t = Limits::default().model.max_dof)]
+    max_model_dof: u64,
+    /// An uploaded model's mesh triangles, over all its meshes.
+    #[arg(long, default_value_t = Limits::default().model.max_triangles)]
+    max_model_triangles: u64,
+    /// Models one tenant may store; more is a 403.
+    #[arg(long, default_value_t = Limits::default().max_models_per_tenant)]
+    max_models_per_tenant: i64,
 }
 
 impl LimitsArgs {
@@ -168,6 +189,13 @@ impl LimitsArgs {
             evaluation_wall_seconds: self.evaluation_wall_seconds,
             max_active_evaluations_per_tenant: self.max_active_evaluations_per_tenant,
             max_recorded_steps: self.max_recorded_steps,
+            model: ModelLimits {
+                max_bytes: self.max_model_mb << 20,
+                max_bodies: self.max_model_bodies,
+                max_dof: self.max_model_dof,
+                max_triangles: self.max_model_triangles,
+            },
+            max_models_per_tenant: self.max_models_per_tenant,
         }
     }
 }
@@ -229,6 +257,7 @@ fn main() -> ExitCode {
     }
     let result = match cli.command {
         Command::Train(args) => local::train(args),
+        Command::Model { command } => model::run(command),
         Command::Tasks { json } => local::list_tasks(json),
         Command::Report(args) => report::report(args),
         Command::Sweep(args) => sweep::sweep(args),

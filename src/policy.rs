@@ -142,7 +142,7 @@ pub fn run(cmd: PolicyCommand) -> Result<()> {
             Ok(())
         }
         PolicyCommand::Export { run, out } => {
-            let (spec, ck) = crate::local::read_run(&run)?;
+            let (spec, ck) = crate::local::read_run(&run, None)?;
             let exported = engine::export::compile_checkpoint(&spec, &ck, None)?;
             fs::write(&out, &exported.wasm)
                 .with_context(|| format!("writing {}", out.display()))?;

@@ -90,6 +90,7 @@ async fn the_service_and_gage_train_give_the_same_metrics() {
         checkpoint_every: 10,
         max_iterations: None,
         quiet: true,
+        model: None,
     };
     tokio::task::spawn_blocking(move || gage::local::train(args))
         .await
@@ -451,9 +452,19 @@ async fn the_served_openapi_document_matches_the_code() {
         .unwrap(),
     )
     .unwrap();
-    assert_eq!(doc.properties("JobSpec"), sorted_keys(&spec));
-    // The task names the validator accepts are the schema's enum.
-    assert_eq!(doc.property_enum("JobSpec", "task"), engine::tasks::names());
+    // `model` is left out of a catalog task's spec.
+    let mut keys = sorted_keys(&spec);
+    keys.push("model".into());
+    keys.sort();
+    assert_eq!(doc.properties("JobSpec"), keys);
+    // The task names the validator accepts are the schema's enum: the catalog, then the
+    // templates.
+    let tasks: Vec<&str> = engine::tasks::names()
+        .iter()
+        .chain(engine::tasks::TEMPLATES)
+        .copied()
+        .collect();
+    assert_eq!(doc.property_enum("JobSpec", "task"), tasks);
     let job = app.get(&format!("/v1/jobs/{id}")).await.json();
     assert_eq!(doc.properties("Job"), sorted_keys(&job));
     let limits = app.get("/v1/limits").await.json();

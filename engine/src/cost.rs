@@ -9,7 +9,6 @@
 use serde::Serialize;
 
 use crate::spec::{ActionSpace, Algorithm, Exploration, JobSpec};
-use crate::tasks;
 
 /// Bytes of a process that trains nothing yet (the binary, the allocator, a task's
 /// catalog): measured peak resident set of a one-environment, one-step run, ~17 MB.
@@ -76,7 +75,7 @@ fn activations(hidden: &[usize], outputs: usize) -> u64 {
 
 /// The cost of `spec`, or `None` for a task the catalog does not have.
 pub fn estimate(spec: &JobSpec) -> Option<Cost> {
-    let info = tasks::info(&spec.task)?;
+    let info = spec.task_info()?;
     let (od, ad) = (info.obs_dim() as u64, info.action_dim() as u64);
     let envs = spec.num_envs as u64 * info.memory_per_env_bytes;
     let f32s = |n: u64| n.saturating_mul(4);

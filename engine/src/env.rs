@@ -8,7 +8,7 @@
 use rand_pcg::Pcg64;
 use rayon::prelude::*;
 
-use crate::tasks::{self, RewardModel, Task, TaskInfo, TaskParams};
+use crate::tasks::{self, RewardModel, Task, TaskInfo, TaskParams, TaskSource};
 
 /// A finished episode.
 #[derive(Clone, Debug, PartialEq)]
@@ -62,19 +62,19 @@ fn copy_rng(seed: u64, epoch: u64, index: usize) -> Pcg64 {
 impl VecEnv {
     /// `epoch` separates the seed streams of a resumed run from the original's.
     pub fn new(
-        task: &str,
+        source: &TaskSource,
         params: &TaskParams,
         num_envs: usize,
         seed: u64,
         epoch: u64,
-    ) -> Option<Self> {
-        let info = tasks::info(task)?;
+    ) -> Self {
+        let info = source.info().clone();
         let model = RewardModel::new(&info, params);
         let (od, ad) = (info.obs_dim(), info.action_dim());
         let mut slots = Vec::with_capacity(num_envs);
         let mut obs = vec![0.0; num_envs * od];
         for (i, o) in obs.chunks_mut(od).enumerate() {
-            let mut task = tasks::make(task)?;
+            let mut task = source.make();
             let mut rng = copy_rng(seed, epoch, i);
             task.reset(&mut rng);
             task.observe(o);
@@ -90,7 +90,7 @@ impl VecEnv {
                 scaled: vec![0.0; ad],
             });
         }
-        Some(Self {
+        Self {
             out: StepOut {
                 rewards: vec![0.0; num_envs],
                 terminated: vec![false; num_envs],
@@ -103,7 +103,7 @@ impl VecEnv {
             info,
             model,
             obs,
-        })
+        }
     }
 
     pub fn info(&self) -> &TaskInfo {
@@ -209,7 +209,13 @@ mod tests {
     use super::*;
 
     fn run(seed: u64, steps: usize) -> (Vec<f32>, Vec<Episode>) {
-        let mut env = VecEnv::new("cartpole", &TaskParams::default(), 4, seed, 0).unwrap();
+        let mut env = VecEnv::new(
+            &TaskSource::catalog("cartpole").unwrap(),
+            &TaskParams::default(),
+            4,
+            seed,
+            0,
+        );
         let mut episodes = Vec::new();
         for t in 0..steps {
             let a: Vec<f32> = (0..4)
@@ -238,7 +244,7 @@ mod tests {
             episode_length: Some(10),
             ..TaskParams::default()
         };
-        let mut env = VecEnv::new("pendulum", &params, 3, 1, 0).unwrap();
+        let mut env = VecEnv::new(&TaskSource::catalog("pendulum").unwrap(), &params, 3, 1, 0);
         for t in 1..=25 {
             let out = env.step(&[0.0, 0.0, 0.0]);
             let ended = t % 10 == 0;
@@ -253,7 +259,13 @@ mod tests {
 
     #[test]
     fn actions_map_onto_task_bounds() {
-        let mut env = VecEnv::new("pendulum", &TaskParams::default(), 1, 1, 0).unwrap();
+        let mut env = VecEnv::new(
+            &TaskSource::catalog("pendulum").unwrap(),
+            &TaskParams::default(),
+            1,
+            1,
+            0,
+        );
         env.step(&[5.0]);
         assert_eq!(env.slots[0].scaled, [2.0]);
         env.step(&[-0.5]);

@@ -104,8 +104,10 @@ pub fn run_episodes<E: From<TrainError>>(
     record: usize,
     mut act: impl FnMut(&[f32], &mut [Vec<f32>]) -> Result<Vec<f32>, E>,
 ) -> Result<Evaluated, E> {
-    let mut env = VecEnv::new(&spec.task, &spec.task_params, episodes, seed, u64::MAX)
-        .ok_or_else(|| TrainError::UnknownTask(spec.task.clone()))?;
+    let source = spec
+        .task_source()
+        .map_err(|p| TrainError::Task(p.to_string()))?;
+    let mut env = VecEnv::new(&source, &spec.task_params, episodes, seed, u64::MAX);
     let record = record.min(episodes);
     let info = env.info().clone();
     let weights = env.reward_model().weights.clone();

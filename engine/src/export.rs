@@ -50,8 +50,9 @@ pub fn compile_checkpoint(
     ck: &Checkpoint,
     job_id: Option<&str>,
 ) -> Result<Exported, ExportError> {
-    let info =
-        tasks::info(&spec.task).ok_or_else(|| ExportError::UnknownTask(spec.task.clone()))?;
+    let info = spec
+        .task_info()
+        .ok_or_else(|| ExportError::UnknownTask(spec.task.clone()))?;
     let tensors = Tensors::decode(&ck.weights)?;
     let g = ck.state.progress.tracker.g;
     let model = policy_model(spec, &info, &tensors, g)?;
@@ -80,9 +81,10 @@ pub fn run_module(
     record: usize,
     budget: &Budget,
 ) -> Result<Evaluated, ExportError> {
-    let info =
-        tasks::info(&spec.task).ok_or_else(|| ExportError::UnknownTask(spec.task.clone()))?;
-    fits(policy, &spec.task)?;
+    let info = spec
+        .task_info()
+        .ok_or_else(|| ExportError::UnknownTask(spec.task.clone()))?;
+    fits(policy, &spec.task, &info)?;
     let mut sessions = (0..episodes)
         .map(|i| {
             let mut session = policy.instantiate()?;
@@ -136,10 +138,9 @@ pub fn run_module(
     Ok(run)
 }
 
-/// Refuses a module whose observation and action sizes are not `task`'s (or that does
-/// not instantiate).
-pub fn fits(policy: &Policy, task: &str) -> Result<(), ExportError> {
-    let info = tasks::info(task).ok_or_else(|| ExportError::UnknownTask(task.into()))?;
+/// Refuses a module whose observation and action sizes are not those of `task`, whose
+/// catalog entry is `info` (or that does not instantiate).
+pub fn fits(policy: &Policy, task: &str, info: &TaskInfo) -> Result<(), ExportError> {
     let session = policy.instantiate()?;
     if session.obs_dim() != info.obs_dim() || session.action_dim() != info.action_dim() {
         return Err(ExportError::Mismatch(format!(

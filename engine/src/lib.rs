@@ -6,6 +6,7 @@ pub mod cost;
 pub mod env;
 pub mod evaluation;
 pub mod export;
+pub mod model;
 pub mod nn;
 pub mod rl;
 pub mod spec;

@@ -6,17 +6,23 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::model;
 use crate::rl::maxinfo::MaxInfoParams;
 use crate::rl::ppo::PpoConfig;
 use crate::rl::rnd::RndParams;
 use crate::rl::sac::SacConfig;
-use crate::tasks::{self, TaskParams};
+use crate::tasks::forward::ForwardParams;
+use crate::tasks::{self, TaskInfo, TaskParams, TaskSource};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct JobSpec {
-    /// A task name from the catalog (`gage tasks`).
+    /// A task name from the catalog (`gage tasks`), or, with `model`, the template to
+    /// put over the model (`forward`).
     pub task: String,
+    /// The user's robot that `task` is a template over.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<ModelTask>,
     #[serde(default)]
     pub task_params: TaskParams,
     #[serde(default)]
@@ -47,6 +53,19 @@ pub struct JobSpec {
     /// not count. The server's default when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_attempts: Option<u32>,
+}
+
+/// A template's model and parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelTask {
+    /// The model's id: the sha256 of its files (`POST /v1/models` returns it, `gage
+    /// model inspect` prints it). `gage train --model FILE` fills it in when absent.
+    #[serde(default)]
+    pub id: String,
+    /// The `forward` template's parameters.
+    #[serde(default)]
+    pub forward: ForwardParams,
 }
 
 /// The most attempts in a row without progress a spec may allow.
@@ -204,6 +223,12 @@ pub enum GoalSource {
     TargetReturn { g_hat: f64 },
 }
 
+impl std::fmt::Display for Problem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.field, self.message)
+    }
+}
+
 /// One problem with a spec: the field path (`exploration.sigma0`) and why.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Problem {
@@ -242,6 +267,55 @@ impl JobSpec {
         Self::from_json(&serde_json::json!({ "task": task, "total_steps": 1 }).to_string())
     }
 
+    /// What the spec's environments are. A model task needs its model loaded in this
+    /// process ([`model::cache`]); its absence is a problem at `model.id`.
+    pub fn task_source(&self) -> Result<TaskSource, Problem> {
+        match &self.model {
+            None => TaskSource::catalog(&self.task).ok_or_else(|| Problem {
+                field: "task".into(),
+                message: if tasks::TEMPLATES.contains(&self.task.as_str()) {
+                    format!(
+                        "`{}` is a template: give `model` with the model's id",
+                        self.task
+                    )
+                } else {
+                    format!(
+                        "unknown task `{}`; known tasks: {}",
+                        self.task,
+                        tasks::names().join(", ")
+                    )
+                },
+            }),
+            Some(m) => {
+                if !tasks::TEMPLATES.contains(&self.task.as_str()) {
+                    return Err(Problem {
+                        field: "task".into(),
+                        message: format!(
+                            "with `model`, the task is a template: {}",
+                            tasks::TEMPLATES.join(", ")
+                        ),
+                    });
+                }
+                if m.id.is_empty() {
+                    return Err(Problem {
+                        field: "model.id".into(),
+                        message: "required: the model's id".into(),
+                    });
+                }
+                let loaded = model::cache::get(&m.id).ok_or_else(|| Problem {
+                    field: "model.id".into(),
+                    message: format!("no model `{}` is loaded", m.id),
+                })?;
+                Ok(TaskSource::forward(loaded, m.forward.clone()))
+            }
+        }
+    }
+
+    /// The catalog entry of the spec's task, when [`Self::task_source`] finds it.
+    pub fn task_info(&self) -> Option<TaskInfo> {
+        self.task_source().ok().map(|s| s.info().clone())
+    }
+
     /// The goal-achievement source in force: the spec's, else the task's goal terms.
     pub fn goal_source(&self) -> GoalSource {
         self.goal.clone().unwrap_or(GoalSource::GoalTerms {})
@@ -256,17 +330,27 @@ impl JobSpec {
                 message,
             })
         };
-        let info = tasks::info(&self.task);
-        match &info {
-            None => bad(
-                "task",
-                format!(
-                    "unknown task `{}`; known tasks: {}",
-                    self.task,
-                    tasks::names().join(", ")
-                ),
-            ),
-            Some(info) => {
+        if let Some(m) = &self.model {
+            let loaded = model::cache::get(&m.id);
+            for (field, message) in m.forward.problems(loaded.as_deref()) {
+                bad(&format!("model.forward.{field}"), message);
+            }
+        }
+        // A model's reward terms are known where it is loaded: the server loads the
+        // tenant's model before it validates a submission, and a spec read back later
+        // (a claim, a stored sweep) was validated so then.
+        let unloaded = self.model.as_ref().is_some_and(|m| {
+            !m.id.is_empty()
+                && tasks::TEMPLATES.contains(&self.task.as_str())
+                && model::cache::get(&m.id).is_none()
+        });
+        let source = self.task_source();
+        let info = source.as_ref().ok().map(|s| s.info().clone());
+        match &source {
+            Err(_) if unloaded => {}
+            Err(problem) => bad(&problem.field, problem.message.clone()),
+            Ok(source) => {
+                let info = source.info();
                 for name in self.task_params.weights.keys() {
                     if !info.reward_terms.iter().any(|t| &t.name == name) {
                         let known: Vec<_> =

@@ -3,6 +3,7 @@
 
 pub mod evaluation;
 pub mod limits;
+pub mod model;
 pub mod policy;
 pub mod scratch;
 pub mod store;

@@ -3,6 +3,7 @@
 //! jobs, and the default retry budget.
 
 use engine::cost::{self, Cost};
+use engine::model::ModelLimits;
 use engine::spec::{JobSpec, Problem};
 use serde::Serialize;
 
@@ -36,6 +37,11 @@ pub struct Limits {
     /// Steps one evaluation may record (recorded episodes times their length): a worker
     /// holds the recording in memory, about 1.5 KB of JSON per locomotion step.
     pub max_recorded_steps: usize,
+    /// What one uploaded model may hold (files' bytes, bodies, degrees of freedom, mesh
+    /// triangles).
+    pub model: ModelLimits,
+    /// Models one tenant may store; more is a 403.
+    pub max_models_per_tenant: i64,
 }
 
 impl Default for Limits {
@@ -52,6 +58,8 @@ impl Default for Limits {
             evaluation_wall_seconds: 120,
             max_active_evaluations_per_tenant: 20,
             max_recorded_steps: 20_000,
+            model: ModelLimits::default(),
+            max_models_per_tenant: 100,
         }
     }
 }

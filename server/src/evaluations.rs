@@ -65,6 +65,7 @@ struct FromJob {
 /// problem with it, each naming its field.
 async fn admit(
     s: &AppState,
+    tenant: &str,
     asked: Asked,
     wasm: &[u8],
     job: Option<FromJob>,
@@ -129,7 +130,26 @@ async fn admit(
         ));
         return Err(Problem::fields(problems));
     };
-    let Some(info) = tasks::info(&task) else {
+    // A module trained on a model names the model in its spec: the tenant's, loaded, so
+    // that the spec validates and the episodes can be built.
+    let model_id = policy
+        .metadata
+        .as_ref()
+        .and_then(|m| m.spec["model"]["id"].as_str().map(str::to_string));
+    let _model = match model_id {
+        Some(id) => Some(
+            crate::models::tenant_model(&s.store, &limits.model, tenant, &id)
+                .await
+                .map_err(|_| {
+                    Problem::fields(vec![field(
+                        "module",
+                        format!("the module was trained on model `{id}`, which this tenant does not have"),
+                    )])
+                })?,
+        ),
+        None => None,
+    };
+    if tasks::info(&task).is_none() && !tasks::TEMPLATES.contains(&task.as_str()) {
         problems.push(field(
             "task",
             format!(
@@ -137,13 +157,18 @@ async fn admit(
                 tasks::names().join(", ")
             ),
         ));
-        return Err(Problem::fields(problems));
-    };
+    }
     if !problems.is_empty() {
         return Err(Problem::fields(problems));
     }
     let spec = jobs::evaluation::spec_for(policy.metadata.as_ref(), &task, task_params)
         .map_err(Problem::fields)?;
+    let info = spec.task_info().ok_or_else(|| {
+        Problem::fields(vec![field(
+            "task",
+            format!("`{task}` needs the model it is a template over"),
+        )])
+    })?;
     let length = spec
         .task_params
         .episode_length
@@ -159,7 +184,7 @@ async fn admit(
         )]));
     }
     let (checked, task_name) = (policy.clone(), task.clone());
-    tokio::task::spawn_blocking(move || engine::export::fits(&checked, &task_name))
+    tokio::task::spawn_blocking(move || engine::export::fits(&checked, &task_name, &info))
         .await
         .map_err(|e| Problem::internal(e.to_string()))?
         .map_err(|e| Problem::fields(vec![field("module", e.to_string())]))?;
@@ -316,7 +341,7 @@ pub async fn create(
             (asked, p.wasm, Some(from))
         }
     };
-    let (request, spec) = admit(&s, asked, &wasm, job).await?;
+    let (request, spec) = admit(&s, &tenant, asked, &wasm, job).await?;
     let id = uuid::Uuid::new_v4().to_string();
     let made = s
         .store

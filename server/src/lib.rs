@@ -1,9 +1,10 @@
 //! The HTTP API under /v1: jobs, their metrics, events and curves, sweeps, evaluations,
-//! the task catalog, health; and the web UI at `/`.
+//! models, the task catalog, health; and the web UI at `/`.
 
 mod auth;
 mod curves;
 mod evaluations;
+mod models;
 mod nul;
 mod policy;
 mod problem;
@@ -80,6 +81,8 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/tasks", get(list_tasks))
         .route("/v1/tasks/{name}", get(get_task))
         .route("/v1/tasks/{name}/scene", get(task_scene))
+        .route("/v1/models/{id}", get(models::get).delete(models::delete))
+        .route("/v1/models/{id}/scene", get(models::scene))
         .route("/v1/evaluations/{id}", get(evaluations::get))
         .route("/v1/evaluations/{id}/module.wasm", get(evaluations::module))
         .route(
@@ -105,6 +108,14 @@ pub fn router(state: AppState) -> Router {
                 .layer(DefaultBodyLimit::max(state.limits.max_module_bytes))
                 .layer(RequestBodyLimitLayer::new(state.limits.max_module_bytes)),
         )
+        // A model's files may be larger than any JSON body.
+        .merge({
+            let limit = state.limits.model.max_bytes as usize + models::MULTIPART_SLACK;
+            Router::new()
+                .route("/v1/models", post(models::create).get(models::list))
+                .layer(DefaultBodyLimit::max(limit))
+                .layer(RequestBodyLimitLayer::new(limit))
+        })
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
             Duration::from_secs(30),
@@ -261,6 +272,7 @@ async fn create_job(
     body: Result<axum::body::Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
     let text = json_text(&headers, &body)?;
+    let _models = load_named_models(&s, &tenant, text).await?;
     let spec = JobSpec::from_json(text)?;
     s.limits.admit(&spec).map_err(Problem::fields)?;
     let key = match reserve_key(&s, &tenant, &headers, &sha256_hex(text.as_bytes())).await? {
@@ -278,6 +290,36 @@ async fn create_job(
         s.store.complete_idempotency(&tenant, key, &id).await?;
     }
     Ok(created(&job))
+}
+
+/// Loads the tenant's models that a job spec or sweep file names (`model.id`, a sweep's
+/// `base.model.id` and `grid["model.id"]`), so that it validates against them; they stay
+/// loaded while the returned handles live. A model the tenant does not have is a 422
+/// at `model.id`.
+async fn load_named_models(
+    s: &AppState,
+    tenant: &str,
+    text: &str,
+) -> Result<Vec<std::sync::Arc<engine::model::Model>>, Problem> {
+    let Ok(value) = serde_json::from_str::<serde_json::Value>(text) else {
+        return Ok(Vec::new());
+    };
+    let mut ids: Vec<&str> = Vec::new();
+    for spec in [&value, &value["base"]] {
+        if let Some(id) = spec["model"]["id"].as_str() {
+            ids.push(id);
+        }
+    }
+    if let Some(values) = value["grid"]["model.id"].as_array() {
+        ids.extend(values.iter().filter_map(|v| v.as_str()));
+    }
+    ids.sort_unstable();
+    ids.dedup();
+    let mut loaded = Vec::with_capacity(ids.len());
+    for id in ids {
+        loaded.push(models::tenant_model(&s.store, &s.limits.model, tenant, id).await?);
+    }
+    Ok(loaded)
 }
 
 /// Seconds a client over its active-job cap is told to wait.

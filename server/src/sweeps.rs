@@ -50,6 +50,7 @@ pub async fn create(
     body: Result<axum::body::Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
     let text = json_text(&headers, &body)?;
+    let _models = crate::load_named_models(&s, &tenant, text).await?;
     let spec = SweepSpec::from_json(text)?;
     let e = spec.expand()?;
     // Every child within this server's limits, each problem under the grid entry (or the

@@ -49,6 +49,18 @@ function geometry(shape) {
       const a = new THREE.Vector3(...shape.a), b = new THREE.Vector3(...shape.b);
       return new THREE.CapsuleGeometry(shape.radius, a.distanceTo(b), 6, 16);
     }
+    case "cylinder":
+      return new THREE.CylinderGeometry(shape.radius, shape.radius, 2 * shape.half_height, 24);
+    case "half_space":
+      // A square of ground 40 m across, in the plane: three's plane faces +z.
+      return new THREE.PlaneGeometry(40, 40);
+    case "mesh": {
+      const geo = new THREE.BufferGeometry();
+      geo.setAttribute("position", new THREE.BufferAttribute(Float32Array.from(shape.vertices.flat()), 3));
+      geo.setIndex(shape.triangles.flat());
+      geo.computeVertexNormals();
+      return geo;
+    }
     default:
       return null;
   }
@@ -66,6 +78,9 @@ function bodyObject(body, index) {
     const frame = new THREE.Group();
     frame.position.set(...part.translation);
     frame.quaternion.set(...part.rotation);
+    if (part.shape.type === "half_space") {
+      mesh.quaternion.setFromUnitVectors(new THREE.Vector3(0, 0, 1), new THREE.Vector3(...part.shape.normal));
+    }
     if (part.shape.type === "capsule") {
       // Three's capsule runs along y, centred: move and turn it onto the segment a-b.
       const a = new THREE.Vector3(...part.shape.a), b = new THREE.Vector3(...part.shape.b);
@@ -110,7 +125,11 @@ function view(canvas, scene) {
   // Tasks without a floor (the classic ones) get a grid to read motion against.
   if (!scene.bodies.some((b) => b.fixed && b.parts.length)) world.add(new THREE.GridHelper(6, 12));
   const camera = new THREE.PerspectiveCamera(45, canvas.clientWidth / canvas.clientHeight, 0.01, 500);
-  return { renderer, world, bodies, camera };
+  // A model's world is z-up (MJCF's), the catalog's y-up.
+  const up = new THREE.Vector3(...(scene.up ?? [0, 1, 0]));
+  camera.up.copy(up);
+  if (up.z > 0.5) world.children.filter((o) => o.isGridHelper).forEach((g) => g.rotateX(Math.PI / 2));
+  return { renderer, world, bodies, camera, zUp: up.z > 0.5 };
 }
 
 /** The first moving body: the camera follows it. */
@@ -165,7 +184,9 @@ export function replay(root, scene, recording, module) {
     if (v) {
       s.poses.forEach((p, i) => setPose(v.bodies[i], p));
       const c = aim ?? [...s.poses[follow].slice(0, 3), 3];
-      v.camera.position.set(c[0] + 0.5 * c[3], c[1] + 0.4 * c[3], c[2] + c[3]);
+      // From the side and a little above: y is the side in a z-up world, z in a y-up one.
+      if (v.zUp) v.camera.position.set(c[0] + 0.5 * c[3], c[1] - c[3], c[2] + 0.4 * c[3]);
+      else v.camera.position.set(c[0] + 0.5 * c[3], c[1] + 0.4 * c[3], c[2] + c[3]);
       v.camera.lookAt(c[0], c[1], c[2]);
       v.renderer.render(v.world, v.camera);
     }

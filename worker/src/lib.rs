@@ -6,6 +6,7 @@
 
 use std::time::Duration;
 
+use engine::model::ModelLimits;
 use engine::train::{
     self, Checkpoint, Metrics, Next, Outcome, RunError, Sink, TrainError, Trainer,
 };
@@ -97,10 +98,24 @@ async fn next_job(
         .await?
     {
         let (id, attempt) = (claim.id.clone(), claim.attempt);
-        let outcome = tokio::task::spawn_blocking(move || jobs::evaluation::run(&claim))
-            .await
-            // A panic would come back on every attempt: fail the evaluation with it.
-            .unwrap_or_else(|e| Err(error("panicked", e)));
+        // A module trained on a model runs on that model's episodes.
+        let model = match &claim.spec.model {
+            Some(m) => store.model_files(&claim.tenant, &m.id).await?,
+            None => None,
+        };
+        let outcome = tokio::task::spawn_blocking(move || {
+            let _loaded = match model {
+                Some(files) => Some(
+                    jobs::model::load(&files, &ModelLimits::unlimited())
+                        .map_err(|e| error("invalid_model", e))?,
+                ),
+                None => None,
+            };
+            jobs::evaluation::run(&claim)
+        })
+        .await
+        // A panic would come back on every attempt: fail the evaluation with it.
+        .unwrap_or_else(|e| Err(error("panicked", e)));
         store.finish_evaluation(&id, attempt, outcome).await?;
         return Ok(true);
     }
@@ -257,6 +272,24 @@ fn train_job(
         handle
             .block_on(store.finish(id, attempt, Status::Failed, Some(&e)))
             .map(|_| ())
+    };
+    // A template's model, loaded for the run: the spec names it by its id.
+    let _model = match &claim.spec.model {
+        None => None,
+        Some(_) => match handle.block_on(store.job_model_files(id)) {
+            Ok(Some(files)) => match jobs::model::load(&files, &ModelLimits::unlimited()) {
+                Ok(m) => Some(m),
+                Err(e) => return fail(error("invalid_model", e)),
+            },
+            Ok(None) => {
+                return fail(error(
+                    "model_missing",
+                    "the job's model is no longer stored",
+                ))
+            }
+            Err(StoreError::BadModel(e)) => return fail(error("invalid_model", e)),
+            Err(e) => return Err(e),
+        },
     };
     match engine::cost::estimate(&claim.spec) {
         Some(cost) if cost.memory_bytes > cfg.memory_budget_bytes => {

@@ -11,6 +11,7 @@ mod biped_tightrope;
 mod cartpole;
 mod cheetah_flip;
 mod decoy;
+pub mod forward;
 pub mod legged;
 mod mountain_car;
 mod pendulum;
@@ -19,6 +20,7 @@ pub mod scene;
 mod world;
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use rand::Rng;
 use rapier3d::prelude::{PhysicsWorld, RigidBodyHandle};
@@ -267,6 +269,69 @@ pub fn make(name: &str) -> Option<Box<dyn Task>> {
         "cheetah_flip" => Box::new(Legged::new(CheetahFlip)),
         _ => return None,
     })
+}
+
+/// The templates a job may put over a model (`model` in a job spec).
+pub const TEMPLATES: &[&str] = &["forward"];
+
+/// What a job's environments are: a catalog task, or a template over a loaded model.
+/// Every environment copy of a run is made from one source, so a model is parsed once.
+#[derive(Clone)]
+pub enum TaskSource {
+    Catalog {
+        name: &'static str,
+        info: Arc<TaskInfo>,
+    },
+    Forward {
+        model: Arc<crate::model::Model>,
+        params: forward::ForwardParams,
+        info: Arc<TaskInfo>,
+    },
+}
+
+impl TaskSource {
+    /// The catalog task `name`, or `None` for an unknown name.
+    pub fn catalog(name: &str) -> Option<Self> {
+        let name = *names().iter().find(|n| **n == name)?;
+        let info = Arc::new(make(name)?.info().clone());
+        Some(TaskSource::Catalog { name, info })
+    }
+
+    /// The `forward` template over `model`.
+    pub fn forward(model: Arc<crate::model::Model>, params: forward::ForwardParams) -> Self {
+        let info = Arc::new(forward::info(&model, &params));
+        TaskSource::Forward {
+            model,
+            params,
+            info,
+        }
+    }
+
+    pub fn info(&self) -> &TaskInfo {
+        match self {
+            TaskSource::Catalog { info, .. } | TaskSource::Forward { info, .. } => info,
+        }
+    }
+
+    /// A fresh environment copy.
+    pub fn make(&self) -> Box<dyn Task> {
+        match self {
+            TaskSource::Catalog { name, .. } => make(name).expect("a catalog name"),
+            TaskSource::Forward {
+                model,
+                params,
+                info,
+            } => Box::new(forward::Forward::new(model, params, info.clone())),
+        }
+    }
+
+    /// The model a template is over, if any.
+    pub fn model(&self) -> Option<&Arc<crate::model::Model>> {
+        match self {
+            TaskSource::Catalog { .. } => None,
+            TaskSource::Forward { model, .. } => Some(model),
+        }
+    }
 }
 
 /// A task's reward weights and goal bookkeeping, with a job's overrides applied.

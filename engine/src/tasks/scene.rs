@@ -31,6 +31,22 @@ pub enum Shape {
         b: [f32; 3],
         radius: f32,
     },
+    /// A cylinder along the part's y axis.
+    Cylinder {
+        half_height: f32,
+        radius: f32,
+    },
+    /// The ground of a model: everything below the plane through the part's origin with
+    /// this outward normal.
+    HalfSpace {
+        normal: [f32; 3],
+    },
+    /// A mesh (a model's STL or OBJ geoms, and its ellipsoids' hulls): vertices and
+    /// triangles by vertex index.
+    Mesh {
+        vertices: Vec<[f32; 3]>,
+        triangles: Vec<[u32; 3]>,
+    },
 }
 
 /// One shape of a body, placed in the body's frame.
@@ -66,6 +82,8 @@ pub struct Body {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Scene {
     pub task: String,
+    /// The world's up axis: y for the catalog's tasks, z for a model's (MJCF's).
+    pub up: [f32; 3],
     pub bodies: Vec<Body>,
 }
 
@@ -93,10 +111,34 @@ fn shape_of(collider: &Collider) -> Option<Shape> {
     if let Some(b) = s.as_ball() {
         return Some(Shape::Ball { radius: b.radius });
     }
-    s.as_capsule().map(|c| Shape::Capsule {
-        a: vec3(c.segment.a),
-        b: vec3(c.segment.b),
-        radius: c.radius,
+    if let Some(c) = s.as_capsule() {
+        return Some(Shape::Capsule {
+            a: vec3(c.segment.a),
+            b: vec3(c.segment.b),
+            radius: c.radius,
+        });
+    }
+    if let Some(c) = s.as_cylinder() {
+        return Some(Shape::Cylinder {
+            half_height: c.half_height,
+            radius: c.radius,
+        });
+    }
+    if let Some(h) = s.as_halfspace() {
+        return Some(Shape::HalfSpace {
+            normal: vec3(h.normal),
+        });
+    }
+    let (vertices, triangles) = if let Some(m) = s.as_trimesh() {
+        (m.vertices().to_vec(), m.indices().to_vec())
+    } else if let Some(p) = s.as_convex_polyhedron() {
+        p.to_trimesh()
+    } else {
+        return None;
+    };
+    Some(Shape::Mesh {
+        vertices: vertices.into_iter().map(vec3).collect(),
+        triangles,
     })
 }
 
@@ -134,8 +176,16 @@ pub fn describe(name: &str, task: &dyn Task) -> Scene {
             }
         })
         .collect();
+    // Up is against gravity; a world without gravity keeps y.
+    let g = physics.gravity;
+    let up = if g.length() > 0.0 {
+        -g / g.length()
+    } else {
+        Vector::Y
+    };
     Scene {
         task: name.into(),
+        up: vec3(up),
         bodies,
     }
 }

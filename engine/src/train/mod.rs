@@ -21,8 +21,9 @@ pub use sac::SacRun;
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
-    #[error("unknown task `{0}`")]
-    UnknownTask(String),
+    /// The spec's task cannot be made (`field: message`).
+    #[error("{0}")]
+    Task(String),
     #[error("network: {0}")]
     Nn(#[from] crate::nn::NnError),
     #[error("the loss became non-finite at iteration {0}")]

@@ -101,15 +101,10 @@ const RND_SEED: u64 = 0x0052_4e44;
 impl PpoRun {
     /// `epoch` separates the environments' seed streams of a resumed run.
     pub fn new(spec: &JobSpec, epoch: u64) -> Result<Self, TrainError> {
-        let unknown = || TrainError::UnknownTask(spec.task.clone());
-        let env = VecEnv::new(
-            &spec.task,
-            &spec.task_params,
-            spec.num_envs,
-            spec.seed,
-            epoch,
-        )
-        .ok_or_else(unknown)?;
+        let source = spec
+            .task_source()
+            .map_err(|p| TrainError::Task(p.to_string()))?;
+        let env = VecEnv::new(&source, &spec.task_params, spec.num_envs, spec.seed, epoch);
         let info = env.info().clone();
         let head = match spec.action_space {
             ActionSpace::Continuous {} => HeadKind::Gaussian,

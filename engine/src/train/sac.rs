@@ -48,14 +48,10 @@ struct IterationStats {
 impl SacRun {
     /// `epoch` separates the environments' seed streams of a resumed run.
     pub fn new(spec: &JobSpec, epoch: u64) -> Result<Self, TrainError> {
-        let env = VecEnv::new(
-            &spec.task,
-            &spec.task_params,
-            spec.num_envs,
-            spec.seed,
-            epoch,
-        )
-        .ok_or_else(|| TrainError::UnknownTask(spec.task.clone()))?;
+        let source = spec
+            .task_source()
+            .map_err(|p| TrainError::Task(p.to_string()))?;
+        let env = VecEnv::new(&source, &spec.task_params, spec.num_envs, spec.seed, epoch);
         let info = env.info().clone();
         let (od, ad) = (info.obs_dim(), info.action_dim());
         let mut init_rng = Pcg64::seed_from_u64(spec.seed);

@@ -77,6 +77,8 @@ pub struct EvaluationRecord {
 /// An evaluation a worker now holds, with the attempt number that fences its writes.
 pub struct EvaluationClaim {
     pub id: String,
+    /// Whose evaluation it is: a model the module was trained on is that tenant's.
+    pub tenant: String,
     pub attempt: i64,
     pub request: EvaluationRequest,
     pub spec: JobSpec,
@@ -223,7 +225,7 @@ impl Store {
              lease_until = ? + wall_ms + ?, started_at = COALESCE(started_at, ?) \
              WHERE seq = (SELECT seq FROM evaluations WHERE status = 'queued' \
                OR (status = 'running' AND lease_until < ?) ORDER BY seq LIMIT 1{skip_locked}) \
-             RETURNING id, attempt, request, spec, wasm",
+             RETURNING id, tenant, attempt, request, spec, wasm",
         )))
         .bind(worker)
         .bind(now)
@@ -237,6 +239,7 @@ impl Store {
         };
         Ok(Some(EvaluationClaim {
             id: row.try_get("id")?,
+            tenant: row.try_get("tenant")?,
             attempt: row.try_get("attempt")?,
             request: serde_json::from_str(&row.try_get::<String, _>("request")?)?,
             spec: serde_json::from_str(&row.try_get::<String, _>("spec")?)?,

@@ -154,8 +154,8 @@ impl Store {
         // The job and its first event commit together, so no worker can log `running` first.
         let mut tx = self.pool.begin().await?;
         let row = sqlx::query(&self.sql(&format!(
-            "INSERT INTO jobs (id, tenant, status, task, spec, max_attempts, created_at) \
-             VALUES (?, ?, 'queued', ?, ?, ?, ?) RETURNING {JOB_COLUMNS}"
+            "INSERT INTO jobs (id, tenant, status, task, spec, max_attempts, created_at, model_id) \
+             VALUES (?, ?, 'queued', ?, ?, ?, ?, ?) RETURNING {JOB_COLUMNS}"
         )))
         .bind(id)
         .bind(tenant)
@@ -163,6 +163,7 @@ impl Store {
         .bind(serde_json::to_string(spec)?)
         .bind(max_attempts)
         .bind(now)
+        .bind(spec.model.as_ref().map(|m| m.id.clone()))
         .fetch_one(&mut *tx)
         .await?;
         sqlx::query(

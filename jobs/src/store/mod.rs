@@ -1,6 +1,6 @@
 //! The job store, on SQLite or PostgreSQL (chosen by the database URL's scheme): it owns
 //! every table and every fenced write. One file per concern: jobs and their queue, sweeps,
-//! leases, metrics and events, artifacts (checkpoints and policies), evaluations, keys,
+//! leases, metrics and events, artifacts (checkpoints and policies), evaluations, models, keys,
 //! idempotency, the queue figures for monitoring, and the wake-ups of listeners.
 //!
 //! Many processes share one database: every write a worker makes is fenced by its attempt
@@ -21,6 +21,7 @@ mod idempotency;
 mod jobs;
 mod keys;
 mod leases;
+mod models;
 mod stats;
 mod sweeps;
 mod wake;
@@ -40,6 +41,7 @@ pub use history::Event;
 pub use idempotency::Reservation;
 pub use jobs::{Claim, Job, JobError, JobProgress, Status};
 pub use leases::Beat;
+pub use models::{Deleted, ModelRecord};
 pub use stats::QueueStats;
 pub use sweeps::{ChildCounts, NewChild, Sweep};
 pub use wake::{Subscription, NOTIFIED_POLL};
@@ -76,6 +78,9 @@ pub enum StoreError {
     /// A stored checkpoint that does not decode: retrying will not mend it.
     #[error("the stored checkpoint is unusable: {0}")]
     BadCheckpoint(engine::train::TrainError),
+    /// Stored model files that no longer form a model: retrying will not mend them.
+    #[error("the stored model is unusable: {0}")]
+    BadModel(String),
 }
 
 impl StoreError {

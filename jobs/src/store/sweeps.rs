@@ -124,7 +124,7 @@ impl Store {
         for c in children {
             sqlx::query(&self.sql(
                 "INSERT INTO jobs (id, tenant, status, task, spec, max_attempts, created_at, \
-                 sweep_id, configuration) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
+                 sweep_id, configuration, model_id) VALUES (?, ?, 'queued', ?, ?, ?, ?, ?, ?, ?)",
             ))
             .bind(&c.id)
             .bind(tenant)
@@ -134,6 +134,7 @@ impl Store {
             .bind(now)
             .bind(id)
             .bind(c.configuration as i64)
+            .bind(c.spec.model.as_ref().map(|m| m.id.clone()))
             .execute(&mut *tx)
             .await?;
             sqlx::query(

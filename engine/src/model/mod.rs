@@ -1,0 +1,425 @@
+//! Robot models: a user's MJCF description with its meshes, checked, parsed once by
+//! rapier3d-mjcf, and instantiated as a rapier world per environment copy.
+//!
+//! The loaders resolve includes and meshes on disk, so [`Model::load`] reads the files
+//! from a directory the caller wrote them to ([`ModelFiles::write_to`]); nothing else in
+//! the engine touches the file system. A loaded model is immutable and named by its
+//! content ([`ModelFiles::id`]), which is what lets [`cache`] share one parse between
+//! every job and evaluation of a process.
+//!
+//! Axes are MJCF's: z up, gravity and time step from `<option>`.
+
+pub mod cache;
+mod check;
+pub mod files;
+pub mod state;
+
+use std::path::Path;
+
+use rapier3d::prelude::*;
+use rapier3d_mjcf::mjcf_rs::extras::ActuatorKind;
+use rapier3d_mjcf::mjcf_rs::model::Model as MjcfModel;
+use rapier3d_mjcf::{
+    ContactFilterMode, MjcfContactHooks, MjcfDofKind, MjcfLoaderOptions, MjcfMultibodyOptions,
+    MjcfRobot, MjcfRobotHandles,
+};
+use serde::{Deserialize, Serialize};
+
+pub use files::{Format, ModelFiles};
+pub use state::{Dof, StateLayout};
+
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ModelError {
+    #[error("{path}: {reason}")]
+    Path { path: String, reason: String },
+    #[error("{path} is named by {by} but is not in the upload")]
+    Missing { path: String, by: String },
+    #[error("{file}: malformed XML: {message}")]
+    Xml { file: String, message: String },
+    #[error("{file}:{line}: <{element}> is not supported: {reason}")]
+    Unsupported {
+        file: String,
+        line: u32,
+        element: String,
+        reason: String,
+    },
+    #[error("the model has {found} {what}, more than the limit of {limit}")]
+    Limit {
+        what: String,
+        limit: u64,
+        found: u64,
+    },
+    #[error("the model cannot be simulated: {0}")]
+    Invalid(String),
+    #[error("the loader refused the model: {0}")]
+    Load(String),
+}
+
+/// What a model may contain, so that a worker is never handed a robot it cannot step.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelLimits {
+    /// All files together.
+    pub max_bytes: u64,
+    pub max_bodies: u64,
+    /// Degrees of freedom (MuJoCo's `nv`).
+    pub max_dof: u64,
+    /// Triangles over every mesh file.
+    pub max_triangles: u64,
+}
+
+impl Default for ModelLimits {
+    /// Humanoid-sized robots (13 bodies, 27 dof) with detailed meshes fit many times over.
+    fn default() -> Self {
+        Self {
+            max_bytes: 16 << 20,
+            max_bodies: 256,
+            max_dof: 128,
+            max_triangles: 200_000,
+        }
+    }
+}
+
+impl ModelLimits {
+    /// No limit: for loading a model that was checked against the limits when it was
+    /// stored.
+    pub fn unlimited() -> Self {
+        Self {
+            max_bytes: u64::MAX,
+            max_bodies: u64::MAX,
+            max_dof: u64::MAX,
+            max_triangles: u64::MAX,
+        }
+    }
+}
+
+/// What a model is, as `GET /v1/models/{id}` shows it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelSummary {
+    pub id: String,
+    pub name: Option<String>,
+    pub format: Format,
+    /// Seconds per physics step (`<option timestep>`).
+    pub timestep: f32,
+    pub gravity: [f32; 3],
+    /// Sum of the bodies' masses (kg).
+    pub total_mass: f32,
+    /// Degrees of freedom (MuJoCo's `nv`): 6 per free joint, 3 per ball, 1 per hinge or
+    /// slide.
+    pub dof: usize,
+    pub bodies: Vec<BodySummary>,
+    pub joints: Vec<JointSummary>,
+    pub actuators: Vec<ActuatorSummary>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BodySummary {
+    pub name: Option<String>,
+    pub parent: Option<String>,
+    pub mass: f32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JointSummary {
+    pub name: Option<String>,
+    pub body: Option<String>,
+    /// `free`, `ball`, `hinge` or `slide`.
+    pub kind: String,
+    /// Limits in the joint's units (rad, m), where the joint is limited.
+    pub range: Option<[f32; 2]>,
+    /// The hinge's or slide's axis in its body's frame.
+    pub axis: [f32; 3],
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ActuatorSummary {
+    pub name: String,
+    /// `motor` or `position`.
+    pub kind: String,
+    pub joint: String,
+    pub ctrl_range: [f32; 2],
+    pub gear: f32,
+}
+
+/// A checked, parsed model: the one parse every environment copy is built from.
+pub struct Model {
+    summary: ModelSummary,
+    robot: MjcfRobot,
+}
+
+impl std::fmt::Debug for Model {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Model")
+            .field("id", &self.summary.id)
+            .finish()
+    }
+}
+
+/// One environment copy's physics, with the handles a template reads and drives.
+pub struct Instance {
+    pub physics: PhysicsWorld,
+    /// `<contact><exclude>` pairs; `None` when the model has none.
+    pub hooks: Option<MjcfContactHooks>,
+    pub handles: MjcfRobotHandles<Option<MultibodyJointHandle>>,
+    /// MuJoCo's `qpos` / `qvel` order over the handles.
+    pub layout: StateLayout,
+}
+
+impl Model {
+    /// Checks and parses `files`, which the caller has written under `dir`.
+    pub fn load(files: &ModelFiles, dir: &Path, limits: &ModelLimits) -> Result<Self, ModelError> {
+        if files.format()? == Format::Urdf {
+            return Err(ModelError::Load(
+                "URDF descriptions are not accepted yet; convert it to MJCF (MuJoCo's `compile` tool does)".into(),
+            ));
+        }
+        check::check_mjcf(files, limits)?;
+        let options = MjcfLoaderOptions {
+            // The model's own floor is part of the task.
+            skip_plane_geoms: false,
+            // contype and conaffinity as given; the OR rule is set on the colliders after
+            // insertion (`mujoco_contact_rule`).
+            contact_filter_mode: ContactFilterMode::Asymmetric,
+            ..MjcfLoaderOptions::default()
+        };
+        let path = dir.join(files.main());
+        let (robot, parsed) = catch(|| MjcfRobot::from_file(&path, options))?
+            .map_err(|e| ModelError::Load(format!("{e:#}")))?;
+        let summary = summarize(files, &robot, &parsed)?;
+        if summary.dof as u64 > limits.max_dof {
+            return Err(ModelError::Limit {
+                what: "degrees of freedom".into(),
+                limit: limits.max_dof,
+                found: summary.dof as u64,
+            });
+        }
+        let model = Self { summary, robot };
+        // Built once here so that a model that loads but cannot be assembled (a joint
+        // that would close a loop) is refused now, not in a worker.
+        let instance = catch(|| model.instantiate())?;
+        let dropped = instance
+            .handles
+            .joints
+            .iter()
+            .zip(&model.robot.joints)
+            .find(|(h, _)| h.joint.is_none() && h.link1 != RigidBodyHandle::invalid());
+        if let Some((_, j)) = dropped {
+            return Err(ModelError::Invalid(format!(
+                "joint {:?} closes a kinematic loop, which a tree of multibody joints cannot hold",
+                j.name.as_deref().unwrap_or("(unnamed)")
+            )));
+        }
+        Ok(model)
+    }
+
+    pub fn summary(&self) -> &ModelSummary {
+        &self.summary
+    }
+
+    pub fn id(&self) -> &str {
+        &self.summary.id
+    }
+
+    /// The index among the rapier bodies of MJCF body `mjcf_body` (the world is 0): the
+    /// last one made for it, after the intermediates that carry its extra joints.
+    pub fn rapier_body_of(&self, mjcf_body: usize) -> Option<usize> {
+        self.robot
+            .bodies
+            .iter()
+            .rposition(|b| b.mjcf_body_id == mjcf_body && !b.is_intermediate)
+    }
+
+    /// A fresh rapier world of the model at its built pose: multibody joints (impulse
+    /// joints let limits overshoot under random torques at rapier's default solver
+    /// iterations), the model's gravity and time step, MuJoCo's contact rule.
+    pub fn instantiate(&self) -> Instance {
+        let mut physics = PhysicsWorld::new();
+        physics.gravity = self.robot.gravity;
+        physics.integration_parameters.dt = self.summary.timestep;
+        let robot = self.robot.clone();
+        let layout_source = robot.qpos_dofs.clone();
+        let handles = robot.insert_using_multibody_joints(
+            &mut physics.bodies,
+            &mut physics.colliders,
+            &mut physics.multibody_joints,
+            &mut physics.impulse_joints,
+            MjcfMultibodyOptions::empty(),
+        );
+        mujoco_contact_rule(&mut physics.colliders);
+        let hooks = handles.contact_hooks(&self.robot);
+        let hooks = hooks.has_excludes().then_some(hooks);
+        let layout = StateLayout::new(&layout_source, &handles);
+        Instance {
+            physics,
+            hooks,
+            handles,
+            layout,
+        }
+    }
+}
+
+/// MuJoCo lets two geoms touch when `contype` of either shares a bit with `conaffinity`
+/// of the other: rapier's OR test on memberships = contype, filter = conaffinity.
+/// (The loader's symmetric encoding lets a robot's own legs collide where MuJoCo's
+/// models rule it out; its asymmetric one, under rapier's AND test, drops the floor.)
+fn mujoco_contact_rule(colliders: &mut ColliderSet) {
+    for (_, c) in colliders.iter_mut() {
+        let g = c.collision_groups();
+        c.set_collision_groups(InteractionGroups::new(
+            g.memberships,
+            g.filter,
+            InteractionTestMode::Or,
+        ));
+    }
+}
+
+/// Runs a loader step, turning a panic inside a loader into an error: a model is user
+/// input, and a worker must refuse it rather than die.
+fn catch<T>(f: impl FnOnce() -> T) -> Result<T, ModelError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|p| {
+        let what = p
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "a panic".into());
+        ModelError::Load(format!("the loader failed: {what}"))
+    })
+}
+
+fn summarize(
+    files: &ModelFiles,
+    robot: &MjcfRobot,
+    parsed: &MjcfModel,
+) -> Result<ModelSummary, ModelError> {
+    let name_of = |id: usize| parsed.bodies.get(id).and_then(|b| b.body.name.clone());
+    let mut bodies = Vec::new();
+    for (id, entry) in parsed.bodies_iter() {
+        let mass: f32 = robot
+            .bodies
+            .iter()
+            .filter(|b| b.mjcf_body_id == id)
+            .map(|b| b.mass)
+            .sum();
+        if !mass.is_finite() || mass < 0.0 {
+            return Err(ModelError::Invalid(format!(
+                "body {:?} has mass {mass}",
+                entry.body.name.as_deref().unwrap_or("(unnamed)")
+            )));
+        }
+        if let Some(inertial) = &entry.body.inertial {
+            let values: Vec<f64> = match &inertial.inertia {
+                rapier3d_mjcf::mjcf_rs::body::InertiaSpec::Diagonal(d) => d.to_vec(),
+                rapier3d_mjcf::mjcf_rs::body::InertiaSpec::Full(f) => f[..3].to_vec(),
+            };
+            if !inertial.mass.is_finite()
+                || inertial.mass < 0.0
+                || values.iter().any(|v| !v.is_finite() || *v < 0.0)
+            {
+                return Err(ModelError::Invalid(format!(
+                    "body {:?} has a negative or non-finite mass or inertia",
+                    entry.body.name.as_deref().unwrap_or("(unnamed)")
+                )));
+            }
+        }
+        bodies.push(BodySummary {
+            name: entry.body.name.clone(),
+            parent: entry.parent.and_then(name_of),
+            mass,
+        });
+    }
+    let total_mass: f32 = bodies.iter().map(|b| b.mass).sum();
+    if !(total_mass > 0.0 && total_mass.is_finite()) {
+        return Err(ModelError::Invalid("the total mass is zero".into()));
+    }
+    let mut joints = Vec::new();
+    for (_, entry) in parsed.bodies_iter() {
+        for j in &entry.body.joints {
+            use rapier3d_mjcf::mjcf_rs::body::JointType;
+            let kind = match j.type_ {
+                JointType::Free => "free",
+                JointType::Ball => "ball",
+                JointType::Hinge => "hinge",
+                JointType::Slide => "slide",
+            };
+            let limited = match j.limited {
+                rapier3d_mjcf::mjcf_rs::types::Tristate::True => true,
+                rapier3d_mjcf::mjcf_rs::types::Tristate::False => false,
+                _ => parsed.compiler.autolimits && j.range.is_some(),
+            };
+            joints.push(JointSummary {
+                name: j.name.clone(),
+                body: entry.body.name.clone(),
+                kind: kind.into(),
+                // In radians for hinges: the parser converts `compiler angle="degree"`.
+                range: j
+                    .range
+                    .filter(|_| limited)
+                    .map(|r| [r[0] as f32, r[1] as f32]),
+                axis: j.axis.map(|a| a as f32),
+            });
+        }
+    }
+    let dof = robot
+        .qpos_dofs
+        .iter()
+        .map(|d| match d.kind {
+            MjcfDofKind::Free => 6,
+            MjcfDofKind::Ball => 3,
+            MjcfDofKind::Hinge | MjcfDofKind::Slide => 1,
+        })
+        .sum();
+    let mut actuators = Vec::new();
+    for (i, a) in robot.actuators.iter().enumerate() {
+        let act = &a.actuator;
+        let name = act.name.clone().unwrap_or_else(|| format!("actuator{i}"));
+        let kind = match act.kind {
+            ActuatorKind::Motor => "motor",
+            ActuatorKind::Position => "position",
+            _ => {
+                return Err(ModelError::Invalid(format!(
+                    "actuator {name:?} is of a kind that is not driven"
+                )))
+            }
+        };
+        let joint = match (&act.joint, a.joint_index) {
+            (Some(j), Some(_)) => j.clone(),
+            _ => {
+                return Err(ModelError::Invalid(format!(
+                    "actuator {name:?} acts on no joint of the model"
+                )))
+            }
+        };
+        let Some(range) = act
+            .ctrl_range
+            .filter(|r| r[0] < r[1] && r.iter().all(|v| v.is_finite()))
+        else {
+            return Err(ModelError::Invalid(format!(
+                "actuator {name:?} has no finite ctrlrange: the policy's actions need bounds"
+            )));
+        };
+        actuators.push(ActuatorSummary {
+            name,
+            kind: kind.into(),
+            joint,
+            ctrl_range: [range[0] as f32, range[1] as f32],
+            gear: act.gear[0] as f32,
+        });
+    }
+    if actuators.is_empty() {
+        return Err(ModelError::Invalid(
+            "the model has no actuators: there is nothing for a policy to drive".into(),
+        ));
+    }
+    let g = robot.gravity;
+    Ok(ModelSummary {
+        id: files.id(),
+        name: parsed.name.clone(),
+        format: Format::Mjcf,
+        timestep: parsed.option.timestep as f32,
+        gravity: [g.x, g.y, g.z],
+        total_mass,
+        dof,
+        bodies,
+        joints,
+        actuators,
+    })
+}

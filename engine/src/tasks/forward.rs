@@ -1,0 +1,612 @@
+//! `forward`: a task over a user's model with gymnasium v5's MuJoCo locomotion
+//! semantics (Ant, HalfCheetah, Hopper, Walker2d): reward the torso's forward speed,
+//! pay for control, optionally reward staying healthy and end the episode when not.
+//!
+//! - forward speed `v = (x_after - x_before) / dt`, the torso's x over one control step
+//!   of `frame_skip` physics steps (gymnasium's `dt = frame_skip * timestep`);
+//! - `ctrl`: `-sum a_i^2` over the actuators, on the raw policy output mapped to control
+//!   units without clipping (gymnasium charges the action it is given; a Gaussian's draw
+//!   beyond the control range costs more, as in IsaacLab);
+//! - `healthy`: 1 while the health rule holds (torso height, and pitch for planar
+//!   walkers, within their ranges), 0 otherwise and 0 without a rule;
+//! - `speed` (the goal term, for GAGE's g): `clip(v / target_speed, 0, 1)`.
+//!
+//! Observations: `qpos` without the root's x and y (gymnasium's
+//! `exclude_current_positions_from_observation`), then `qvel`, optionally clipped
+//! (Hopper and Walker2d clip it to +-10). Contact forces (Ant's `cfrc_ext`) are not
+//! observed and there is no contact cost. Reset: the built pose plus uniform noise of
+//! `reset_noise` on every generalized coordinate and `reset_noise` times a standard
+//! normal on every velocity (a free root's orientation is perturbed by a rotation
+//! vector rather than by adding noise to its quaternion).
+
+use std::cell::RefCell;
+use std::sync::Arc;
+
+use rand_distr::{Distribution, StandardNormal};
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::world::World;
+use super::{uniform, Component, RewardTerm, StepResult, Task, TaskInfo, TermKind};
+use crate::model::state::link_pose;
+use crate::model::{Instance, Model, StateLayout};
+
+/// The template's parameters, in a job spec's `model.forward`. Defaults are
+/// gymnasium v5's where its environments agree (frame skip 5, noise 0.1, episodes of
+/// 1000 steps).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForwardParams {
+    /// Physics steps per control step (Ant, HalfCheetah 5; Hopper, Walker2d 4).
+    #[serde(default = "default_frame_skip")]
+    pub frame_skip: usize,
+    /// The body whose x velocity is the forward speed; the first body of the model
+    /// when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torso: Option<String>,
+    /// The torso's height range (m) outside which the robot is unhealthy (Ant 0.2-1.0,
+    /// Hopper 0.7-inf, Walker2d 0.8-2.0). No height rule when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub healthy_z: Option<[f32; 2]>,
+    /// The torso's pitch range (rad, about y) outside which the robot is unhealthy
+    /// (Hopper -0.2-0.2, Walker2d -1-1). No pitch rule when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub healthy_pitch: Option<[f32; 2]>,
+    /// End the episode when the robot is unhealthy.
+    #[serde(default = "default_true")]
+    pub terminate_when_unhealthy: bool,
+    /// Scale of the reset noise (Ant, HalfCheetah 0.1; Hopper, Walker2d 5e-3).
+    #[serde(default = "default_reset_noise")]
+    pub reset_noise: f32,
+    /// The speed (m/s) at which the goal term is achieved in full.
+    #[serde(default = "default_target_speed")]
+    pub target_speed: f32,
+    /// Clip each observed velocity to `+-velocity_clip` (Hopper, Walker2d: 10).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity_clip: Option<f32>,
+}
+
+fn default_frame_skip() -> usize {
+    5
+}
+fn default_true() -> bool {
+    true
+}
+fn default_reset_noise() -> f32 {
+    0.1
+}
+fn default_target_speed() -> f32 {
+    1.0
+}
+
+impl Default for ForwardParams {
+    fn default() -> Self {
+        Self {
+            frame_skip: default_frame_skip(),
+            torso: None,
+            healthy_z: None,
+            healthy_pitch: None,
+            terminate_when_unhealthy: true,
+            reset_noise: default_reset_noise(),
+            target_speed: default_target_speed(),
+            velocity_clip: None,
+        }
+    }
+}
+
+impl ForwardParams {
+    /// Problems as (field under `model.forward`, message).
+    pub fn problems(&self, model: Option<&Model>) -> Vec<(String, String)> {
+        let mut p = Vec::new();
+        if !(1..=100).contains(&self.frame_skip) {
+            p.push(("frame_skip".into(), "must be in 1..=100".into()));
+        }
+        for (field, range) in [
+            ("healthy_z", self.healthy_z),
+            ("healthy_pitch", self.healthy_pitch),
+        ] {
+            if let Some([lo, hi]) = range {
+                if lo.is_nan() || hi.is_nan() || lo >= hi {
+                    p.push((field.into(), "must be [low, high] with low < high".into()));
+                }
+            }
+        }
+        if !(self.reset_noise >= 0.0 && self.reset_noise.is_finite()) {
+            p.push(("reset_noise".into(), "must be >= 0".into()));
+        }
+        if !(self.target_speed > 0.0 && self.target_speed.is_finite()) {
+            p.push(("target_speed".into(), "must be > 0".into()));
+        }
+        if let Some(c) = self.velocity_clip {
+            if !(c > 0.0 && c.is_finite()) {
+                p.push(("velocity_clip".into(), "must be > 0".into()));
+            }
+        }
+        if let (Some(model), Some(name)) = (model, &self.torso) {
+            if !model
+                .summary()
+                .bodies
+                .iter()
+                .any(|b| b.name.as_ref() == Some(name))
+            {
+                p.push((
+                    "torso".into(),
+                    format!("the model has no body named {name:?}"),
+                ));
+            }
+        }
+        p
+    }
+}
+
+/// The template's catalog entry for `model` under `params`.
+pub fn info(model: &Model, params: &ForwardParams) -> TaskInfo {
+    let s = model.summary();
+    let probe = Probe::new(model, params);
+    let mut observations = Vec::new();
+    for (k, name) in probe.qpos_names.iter().enumerate() {
+        if !probe.excluded.contains(&k) {
+            observations.push(Component::free(name));
+        }
+    }
+    for name in &probe.qvel_names {
+        observations.push(match params.velocity_clip {
+            Some(c) => Component::within(name, c),
+            None => Component::free(name),
+        });
+    }
+    let actions = s
+        .actuators
+        .iter()
+        .map(|a| Component {
+            name: a.name.clone(),
+            low: Some(a.ctrl_range[0]),
+            high: Some(a.ctrl_range[1]),
+        })
+        .collect();
+    let term = |name: &str, kind, weight, max: Option<f32>, description: &str| RewardTerm {
+        name: name.into(),
+        kind,
+        weight,
+        max_per_step: max,
+        description: description.into(),
+    };
+    TaskInfo {
+        name: "forward".into(),
+        description: format!(
+            "move {} forward (+x), gymnasium v5 locomotion semantics",
+            s.name.as_deref().unwrap_or("the model")
+        ),
+        observations,
+        actions,
+        reward_terms: vec![
+            term(
+                "forward",
+                TermKind::Auxiliary,
+                1.0,
+                None,
+                "the torso's forward speed (m/s)",
+            ),
+            term(
+                "healthy",
+                TermKind::Auxiliary,
+                1.0,
+                None,
+                "1 while the health rule holds (0 without one)",
+            ),
+            term(
+                "ctrl",
+                TermKind::Auxiliary,
+                0.1,
+                None,
+                "-sum a_i^2, a the raw action in control units",
+            ),
+            term(
+                "speed",
+                TermKind::Goal,
+                0.1,
+                Some(1.0),
+                "clip(forward speed / target_speed, 0, 1)",
+            ),
+        ],
+        episode_metrics: vec!["distance".into()],
+        default_episode_length: 1000,
+        control_dt: s.timestep * params.frame_skip as f32,
+        physics_substeps: params.frame_skip,
+        reward_scale: 1.0,
+        // A model's world holds its bodies, colliders and multibody: measured at 120-330
+        // KB per copy for gymnasium's robots, with room for larger ones.
+        memory_per_env_bytes: 1 << 20,
+    }
+}
+
+/// Names and the excluded root coordinates, from a model's layout.
+struct Probe {
+    qpos_names: Vec<String>,
+    qvel_names: Vec<String>,
+    /// `qpos` indices left out of the observation: the root's world x and y.
+    excluded: Vec<usize>,
+}
+
+impl Probe {
+    fn new(model: &Model, _params: &ForwardParams) -> Self {
+        let s = model.summary();
+        let root = s.bodies.first().and_then(|b| b.name.clone());
+        let (mut qpos_names, mut qvel_names, mut excluded) = (Vec::new(), Vec::new(), Vec::new());
+        for (k, j) in s.joints.iter().enumerate() {
+            let name = j.name.clone().unwrap_or_else(|| format!("joint{k}"));
+            let on_root = j.body == root;
+            match j.kind.as_str() {
+                "free" => {
+                    if on_root {
+                        excluded.extend([qpos_names.len(), qpos_names.len() + 1]);
+                    }
+                    for c in ["x", "y", "z", "qw", "qx", "qy", "qz"] {
+                        qpos_names.push(format!("{name}_{c}"));
+                    }
+                    for c in ["vx", "vy", "vz", "wx", "wy", "wz"] {
+                        qvel_names.push(format!("{name}_{c}"));
+                    }
+                }
+                "ball" => {
+                    for c in ["qw", "qx", "qy", "qz"] {
+                        qpos_names.push(format!("{name}_{c}"));
+                    }
+                    for c in ["wx", "wy", "wz"] {
+                        qvel_names.push(format!("{name}_{c}"));
+                    }
+                }
+                kind => {
+                    let horizontal = j.axis[2].abs() < 0.01;
+                    if on_root && kind == "slide" && horizontal {
+                        excluded.push(qpos_names.len());
+                    }
+                    qpos_names.push(name.clone());
+                    qvel_names.push(format!("{name}_vel"));
+                }
+            }
+        }
+        Self {
+            qpos_names,
+            qvel_names,
+            excluded,
+        }
+    }
+}
+
+/// One environment copy of `forward` over a model.
+pub struct Forward {
+    info: Arc<TaskInfo>,
+    params: ForwardParams,
+    world: World,
+    instance: InstanceHandles,
+    excluded: Vec<usize>,
+    /// Scratch for `qpos` and `qvel`, written by `observe` (which takes `&self`).
+    state: RefCell<(Vec<f32>, Vec<f32>)>,
+    ctrl: Vec<f32>,
+}
+
+/// What stays of an [`Instance`] once its world is in a [`World`].
+struct InstanceHandles {
+    hooks: Option<rapier3d_mjcf::MjcfContactHooks>,
+    handles: rapier3d_mjcf::MjcfRobotHandles<Option<MultibodyJointHandle>>,
+    layout: StateLayout,
+    torso: RigidBodyHandle,
+    /// A link of the robot's multibody, for the reset's noise.
+    multibody: Option<MultibodyJointHandle>,
+}
+
+impl Forward {
+    pub fn new(model: &Model, params: &ForwardParams, info: Arc<TaskInfo>) -> Self {
+        let Instance {
+            physics,
+            hooks,
+            handles,
+            layout,
+        } = model.instantiate();
+        let s = model.summary();
+        let torso_index = match &params.torso {
+            Some(name) => s.bodies.iter().position(|b| b.name.as_ref() == Some(name)),
+            None => None,
+        }
+        .unwrap_or(0);
+        // MJCF body i (world = 0) is the last rapier body made for it: the loader puts
+        // intermediate bodies for a body's extra joints before it.
+        let torso = model
+            .rapier_body_of(torso_index + 1)
+            .and_then(|i| handles.bodies.get(i).cloned().flatten())
+            .map(|b| b.body)
+            .unwrap_or_else(RigidBodyHandle::invalid);
+        let multibody = handles.joints.iter().find_map(|j| j.joint);
+        let probe = Probe::new(model, params);
+        let (nq, nv) = (layout.nq(), layout.nv());
+        let ctrl = vec![0.0; s.actuators.len()];
+        Self {
+            info,
+            params: params.clone(),
+            world: World::new(physics),
+            instance: InstanceHandles {
+                hooks,
+                handles,
+                layout,
+                torso,
+                multibody,
+            },
+            excluded: probe.excluded,
+            state: RefCell::new((vec![0.0; nq], vec![0.0; nv])),
+            ctrl,
+        }
+    }
+
+    fn torso_pose(&self) -> Pose {
+        link_pose(&self.world.physics, self.instance.torso)
+    }
+
+    fn healthy(&self) -> bool {
+        let pose = self.torso_pose();
+        let within = |r: Option<[f32; 2]>, v: f32| r.is_none_or(|[lo, hi]| v >= lo && v <= hi);
+        let pitch = pose.rotation.to_scaled_axis().y;
+        within(self.params.healthy_z, pose.translation.z)
+            && within(self.params.healthy_pitch, pitch)
+    }
+
+    fn has_health_rule(&self) -> bool {
+        self.params.healthy_z.is_some() || self.params.healthy_pitch.is_some()
+    }
+}
+
+impl Task for Forward {
+    fn info(&self) -> &TaskInfo {
+        &self.info
+    }
+
+    fn reset(&mut self, rng: &mut dyn rand::RngCore) {
+        self.world.reset();
+        let c = self.params.reset_noise;
+        if let Some(link) = self.instance.multibody {
+            let n = self
+                .world
+                .physics
+                .multibody_joints
+                .get(link)
+                .map_or(0, |(mb, _)| mb.ndofs());
+            let disp: Vec<f32> = (0..n).map(|_| uniform(rng, c)).collect();
+            let vel: Vec<f32> = (0..n)
+                .map(|_| {
+                    let z: f32 = StandardNormal.sample(rng);
+                    c * z
+                })
+                .collect();
+            self.world.set_multibody_state(link, &disp, &vel);
+        }
+    }
+
+    fn observe(&self, obs: &mut [f32]) {
+        let mut state = self.state.borrow_mut();
+        let (qpos, qvel) = &mut *state;
+        self.instance.layout.qpos(&self.world.physics, qpos);
+        self.instance.layout.qvel(&self.world.physics, qvel);
+        let mut i = 0;
+        for (k, q) in qpos.iter().enumerate() {
+            if !self.excluded.contains(&k) {
+                obs[i] = *q;
+                i += 1;
+            }
+        }
+        for &v in qvel.iter() {
+            obs[i] = match self.params.velocity_clip {
+                Some(c) => v.clamp(-c, c),
+                None => v,
+            };
+            i += 1;
+        }
+        // A model that blew up must not feed NaN to the network; `step` ends its episode.
+        for o in obs.iter_mut() {
+            if !o.is_finite() {
+                *o = 0.0;
+            }
+        }
+    }
+
+    fn step(
+        &mut self,
+        action: &[f32],
+        policy: &[f32],
+        terms: &mut [f32],
+        metrics: &mut [f32],
+    ) -> StepResult {
+        self.ctrl.copy_from_slice(action);
+        let w = &mut self.world.physics;
+        self.instance.handles.apply_controls_multibody(
+            &mut w.bodies,
+            &mut w.multibody_joints,
+            &self.ctrl,
+        );
+        let x_before = self.torso_pose().translation.x;
+        for _ in 0..self.params.frame_skip {
+            match &self.instance.hooks {
+                Some(h) => self.world.physics.step_with_events(h, &()),
+                None => self.world.step(),
+            }
+        }
+        let x_after = self.torso_pose().translation.x;
+        let v = (x_after - x_before) / self.info.control_dt;
+        let mut ctrl_cost = 0.0;
+        for (j, p) in policy.iter().enumerate() {
+            let (lo, hi) = self.info.action_bounds(j);
+            let raw = lo + (p + 1.0) * 0.5 * (hi - lo);
+            ctrl_cost += raw * raw;
+        }
+        let healthy = self.healthy();
+        let finite = v.is_finite() && {
+            let qpos = &mut self.state.get_mut().0;
+            self.instance.layout.qpos(&self.world.physics, qpos);
+            qpos.iter().all(|q| q.is_finite())
+        };
+        terms[0] = if finite { v } else { 0.0 };
+        terms[1] = if self.has_health_rule() && healthy {
+            1.0
+        } else {
+            0.0
+        };
+        terms[2] = -ctrl_cost;
+        terms[3] = if finite {
+            (v / self.params.target_speed).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        metrics[0] = if finite { x_after - x_before } else { 0.0 };
+        StepResult {
+            terminated: !finite || (self.params.terminate_when_unhealthy && !healthy),
+        }
+    }
+
+    fn physics(&self) -> &PhysicsWorld {
+        &self.world.physics
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{cache, ModelFiles, ModelLimits};
+    use crate::tasks::TaskSource;
+
+    /// A sled on a slide along x with a hinged pole on top, a motor on each, on a floor.
+    const SLED: &str = r#"<mujoco model="sled">
+  <compiler angle="radian"/>
+  <option timestep="0.01" gravity="0 0 -9.81"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="10 10 0.1" contype="1" conaffinity="1"/>
+    <body name="sled" pos="0 0 0.1">
+      <joint name="rootx" type="slide" axis="1 0 0"/>
+      <geom type="box" size="0.2 0.1 0.05" mass="2" contype="1" conaffinity="0"/>
+      <body name="pole" pos="0 0 0.05">
+        <joint name="hinge" type="hinge" axis="0 1 0" range="-0.5 0.5" limited="true"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.5" size="0.02" mass="0.5" contype="1" conaffinity="0"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="push" joint="rootx" gear="10" ctrlrange="-1 1" ctrllimited="true"/>
+    <motor name="tilt" joint="hinge" gear="1" ctrlrange="-1 1" ctrllimited="true"/>
+  </actuator>
+</mujoco>"#;
+
+    fn sled(params: ForwardParams) -> (Arc<Model>, TaskSource) {
+        let files = ModelFiles::single("sled.xml", SLED).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        files.write_to(dir.path()).unwrap();
+        let model =
+            cache::insert(Model::load(&files, dir.path(), &ModelLimits::default()).unwrap());
+        let source = TaskSource::forward(model.clone(), params);
+        (model, source)
+    }
+
+    #[test]
+    fn the_sled_is_summarized_as_written() {
+        let (model, source) = sled(ForwardParams::default());
+        let s = model.summary();
+        assert_eq!(s.dof, 2);
+        assert!((s.total_mass - 2.5).abs() < 1e-5, "{}", s.total_mass);
+        assert_eq!(s.timestep, 0.01);
+        assert_eq!(s.actuators.len(), 2);
+        assert_eq!(s.joints[1].range, Some([-0.5, 0.5]));
+        // rootx is the root's world x: left out of the observation, its velocity kept.
+        let names: Vec<_> = source
+            .info()
+            .observations
+            .iter()
+            .map(|o| o.name.as_str())
+            .collect();
+        assert_eq!(names, ["hinge", "rootx_vel", "hinge_vel"]);
+        assert_eq!(source.info().action_dim(), 2);
+        assert!((source.info().control_dt - 0.05).abs() < 1e-7);
+    }
+
+    #[test]
+    fn pushing_forward_moves_it_forward_and_pays_on_the_raw_action() {
+        let params = ForwardParams {
+            reset_noise: 0.0,
+            target_speed: 0.5,
+            ..ForwardParams::default()
+        };
+        let (_, source) = sled(params);
+        let info = source.info().clone();
+        let mut task = source.make();
+        let mut rng = rand_pcg::Pcg64::new(1, 1);
+        task.reset(&mut rng);
+        let mut terms = vec![0.0; 4];
+        let mut metrics = vec![0.0; 1];
+        let mut distance = 0.0;
+        for _ in 0..20 {
+            // The raw output 1.5 is past the bound: the sled gets 1, the cost is 1.5^2.
+            let r = task.step(&[1.0, 0.0], &[1.5, 0.0], &mut terms, &mut metrics);
+            assert!(!r.terminated);
+            distance += metrics[0];
+        }
+        // 10 N on 2.5 kg (no friction on the slide: the sled floats 5 cm up) for 1 s.
+        assert!(distance > 1.0, "{distance}");
+        assert!(terms[0] > 0.5, "speed {}", terms[0]);
+        assert_eq!(terms[3], 1.0, "past the target speed the goal is met");
+        assert!((terms[2] + 2.25).abs() < 1e-5, "ctrl {}", terms[2]);
+        assert_eq!(terms[1], 0.0, "no health rule, no healthy reward");
+        let mut obs = vec![0.0; info.obs_dim()];
+        task.observe(&mut obs);
+        assert!((obs[1] - terms[0]).abs() < 0.2, "observed speed {obs:?}");
+    }
+
+    #[test]
+    fn an_unhealthy_torso_ends_the_episode() {
+        // The sled's torso is at 0.1 m: a height rule above that fails at once.
+        let params = ForwardParams {
+            healthy_z: Some([0.5, 2.0]),
+            ..ForwardParams::default()
+        };
+        let (_, source) = sled(params);
+        let mut task = source.make();
+        let mut rng = rand_pcg::Pcg64::new(1, 1);
+        task.reset(&mut rng);
+        let (mut terms, mut metrics) = (vec![0.0; 4], vec![0.0; 1]);
+        assert!(
+            task.step(&[0.0, 0.0], &[0.0, 0.0], &mut terms, &mut metrics)
+                .terminated
+        );
+        assert_eq!(terms[1], 0.0);
+
+        let params = ForwardParams {
+            healthy_z: Some([0.05, 2.0]),
+            ..ForwardParams::default()
+        };
+        let (_, source) = sled(params);
+        let mut task = source.make();
+        task.reset(&mut rng);
+        assert!(
+            !task
+                .step(&[0.0, 0.0], &[0.0, 0.0], &mut terms, &mut metrics)
+                .terminated
+        );
+        assert_eq!(terms[1], 1.0);
+    }
+
+    #[test]
+    fn a_model_without_actuators_or_mass_is_refused() {
+        let load = |xml: &str| {
+            let files = ModelFiles::single("m.xml", xml).unwrap();
+            let dir = tempfile::tempdir().unwrap();
+            files.write_to(dir.path()).unwrap();
+            Model::load(&files, dir.path(), &ModelLimits::default())
+        };
+        let no_actuators = SLED.split("<actuator>").next().unwrap().to_string() + "</mujoco>";
+        let e = load(&no_actuators).unwrap_err();
+        assert!(e.to_string().contains("no actuators"), "{e}");
+        let massless = SLED
+            .replace("mass=\"2\"", "mass=\"0\"")
+            .replace("mass=\"0.5\"", "mass=\"0\"");
+        let e = load(&massless).unwrap_err();
+        assert!(e.to_string().contains("mass"), "{e}");
+        let negative = SLED.replace("mass=\"2\"", "mass=\"-2\"");
+        let r = load(&negative);
+        assert!(r.is_err(), "{:?}", r.map(|m| m.summary().clone()));
+    }
+}

@@ -1,0 +1,81 @@
+//! `gage model inspect` and the `--model` of `gage train`: a robot description on disk,
+//! checked and loaded as the service loads an upload.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use engine::model::{cache, Model, ModelFiles, ModelLimits};
+use engine::tasks::TaskSource;
+
+#[derive(clap::Subcommand)]
+pub enum ModelCommand {
+    /// Check a model (MJCF) and print what it is: id, bodies, joints, actuators, and the
+    /// `forward` template's observations and actions over it.
+    Inspect {
+        /// The description; the files it names are read relative to its directory.
+        file: PathBuf,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+pub fn run(command: ModelCommand) -> Result<()> {
+    match command {
+        ModelCommand::Inspect { file, json } => {
+            let model = load(&file)?;
+            let s = model.summary();
+            if json {
+                println!("{}", serde_json::to_string_pretty(s)?);
+                return Ok(());
+            }
+            println!("id        {}", s.id);
+            println!("name      {}", s.name.as_deref().unwrap_or("-"));
+            println!(
+                "physics   timestep {} s, gravity {:?}, {} dof, {:.3} kg",
+                s.timestep, s.gravity, s.dof, s.total_mass
+            );
+            println!("bodies    {}", s.bodies.len());
+            for j in &s.joints {
+                let range = j
+                    .range
+                    .map_or("unlimited".into(), |r| format!("[{}, {}]", r[0], r[1]));
+                println!(
+                    "joint     {:<16} {:<6} on {:<12} {range}",
+                    j.name.as_deref().unwrap_or("-"),
+                    j.kind,
+                    j.body.as_deref().unwrap_or("-")
+                );
+            }
+            for a in &s.actuators {
+                println!(
+                    "actuator  {:<16} {:<8} on {:<12} ctrl [{}, {}], gear {}",
+                    a.name, a.kind, a.joint, a.ctrl_range[0], a.ctrl_range[1], a.gear
+                );
+            }
+            let forward = TaskSource::forward(model.clone(), Default::default());
+            println!(
+                "forward   {} observations, {} actions",
+                forward.info().obs_dim(),
+                forward.info().action_dim()
+            );
+            Ok(())
+        }
+    }
+}
+
+/// Loads the model whose description is `file`, with the service's default limits, and
+/// keeps it loaded while the returned handle lives (job specs name it by its id).
+pub fn load(file: &Path) -> Result<Arc<Model>> {
+    let dir = file.parent().unwrap_or(Path::new("."));
+    let main = file
+        .file_name()
+        .and_then(|n| n.to_str())
+        .with_context(|| format!("{} names no file", file.display()))?;
+    let limits = ModelLimits::default();
+    let files = ModelFiles::collect(main, &limits, |p| std::fs::read(dir.join(p)))?;
+    let model =
+        Model::load(&files, dir, &limits).with_context(|| format!("loading {}", file.display()))?;
+    Ok(cache::insert(model))
+}

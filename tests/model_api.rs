@@ -1,0 +1,402 @@
+//! `/v1/models` in-process: uploads checked by loading them, content-addressed and per
+//! tenant; bad models refused with the part, file and line at fault; a job that trains a
+//! template over an uploaded model, from submission to its policy module; and a model in
+//! use that cannot be deleted.
+
+use axum::body::Body;
+use axum::http::Request;
+use serde_json::{json, Value};
+
+mod app;
+
+use app::{App, Reply};
+
+/// A sled on a slide along x with a hinged pole on top, a motor on each, on a floor.
+const SLED: &str = r#"<mujoco model="sled">
+  <compiler angle="radian"/>
+  <option timestep="0.01"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="10 10 0.1" contype="1" conaffinity="1"/>
+    <body name="sled" pos="0 0 0.1">
+      <joint name="rootx" type="slide" axis="1 0 0"/>
+      <geom type="box" size="0.2 0.1 0.05" mass="2" contype="1" conaffinity="0"/>
+      <body name="pole" pos="0 0 0.05">
+        <joint name="hinge" type="hinge" axis="0 1 0" range="-0.5 0.5" limited="true"/>
+        <geom type="mesh" mesh="pole" mass="0.5" contype="1" conaffinity="0"/>
+      </body>
+    </body>
+  </worldbody>
+  <asset><mesh name="pole" file="meshes/pole.obj"/></asset>
+  <actuator>
+    <motor name="push" joint="rootx" gear="10" ctrlrange="-1 1" ctrllimited="true"/>
+    <motor name="tilt" joint="hinge" gear="1" ctrlrange="-1 1" ctrllimited="true"/>
+  </actuator>
+</mujoco>"#;
+
+/// The pole: a box 4 cm square and 50 cm tall as an OBJ mesh.
+fn pole_obj() -> String {
+    let mut s = String::new();
+    for z in [0.0, 0.5] {
+        for (x, y) in [(-0.02, -0.02), (0.02, -0.02), (0.02, 0.02), (-0.02, 0.02)] {
+            s += &format!("v {x} {y} {z}\n");
+        }
+    }
+    for f in [
+        [1, 3, 2],
+        [1, 4, 3],
+        [5, 6, 7],
+        [5, 7, 8],
+        [1, 2, 6],
+        [1, 6, 5],
+        [2, 3, 7],
+        [2, 7, 6],
+        [3, 4, 8],
+        [3, 8, 7],
+        [4, 1, 5],
+        [4, 5, 8],
+    ] {
+        s += &format!("f {} {} {}\n", f[0], f[1], f[2]);
+    }
+    s
+}
+
+const BOUNDARY: &str = "gage-test-boundary-7f3a";
+
+/// A multipart/form-data upload of `parts`: (part name, filename, content).
+fn upload(parts: &[(&str, &str, &[u8])], auth: Option<&str>) -> Request<Body> {
+    let mut body = Vec::new();
+    for (name, filename, content) in parts {
+        body.extend_from_slice(
+            format!(
+                "--{BOUNDARY}\r\ncontent-disposition: form-data; name=\"{name}\"; filename=\"{filename}\"\r\ncontent-type: application/octet-stream\r\n\r\n"
+            )
+            .as_bytes(),
+        );
+        body.extend_from_slice(content);
+        body.extend_from_slice(b"\r\n");
+    }
+    body.extend_from_slice(format!("--{BOUNDARY}--\r\n").as_bytes());
+    let mut r = Request::builder().method("POST").uri("/v1/models").header(
+        "content-type",
+        format!("multipart/form-data; boundary={BOUNDARY}"),
+    );
+    if let Some(a) = auth {
+        r = r.header("authorization", a);
+    }
+    r.body(Body::from(body)).unwrap()
+}
+
+async fn upload_sled(app: &App) -> Reply {
+    let obj = pole_obj();
+    app.send(upload(
+        &[
+            ("model", "sled.xml", SLED.as_bytes()),
+            ("file", "meshes/pole.obj", obj.as_bytes()),
+        ],
+        None,
+    ))
+    .await
+}
+
+/// The field of a 422's first error.
+fn field(reply: &Reply) -> String {
+    assert_eq!(reply.status, 422, "{}", reply.text());
+    reply.json()["errors"][0]["field"]
+        .as_str()
+        .unwrap()
+        .to_string()
+}
+
+#[tokio::test]
+async fn an_uploaded_model_is_checked_summarized_and_stored_by_its_content() {
+    let app = App::start(0).await;
+    let made = upload_sled(&app).await;
+    assert_eq!(made.status, 201, "{}", made.text());
+    let model = made.json();
+    let id = model["id"].as_str().unwrap().to_string();
+    assert_eq!(id.len(), 64);
+    assert_eq!(made.header("location"), format!("/v1/models/{id}"));
+    assert_eq!(model["main"], "sled.xml");
+    assert_eq!(model["files"], json!(["meshes/pole.obj", "sled.xml"]));
+    let s = &model["summary"];
+    assert_eq!(s["dof"], 2);
+    assert_eq!(s["timestep"], 0.01);
+    assert!(
+        (s["total_mass"].as_f64().unwrap() - 2.5).abs() < 1e-5,
+        "{s}"
+    );
+    assert_eq!(s["actuators"][0]["name"], "push");
+    assert_eq!(s["joints"][1]["range"], json!([-0.5, 0.5]));
+
+    // The same files again: the stored model, not a second one.
+    let again = upload_sled(&app).await;
+    assert_eq!(again.status, 200, "{}", again.text());
+    assert_eq!(again.json()["id"], id.as_str());
+    let list = app.get("/v1/models").await.json();
+    assert_eq!(list["models"].as_array().unwrap().len(), 1);
+    assert_eq!(
+        app.get(&format!("/v1/models/{id}")).await.json()["id"],
+        id.as_str()
+    );
+
+    // The scene a replay draws: the floor, the sled's box and the pole's mesh, z up.
+    let scene = app.get(&format!("/v1/models/{id}/scene")).await.json();
+    assert_eq!(scene["up"], json!([0.0, 0.0, 1.0]));
+    let types: Vec<&str> = scene["bodies"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|b| b["parts"].as_array().unwrap())
+        .map(|p| p["shape"]["type"].as_str().unwrap())
+        .collect();
+    for t in ["half_space", "cuboid", "mesh"] {
+        assert!(types.contains(&t), "{types:?}");
+    }
+}
+
+#[tokio::test]
+async fn another_tenants_model_is_not_found() {
+    let app = App::start(0).await;
+    let a = format!("Bearer {}", app.store.create_key("a").await.unwrap());
+    let b = format!("Bearer {}", app.store.create_key("b").await.unwrap());
+    let obj = pole_obj();
+    let parts: [(&str, &str, &[u8]); 2] = [
+        ("model", "sled.xml", SLED.as_bytes()),
+        ("file", "meshes/pole.obj", obj.as_bytes()),
+    ];
+    let made = app.send(upload(&parts, Some(&a))).await;
+    assert_eq!(made.status, 201, "{}", made.text());
+    let id = made.json()["id"].as_str().unwrap().to_string();
+    let get = |auth: String, path: String| {
+        app.send(app::request(
+            "GET",
+            &path,
+            &[("authorization", &auth)],
+            None,
+        ))
+    };
+    assert_eq!(get(a.clone(), format!("/v1/models/{id}")).await.status, 200);
+    assert_eq!(get(b.clone(), format!("/v1/models/{id}")).await.status, 404);
+    assert_eq!(
+        get(b.clone(), format!("/v1/models/{id}/scene"))
+            .await
+            .status,
+        404
+    );
+    let list = get(b.clone(), "/v1/models".into()).await.json();
+    assert!(list["models"].as_array().unwrap().is_empty());
+    // Tenant b may not train on a's model: it is no model of b's.
+    let spec = json!({"task": "forward", "model": {"id": id}, "total_steps": 1000});
+    let submitted = app
+        .send(app::request(
+            "POST",
+            "/v1/jobs",
+            &[("authorization", &b)],
+            Some(&spec.to_string()),
+        ))
+        .await;
+    assert_eq!(field(&submitted), "model.id");
+}
+
+#[tokio::test]
+async fn bad_models_are_refused_naming_the_part_and_the_line() {
+    let app = App::start(0).await;
+    let one = |xml: &'static str| upload(&[("model", "robot.xml", xml.as_bytes())], None);
+
+    let malformed = app
+        .send(one("<mujoco>\n<worldbody>\n<body>\n</mujoco>"))
+        .await;
+    assert_eq!(field(&malformed), "model");
+    assert!(
+        malformed.text().contains("robot.xml") && malformed.text().contains("4:"),
+        "{}",
+        malformed.text()
+    );
+
+    // The mesh the description names is not in the upload.
+    let missing = app
+        .send(upload(&[("model", "sled.xml", SLED.as_bytes())], None))
+        .await;
+    assert_eq!(field(&missing), "file");
+    assert!(
+        missing.text().contains("meshes/pole.obj"),
+        "{}",
+        missing.text()
+    );
+
+    let outside = app
+        .send(one(
+            r#"<mujoco><include file="../../etc/passwd"/></mujoco>"#,
+        ))
+        .await;
+    assert_eq!(field(&outside), "file");
+    let escaping_part = app
+        .send(upload(
+            &[
+                ("model", "robot.xml", b"<mujoco/>"),
+                ("file", "../x.stl", b"solid"),
+            ],
+            None,
+        ))
+        .await;
+    assert_eq!(field(&escaping_part), "file");
+
+    let bomb = app
+        .send(one(
+            r#"<?xml version="1.0"?><!DOCTYPE b [<!ENTITY a "aaaaaaaaaa"><!ENTITY b "&a;&a;&a;&a;&a;&a;&a;&a;&a;&a;">]><mujoco model="&b;"/>"#,
+        ))
+        .await;
+    assert_eq!(field(&bomb), "model");
+
+    let no_actuators = app
+        .send(one(
+            r#"<mujoco><worldbody><body><joint type="hinge"/><geom type="sphere" size="0.1" mass="1"/></body></worldbody></mujoco>"#,
+        ))
+        .await;
+    assert_eq!(field(&no_actuators), "model");
+    assert!(
+        no_actuators.text().contains("no actuators"),
+        "{}",
+        no_actuators.text()
+    );
+
+    let nan = app
+        .send(one(
+            r#"<mujoco><worldbody><body><joint name="j" type="hinge"/><geom type="sphere" size="0.1" mass="nan"/></body></worldbody><actuator><motor joint="j" ctrlrange="-1 1"/></actuator></mujoco>"#,
+        ))
+        .await;
+    assert_eq!(field(&nan), "model");
+    assert!(nan.text().contains("mass"), "{}", nan.text());
+
+    let many = format!(
+        "<mujoco><worldbody>{}</worldbody></mujoco>",
+        "<body><geom type=\"sphere\" size=\"0.1\"/></body>".repeat(10_000)
+    );
+    let many = app
+        .send(upload(&[("model", "robot.xml", many.as_bytes())], None))
+        .await;
+    assert_eq!(field(&many), "model");
+    assert!(many.text().contains("bodies"), "{}", many.text());
+
+    let mut stl = vec![0u8; 84];
+    stl[80..84].copy_from_slice(&3_000_000u32.to_le_bytes());
+    let huge_mesh = app
+        .send(upload(
+            &[
+                (
+                    "model",
+                    "robot.xml",
+                    br#"<mujoco><asset><mesh file="big.stl"/></asset></mujoco>"#,
+                ),
+                ("file", "big.stl", &stl),
+            ],
+            None,
+        ))
+        .await;
+    assert_eq!(field(&huge_mesh), "model");
+    assert!(
+        huge_mesh.text().contains("triangles"),
+        "{}",
+        huge_mesh.text()
+    );
+
+    // Past the byte limit: refused by its Content-Length before it is read, and while it
+    // streams when it has none.
+    let big = vec![b' '; (17 << 20) + 1];
+    let mut sized = upload(&[("model", "robot.xml", &big)], None);
+    let length = axum::body::HttpBody::size_hint(sized.body())
+        .exact()
+        .unwrap();
+    sized.headers_mut().insert("content-length", length.into());
+    let too_big = app.send(sized).await;
+    assert_eq!(too_big.status, 413, "{}", too_big.text());
+    let too_big = app
+        .send(upload(&[("model", "robot.xml", &big)], None))
+        .await;
+    assert_eq!(too_big.status, 413, "{}", too_big.text());
+
+    let not_multipart = app
+        .send(app::request("POST", "/v1/models", &[], Some("{}")))
+        .await;
+    assert_eq!(not_multipart.status, 415, "{}", not_multipart.text());
+
+    // Nothing was stored.
+    let list = app.get("/v1/models").await.json();
+    assert!(list["models"].as_array().unwrap().is_empty(), "{list}");
+}
+
+#[tokio::test]
+async fn a_job_trains_a_template_over_an_uploaded_model_to_its_policy() {
+    let app = App::start(1).await;
+    let id = upload_sled(&app).await.json()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let spec = json!({
+        "task": "forward",
+        "model": {"id": id, "forward": {"frame_skip": 2, "target_speed": 0.5}},
+        "task_params": {"episode_length": 50},
+        "total_steps": 1024,
+        "seed": 3,
+        "num_envs": 4,
+        "ppo": {"num_steps_per_env": 128, "actor_hidden": [16, 16], "critic_hidden": [16, 16]}
+    });
+    // A weight the template has no term for names its field.
+    let mut wrong = spec.clone();
+    wrong["task_params"]["weights"] = json!({"torque": 1.0});
+    assert_eq!(
+        field(&app.post("/v1/jobs", &wrong).await),
+        "task_params.weights.torque"
+    );
+    let mut unknown = spec.clone();
+    unknown["model"]["id"] = json!("0".repeat(64));
+    assert_eq!(field(&app.post("/v1/jobs", &unknown).await), "model.id");
+
+    let job = app.submit(&spec).await;
+    let done = app.wait_for(&job, |j| j.status.is_final(), 120).await;
+    assert_eq!(
+        done.status,
+        jobs::store::Status::Succeeded,
+        "{:?}",
+        done.error
+    );
+    let policy = app.get(&format!("/v1/jobs/{job}/policy")).await.json();
+    let metadata: &Value = &policy["metadata"];
+    assert_eq!(metadata["task"], "forward");
+    assert_eq!(metadata["spec"]["model"]["id"], id.as_str());
+    assert_eq!(metadata["observations"].as_array().unwrap().len(), 3);
+
+    // The model trains a job: it stays.
+    let delete = app
+        .send(app::request(
+            "DELETE",
+            &format!("/v1/models/{id}"),
+            &[],
+            None,
+        ))
+        .await;
+    assert_eq!(delete.status, 409, "{}", delete.text());
+}
+
+#[tokio::test]
+async fn an_unused_model_is_deleted() {
+    let app = App::start(0).await;
+    let id = upload_sled(&app).await.json()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let path = format!("/v1/models/{id}");
+    assert_eq!(
+        app.send(app::request("DELETE", &path, &[], None))
+            .await
+            .status,
+        204
+    );
+    assert_eq!(app.get(&path).await.status, 404);
+    assert_eq!(
+        app.send(app::request("DELETE", &path, &[], None))
+            .await
+            .status,
+        404
+    );
+}

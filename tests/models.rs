@@ -1,0 +1,184 @@
+//! Robot models no one here wrote: gymnasium's MuJoCo locomotion files and dm_control's
+//! quadruped, read from the Python packages that scripts/test installs in
+//! `target/py-venv`, loaded through the engine's model path and compared with MuJoCo
+//! itself on the same files.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+
+use engine::model::{cache, Model, ModelError, ModelFiles, ModelLimits};
+use engine::tasks::forward::ForwardParams;
+use engine::tasks::{to_task_units, TaskSource};
+use rand::{Rng, SeedableRng};
+
+fn python() -> PathBuf {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/py-venv/bin/python");
+    assert!(
+        p.exists(),
+        "{} is missing: scripts/test makes it (with mujoco, gymnasium and dm-control)",
+        p.display()
+    );
+    p
+}
+
+/// Runs `code` in the test venv's Python and returns what it printed.
+fn py(code: &str) -> String {
+    let out = Command::new(python())
+        .args(["-c", code])
+        .output()
+        .expect("python runs");
+    assert!(
+        out.status.success(),
+        "python failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("utf-8")
+}
+
+/// gymnasium's MuJoCo assets directory (the v5 environments' files).
+fn gymnasium_assets() -> PathBuf {
+    PathBuf::from(
+        py("import gymnasium, os; print(os.path.join(os.path.dirname(gymnasium.__file__), 'envs/mujoco/assets'))")
+            .trim(),
+    )
+}
+
+/// gymnasium v5's files for the five locomotion robots.
+const GYMNASIUM: &[&str] = &[
+    "ant.xml",
+    "half_cheetah.xml",
+    "hopper.xml",
+    "walker2d_v5.xml",
+    "humanoid.xml",
+];
+
+fn load(path: &Path) -> Result<Arc<Model>, ModelError> {
+    let dir = path.parent().unwrap();
+    let main = path.file_name().unwrap().to_str().unwrap();
+    let limits = ModelLimits::default();
+    let files = ModelFiles::collect(main, &limits, |p| std::fs::read(dir.join(p)))?;
+    Ok(cache::insert(Model::load(&files, dir, &limits)?))
+}
+
+#[test]
+fn gymnasiums_robots_load_with_mujocos_mass_and_degrees_of_freedom() {
+    let assets = gymnasium_assets();
+    // MuJoCo on the same files: nv and the sum of the bodies' masses.
+    let script = format!(
+        "import mujoco\nfor f in {GYMNASIUM:?}:\n    m = mujoco.MjModel.from_xml_path('{}/' + f)\n    print(f, m.nv, float(m.body_mass.sum()))",
+        assets.display()
+    );
+    for line in py(&script).lines() {
+        let mut parts = line.split_whitespace();
+        let (file, nv, mass) = (
+            parts.next().unwrap(),
+            parts.next().unwrap().parse::<usize>().unwrap(),
+            parts.next().unwrap().parse::<f32>().unwrap(),
+        );
+        let model = load(&assets.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        let s = model.summary();
+        assert_eq!(s.dof, nv, "{file}: degrees of freedom");
+        assert!(
+            (s.total_mass - mass).abs() <= 1e-3 * mass,
+            "{file}: total mass {} against MuJoCo's {mass}",
+            s.total_mass
+        );
+        assert!(!s.actuators.is_empty(), "{file}");
+    }
+}
+
+#[test]
+fn dm_controls_quadruped_is_refused_with_what_cannot_be_expressed() {
+    let suite = PathBuf::from(
+        py("import dm_control, os; print(os.path.join(os.path.dirname(dm_control.__file__), 'suite'))")
+            .trim(),
+    );
+    // Its legs are driven through tendons and coupled by tendon equalities, with
+    // first-order activation dynamics: none of which a tree of multibody joints holds.
+    let e = load(&suite.join("quadruped.xml")).unwrap_err();
+    match e {
+        ModelError::Unsupported {
+            file,
+            line,
+            element,
+            ..
+        } => {
+            assert_eq!(file, "quadruped.xml");
+            assert!(line > 1);
+            assert!(
+                ["tendon", "fixed", "equality", "general"].contains(&element.as_str()),
+                "{element}"
+            );
+        }
+        other => panic!("{other}"),
+    }
+}
+
+/// Most a limited hinge or slide may pass its range by in the test below. Rapier's
+/// multibody limits are constraints solved with the contacts, which let a joint driven at
+/// full torque into its stop overshoot it a little: at most 0.03 rad measured on these
+/// files (the ant's); MuJoCo's soft limits give way too.
+const LIMIT_SLACK: f32 = 0.1;
+
+#[test]
+fn gymnasiums_robots_step_stably_under_random_actions() {
+    let assets = gymnasium_assets();
+    for file in GYMNASIUM {
+        let model = load(&assets.join(file)).unwrap();
+        // A height rule that only the floor can keep: the torso's centre above the ground.
+        let params = ForwardParams {
+            healthy_z: Some([0.0, 100.0]),
+            terminate_when_unhealthy: false,
+            ..ForwardParams::default()
+        };
+        let source = TaskSource::forward(model.clone(), params);
+        let info = source.info().clone();
+        let mut task = source.make();
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        task.reset(&mut rng);
+        let ranges: Vec<(usize, [f32; 2])> = model
+            .summary()
+            .joints
+            .iter()
+            .filter_map(|j| {
+                let range = j.range?;
+                let name = j.name.as_deref()?;
+                let k = info.observations.iter().position(|o| o.name == name)?;
+                Some((k, range))
+            })
+            .collect();
+        assert!(!ranges.is_empty(), "{file}: no limited joint observed");
+        let mut obs = vec![0.0; info.obs_dim()];
+        let mut terms = vec![0.0; info.reward_terms.len()];
+        let mut metrics = vec![0.0; info.episode_metrics.len()];
+        let mut worst = 0.0f32;
+        for _ in 0..1000 {
+            let policy: Vec<f32> = (0..info.action_dim())
+                .map(|_| rng.random_range(-1.0..=1.0))
+                .collect();
+            let action: Vec<f32> = policy
+                .iter()
+                .enumerate()
+                .map(|(j, &p)| to_task_units(p, info.action_bounds(j)))
+                .collect();
+            let step = task.step(&action, &policy, &mut terms, &mut metrics);
+            task.observe(&mut obs);
+            assert!(
+                terms.iter().chain(&metrics).all(|v| v.is_finite()),
+                "{file}: {terms:?}"
+            );
+            assert_eq!(terms[1], 1.0, "{file}: the torso went through the floor");
+            for &(k, [lo, hi]) in &ranges {
+                worst = worst.max(lo - obs[k]).max(obs[k] - hi);
+            }
+            // Without termination on health, only a non-finite state ends an episode.
+            assert!(!step.terminated, "{file}: the state became non-finite");
+        }
+        assert!(
+            worst <= LIMIT_SLACK,
+            "{file}: a joint passed its limit by {worst} rad"
+        );
+        println!("{file}: worst limit violation {worst:.3} rad");
+    }
+}
