@@ -66,7 +66,7 @@ fn median_rate(seconds: f64, rounds: usize, mut f: impl FnMut() -> u64) -> f64 {
 }
 
 /// The benchmark groups, in the order they run.
-pub const GROUPS: &[&str] = &["simulation", "ppo", "sac", "step", "policy"];
+pub const GROUPS: &[&str] = &["simulation", "ppo", "sac", "step", "policy", "models"];
 
 pub fn run(seconds: f64, only: Option<&str>, json: bool) -> Result<()> {
     let out = Figures { json };
@@ -95,6 +95,110 @@ pub fn run(seconds: f64, only: Option<&str>, json: bool) -> Result<()> {
     if wanted("policy") {
         policy_module(seconds, &out)?;
     }
+    if wanted("models") {
+        models_against_mujoco(seconds, &out)?;
+    }
+    Ok(())
+}
+
+/// This process's CPU time in seconds (all threads).
+fn cpu_seconds() -> f64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `t` is a valid timespec for the call to write.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut t) };
+    t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
+}
+
+/// gymnasium's robots that `models_against_mujoco` steps: the quadruped, the planar
+/// runner, and the heaviest.
+const MUJOCO_MODELS: &[&str] = &["ant.xml", "half_cheetah.xml", "humanoid.xml"];
+
+/// Physics steps per CPU-second of gymnasium's MJCF files in rapier (as the `forward`
+/// template builds them: multibody joints, one thread) and in MuJoCo, from the same files
+/// with the same time step, in this run: MuJoCo through `bench/mujoco_step.py` in the
+/// test venv (`target/py-venv`, which scripts/test makes with mujoco and gymnasium).
+fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let python = root.join("target/py-venv/bin/python");
+    if !python.exists() {
+        println!(
+            "models: {} is missing (scripts/test makes it with mujoco and gymnasium); skipped\n",
+            python.display()
+        );
+        return Ok(());
+    }
+    let assets = Command::new(&python)
+        .args(["-c", "import gymnasium, os; print(os.path.join(os.path.dirname(gymnasium.__file__), 'envs/mujoco/assets'))"])
+        .output()
+        .context("finding gymnasium's models")?;
+    let assets = std::path::PathBuf::from(String::from_utf8_lossy(&assets.stdout).trim());
+    let files: Vec<_> = MUJOCO_MODELS.iter().map(|f| assets.join(f)).collect();
+    let run = Command::new(&python)
+        .arg(root.join("bench/mujoco_step.py"))
+        .args(["--seconds", &seconds.to_string()])
+        .args(&files)
+        .output()
+        .context("running bench/mujoco_step.py")?;
+    if !run.status.success() {
+        anyhow::bail!(
+            "bench/mujoco_step.py failed: {}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+    }
+    let mujoco: Vec<Value> = String::from_utf8_lossy(&run.stdout)
+        .lines()
+        .map(serde_json::from_str)
+        .collect::<Result<_, _>>()
+        .context("bench/mujoco_step.py's output")?;
+    let version = mujoco
+        .first()
+        .and_then(|l| l["mujoco"].as_str())
+        .unwrap_or("?")
+        .to_string();
+    println!("physics steps per CPU-second, zero control, one thread: rapier (multibody joints) against MuJoCo {version}");
+    println!(
+        "{:<20} {:>12} {:>12} {:>8}",
+        "model", "rapier", "MuJoCo", "ratio"
+    );
+    for (file, path) in MUJOCO_MODELS.iter().zip(&files) {
+        let stem = file.trim_end_matches(".xml");
+        let limits = engine::model::ModelLimits::default();
+        let dir = path.parent().context("a model's directory")?;
+        let files =
+            engine::model::ModelFiles::collect(file, &limits, |p| std::fs::read(dir.join(p)))?;
+        let model = engine::model::Model::load(&files, dir, &limits)?;
+        let mut world = model.instantiate().physics;
+        let start = cpu_seconds();
+        let mut steps = 0u64;
+        while cpu_seconds() - start < seconds {
+            for _ in 0..100 {
+                world.step();
+            }
+            steps += 100;
+        }
+        let ours = steps as f64 / (cpu_seconds() - start);
+        let name = format!("physics.mujoco.{stem}");
+        let theirs = mujoco
+            .iter()
+            .find(|l| l["name"] == name.as_str())
+            .and_then(|l| l["value"].as_f64())
+            .with_context(|| format!("{name} missing from bench/mujoco_step.py's output"))?;
+        println!(
+            "{stem:<20} {ours:>12.0} {theirs:>12.0} {:>7.2}x",
+            ours / theirs
+        );
+        out.plain(&name, theirs, "steps/cpu-s");
+        out.compared(
+            &format!("physics.rapier.{stem}"),
+            ours,
+            "steps/cpu-s",
+            (&name, theirs),
+        );
+    }
+    println!();
     Ok(())
 }
 

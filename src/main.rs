@@ -86,7 +86,8 @@ enum Command {
         /// Seconds to spend on each measurement.
         #[arg(long, default_value_t = 2.0)]
         seconds: f64,
-        /// Run one group: simulation, ppo, sac, step or policy.
+        /// Run one group: simulation, ppo, sac, step, policy or models (rapier against
+        /// MuJoCo on the same MJCF files).
         #[arg(long)]
         only: Option<String>,
         /// Also print each figure as a JSON object on a line of its own (`name`, `value`,

@@ -366,6 +366,31 @@ async fn a_job_trains_a_template_over_an_uploaded_model_to_its_policy() {
     assert_eq!(metadata["spec"]["model"]["id"], id.as_str());
     assert_eq!(metadata["observations"].as_array().unwrap().len(), 3);
 
+    // The policy on fresh episodes of the model, one recorded: the recording's poses
+    // line up with the model's scene.
+    let asked = json!({"job_id": job, "episodes": 2, "record": 1});
+    let reply = app.post("/v1/evaluations", &asked).await;
+    assert_eq!(reply.status, 201, "{}", reply.text());
+    let location = reply.header("location").to_string();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    let evaluation = loop {
+        let e = app.get(&location).await.json();
+        if e["status"] == "succeeded" || e["status"] == "failed" {
+            break e;
+        }
+        assert!(std::time::Instant::now() < deadline, "still {e}");
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    };
+    assert_eq!(evaluation["status"], "succeeded", "{evaluation}");
+    assert_eq!(evaluation["result"]["episodes"][0]["length"], 50);
+    let recording = app.get(&format!("{location}/recording")).await.json();
+    let scene = app.get(&format!("/v1/models/{id}/scene")).await.json();
+    let poses = &recording["episodes"][0]["steps"][0]["poses"];
+    assert_eq!(
+        poses.as_array().unwrap().len(),
+        scene["bodies"].as_array().unwrap().len()
+    );
+
     // The model trains a job: it stays.
     let delete = app
         .send(app::request(

@@ -17,13 +17,14 @@ pub struct Document {
     components: Components,
 }
 
-/// The API has GET and POST operations only; another method, or anything else at the
-/// level of a path, fails parsing rather than escaping the routing check.
+/// The API has GET, POST and DELETE operations only; another method, or anything else at
+/// the level of a path, fails parsing rather than escaping the routing check.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct PathItem {
     get: Option<Operation>,
     post: Option<Operation>,
+    delete: Option<Operation>,
 }
 
 #[derive(Deserialize)]
@@ -64,7 +65,11 @@ impl Document {
     pub fn operations(&self) -> Vec<(&'static str, &str, &Operation)> {
         let mut ops = Vec::new();
         for (path, item) in &self.paths {
-            for (method, op) in [("GET", &item.get), ("POST", &item.post)] {
+            for (method, op) in [
+                ("GET", &item.get),
+                ("POST", &item.post),
+                ("DELETE", &item.delete),
+            ] {
                 if let Some(op) = op {
                     ops.push((method, path.as_str(), op));
                 }
