@@ -516,7 +516,8 @@ paths:
         meshes); every part's filename is its path relative to the description. Uploading
         the same files again returns the stored model (200). A model that does not check
         is a 422 naming `model` or `file`, with the file, line and element where there is
-        one.
+        one. A multipart body whose framing cannot be read (part headers that are not
+        UTF-8) is a 400.
       requestBody:
         required: true
         content:
@@ -541,6 +542,7 @@ paths:
           content:
             application/json:
               schema: { $ref: "#/components/schemas/Model" }
+        "400": { $ref: "#/components/responses/Problem" }
         "403": { $ref: "#/components/responses/Problem" }
         "413": { $ref: "#/components/responses/Problem" }
         "415": { $ref: "#/components/responses/Problem" }
@@ -658,9 +660,10 @@ components:
         task: { type: string, enum: [cartpole, cartpole_swingup, pendulum, mountain_car, decoy, ant_beam, ant_ball_pole, biped_tightrope, ant_dribble, cheetah_flip, forward], description: "A name from /v1/tasks, or with `model` the template over it (forward)" }
         model:
           type: object
+          nullable: true
           required: [id]
           additionalProperties: false
-          description: "The tenant's model (POST /v1/models) that the template `task` is over"
+          description: "The tenant's model (POST /v1/models) that the template `task` is over; absent or null for a catalog task"
           properties:
             id: { type: string, description: "The model's id" }
             forward:
