@@ -1072,6 +1072,7 @@ components:
         job_id: { type: string, nullable: true }
         source: { type: string, enum: [final, checkpoint, upload] }
         wall_seconds: { type: integer, description: The wall-time limit of one attempt }
+        model_id: { type: string, nullable: true, description: "The model a template task is over: its scene is GET /v1/models/{id}/scene" }
         sha256: { type: string, description: The module evaluated }
         attempt: { type: integer }
         created_at: { type: integer, description: Unix milliseconds }

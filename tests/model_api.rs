@@ -3,99 +3,14 @@
 //! template over an uploaded model, from submission to its policy module; and a model in
 //! use that cannot be deleted.
 
-use axum::body::Body;
-use axum::http::Request;
 use serde_json::{json, Value};
 
 mod app;
 
-use app::{App, Reply};
-
-/// A sled on a slide along x with a hinged pole on top, a motor on each, on a floor.
-const SLED: &str = r#"<mujoco model="sled">
-  <compiler angle="radian"/>
-  <option timestep="0.01"/>
-  <worldbody>
-    <geom name="floor" type="plane" size="10 10 0.1" contype="1" conaffinity="1"/>
-    <body name="sled" pos="0 0 0.1">
-      <joint name="rootx" type="slide" axis="1 0 0"/>
-      <geom type="box" size="0.2 0.1 0.05" mass="2" contype="1" conaffinity="0"/>
-      <body name="pole" pos="0 0 0.05">
-        <joint name="hinge" type="hinge" axis="0 1 0" range="-0.5 0.5" limited="true"/>
-        <geom type="mesh" mesh="pole" mass="0.5" contype="1" conaffinity="0"/>
-      </body>
-    </body>
-  </worldbody>
-  <asset><mesh name="pole" file="meshes/pole.obj"/></asset>
-  <actuator>
-    <motor name="push" joint="rootx" gear="10" ctrlrange="-1 1" ctrllimited="true"/>
-    <motor name="tilt" joint="hinge" gear="1" ctrlrange="-1 1" ctrllimited="true"/>
-  </actuator>
-</mujoco>"#;
-
-/// The pole: a box 4 cm square and 50 cm tall as an OBJ mesh.
-fn pole_obj() -> String {
-    let mut s = String::new();
-    for z in [0.0, 0.5] {
-        for (x, y) in [(-0.02, -0.02), (0.02, -0.02), (0.02, 0.02), (-0.02, 0.02)] {
-            s += &format!("v {x} {y} {z}\n");
-        }
-    }
-    for f in [
-        [1, 3, 2],
-        [1, 4, 3],
-        [5, 6, 7],
-        [5, 7, 8],
-        [1, 2, 6],
-        [1, 6, 5],
-        [2, 3, 7],
-        [2, 7, 6],
-        [3, 4, 8],
-        [3, 8, 7],
-        [4, 1, 5],
-        [4, 5, 8],
-    ] {
-        s += &format!("f {} {} {}\n", f[0], f[1], f[2]);
-    }
-    s
-}
-
-const BOUNDARY: &str = "gage-test-boundary-7f3a";
-
-/// A multipart/form-data upload of `parts`: (part name, filename, content).
-fn upload(parts: &[(&str, &str, &[u8])], auth: Option<&str>) -> Request<Body> {
-    let mut body = Vec::new();
-    for (name, filename, content) in parts {
-        body.extend_from_slice(
-            format!(
-                "--{BOUNDARY}\r\ncontent-disposition: form-data; name=\"{name}\"; filename=\"{filename}\"\r\ncontent-type: application/octet-stream\r\n\r\n"
-            )
-            .as_bytes(),
-        );
-        body.extend_from_slice(content);
-        body.extend_from_slice(b"\r\n");
-    }
-    body.extend_from_slice(format!("--{BOUNDARY}--\r\n").as_bytes());
-    let mut r = Request::builder().method("POST").uri("/v1/models").header(
-        "content-type",
-        format!("multipart/form-data; boundary={BOUNDARY}"),
-    );
-    if let Some(a) = auth {
-        r = r.header("authorization", a);
-    }
-    r.body(Body::from(body)).unwrap()
-}
+use app::{sled_parts, upload_model, App, Reply, SLED};
 
 async fn upload_sled(app: &App) -> Reply {
-    let obj = pole_obj();
-    app.send(upload(
-        &[
-            ("model", "sled.xml", SLED.as_bytes()),
-            ("file", "meshes/pole.obj", obj.as_bytes()),
-        ],
-        None,
-    ))
-    .await
+    app.send(upload_model(&sled_parts(), None)).await
 }
 
 /// The field of a 422's first error.
@@ -159,12 +74,7 @@ async fn another_tenants_model_is_not_found() {
     let app = App::start(0).await;
     let a = format!("Bearer {}", app.store.create_key("a").await.unwrap());
     let b = format!("Bearer {}", app.store.create_key("b").await.unwrap());
-    let obj = pole_obj();
-    let parts: [(&str, &str, &[u8]); 2] = [
-        ("model", "sled.xml", SLED.as_bytes()),
-        ("file", "meshes/pole.obj", obj.as_bytes()),
-    ];
-    let made = app.send(upload(&parts, Some(&a))).await;
+    let made = app.send(upload_model(&sled_parts(), Some(&a))).await;
     assert_eq!(made.status, 201, "{}", made.text());
     let id = made.json()["id"].as_str().unwrap().to_string();
     let get = |auth: String, path: String| {
@@ -201,7 +111,8 @@ async fn another_tenants_model_is_not_found() {
 #[tokio::test]
 async fn bad_models_are_refused_naming_the_part_and_the_line() {
     let app = App::start(0).await;
-    let one = |xml: &'static str| upload(&[("model", "robot.xml", xml.as_bytes())], None);
+    let one =
+        |xml: &'static str| upload_model(&[("model", "robot.xml", xml.as_bytes().to_vec())], None);
 
     let malformed = app
         .send(one("<mujoco>\n<worldbody>\n<body>\n</mujoco>"))
@@ -215,7 +126,10 @@ async fn bad_models_are_refused_naming_the_part_and_the_line() {
 
     // The mesh the description names is not in the upload.
     let missing = app
-        .send(upload(&[("model", "sled.xml", SLED.as_bytes())], None))
+        .send(upload_model(
+            &[("model", "sled.xml", SLED.as_bytes().to_vec())],
+            None,
+        ))
         .await;
     assert_eq!(field(&missing), "file");
     assert!(
@@ -231,10 +145,10 @@ async fn bad_models_are_refused_naming_the_part_and_the_line() {
         .await;
     assert_eq!(field(&outside), "file");
     let escaping_part = app
-        .send(upload(
+        .send(upload_model(
             &[
-                ("model", "robot.xml", b"<mujoco/>"),
-                ("file", "../x.stl", b"solid"),
+                ("model", "robot.xml", b"<mujoco/>".to_vec()),
+                ("file", "../x.stl", b"solid".to_vec()),
             ],
             None,
         ))
@@ -273,7 +187,10 @@ async fn bad_models_are_refused_naming_the_part_and_the_line() {
         "<body><geom type=\"sphere\" size=\"0.1\"/></body>".repeat(10_000)
     );
     let many = app
-        .send(upload(&[("model", "robot.xml", many.as_bytes())], None))
+        .send(upload_model(
+            &[("model", "robot.xml", many.into_bytes())],
+            None,
+        ))
         .await;
     assert_eq!(field(&many), "model");
     assert!(many.text().contains("bodies"), "{}", many.text());
@@ -281,14 +198,14 @@ async fn bad_models_are_refused_naming_the_part_and_the_line() {
     let mut stl = vec![0u8; 84];
     stl[80..84].copy_from_slice(&3_000_000u32.to_le_bytes());
     let huge_mesh = app
-        .send(upload(
+        .send(upload_model(
             &[
                 (
                     "model",
                     "robot.xml",
-                    br#"<mujoco><asset><mesh file="big.stl"/></asset></mujoco>"#,
+                    br#"<mujoco><asset><mesh file="big.stl"/></asset></mujoco>"#.to_vec(),
                 ),
-                ("file", "big.stl", &stl),
+                ("file", "big.stl", stl),
             ],
             None,
         ))
@@ -303,7 +220,7 @@ async fn bad_models_are_refused_naming_the_part_and_the_line() {
     // Past the byte limit: refused by its Content-Length before it is read, and while it
     // streams when it has none.
     let big = vec![b' '; (17 << 20) + 1];
-    let mut sized = upload(&[("model", "robot.xml", &big)], None);
+    let mut sized = upload_model(&[("model", "robot.xml", big.clone())], None);
     let length = axum::body::HttpBody::size_hint(sized.body())
         .exact()
         .unwrap();
@@ -311,7 +228,7 @@ async fn bad_models_are_refused_naming_the_part_and_the_line() {
     let too_big = app.send(sized).await;
     assert_eq!(too_big.status, 413, "{}", too_big.text());
     let too_big = app
-        .send(upload(&[("model", "robot.xml", &big)], None))
+        .send(upload_model(&[("model", "robot.xml", big.clone())], None))
         .await;
     assert_eq!(too_big.status, 413, "{}", too_big.text());
 
@@ -382,6 +299,7 @@ async fn a_job_trains_a_template_over_an_uploaded_model_to_its_policy() {
         tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     };
     assert_eq!(evaluation["status"], "succeeded", "{evaluation}");
+    assert_eq!(evaluation["model_id"], id.as_str());
     assert_eq!(evaluation["result"]["episodes"][0]["length"], 50);
     let recording = app.get(&format!("{location}/recording")).await.json();
     let scene = app.get(&format!("/v1/models/{id}/scene")).await.json();

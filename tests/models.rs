@@ -182,3 +182,47 @@ fn gymnasiums_robots_step_stably_under_random_actions() {
         println!("{file}: worst limit violation {worst:.3} rad");
     }
 }
+
+/// PPO-GAGE on gymnasium's half-cheetah (`forward`, the example spec's settings) for
+/// `steps`, seed `seed`: the last logged return and forward distance, each the mean over
+/// the last 100 episodes.
+fn train_half_cheetah(seed: u64, steps: u64) -> (f64, f64) {
+    let model = load(&gymnasium_assets().join("half_cheetah.xml")).unwrap();
+    let mut spec: serde_json::Value = serde_json::from_str(include_str!(
+        "../examples/models/half_cheetah-ppo-gage.json"
+    ))
+    .unwrap();
+    spec["model"]["id"] = model.id().into();
+    spec["total_steps"] = steps.into();
+    spec["seed"] = seed.into();
+    let spec = engine::spec::JobSpec::from_json(&spec.to_string()).unwrap();
+    let mut trainer = engine::train::Trainer::new(&spec).unwrap();
+    let mut last = None;
+    while !trainer.done() {
+        last = Some(trainer.iterate().unwrap());
+    }
+    let m = last.unwrap();
+    let distance = m
+        .task_metrics
+        .iter()
+        .find(|(n, _)| n == "distance")
+        .map(|(_, v)| *v)
+        .unwrap();
+    (m.episode_return, distance)
+}
+
+/// The threshold holds on the seeds it was not set on: measured here (Intel Xeon,
+/// AVX-512, 2 threads) at 200k steps, seeds 1, 2 and 3 ran 25, 263 and 78 m per
+/// 1000-step episode (returns -101, 4414 and 877), where the untrained policy runs 50 m
+/// backwards (return -1721) and standing still earns 0.
+const HALF_CHEETAH_DISTANCE: f64 = 10.0;
+
+#[test]
+fn ppo_gage_learns_to_run_gymnasiums_half_cheetah() {
+    let (ret, distance) = train_half_cheetah(1, 200_000);
+    println!("half_cheetah, seed 1, 200k steps: {distance:.1} m per episode, return {ret:.0}");
+    assert!(
+        distance >= HALF_CHEETAH_DISTANCE,
+        "after 200k steps the cheetah runs {distance:.1} m per episode (return {ret:.0})"
+    );
+}

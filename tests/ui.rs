@@ -51,20 +51,39 @@ async fn the_web_ui_shows_jobs_live_curves_replays_and_refusals_in_chromium() {
             r.json()["id"].as_str().unwrap().to_string()
         }
     };
-    let trained = submit("/v1/jobs", small_job(2048)).await;
-    let deadline = Instant::now() + Duration::from_secs(120);
-    loop {
-        let path = format!("/v1/jobs/{trained}");
-        let job = app
-            .send(request("GET", &path, &[("authorization", &auth)], None))
-            .await
-            .json();
-        if job["status"] == "succeeded" {
-            break;
+    let succeeded = |id: String| {
+        let (app, auth) = (&app, auth.clone());
+        async move {
+            let deadline = Instant::now() + Duration::from_secs(120);
+            loop {
+                let path = format!("/v1/jobs/{id}");
+                let job = app
+                    .send(request("GET", &path, &[("authorization", &auth)], None))
+                    .await
+                    .json();
+                if job["status"] == "succeeded" {
+                    break;
+                }
+                assert!(Instant::now() < deadline, "the job did not train: {job}");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
         }
-        assert!(Instant::now() < deadline, "the job did not train: {job}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    };
+    let trained = submit("/v1/jobs", small_job(2048)).await;
+    succeeded(trained.clone()).await;
+    // A template over an uploaded model (a sled with a mesh pole), trained, so that the
+    // replay draws a model's bodies.
+    let model = app
+        .send(app::upload_model(&app::sled_parts(), Some(&auth)))
+        .await;
+    assert_eq!(model.status, 201, "{}", model.text());
+    let on_model = json!({
+        "task": "forward", "model": {"id": model.json()["id"]},
+        "task_params": {"episode_length": 60}, "total_steps": 1024, "seed": 2, "num_envs": 4,
+        "ppo": {"num_steps_per_env": 128, "actor_hidden": [16, 16], "critic_hidden": [16, 16]}
+    });
+    let on_model = submit("/v1/jobs", on_model).await;
+    succeeded(on_model.clone()).await;
     let mut long = small_job(2_000_000);
     long["seed"] = json!(5);
     let running = submit("/v1/jobs", long).await;
@@ -85,6 +104,7 @@ async fn the_web_ui_shows_jobs_live_curves_replays_and_refusals_in_chromium() {
         &sweep,
         hostile.to_str().unwrap(),
         shots,
+        &on_model,
     ]
     .map(String::from);
     let out = tokio::task::spawn_blocking(move || Command::new("node").args(args).output())

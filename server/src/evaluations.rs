@@ -201,6 +201,7 @@ async fn admit(
         job_id,
         source,
         wall_seconds: limits.evaluation_wall_seconds,
+        model_id: spec.model.as_ref().map(|m| m.id.clone()),
     };
     Ok((request, spec))
 }

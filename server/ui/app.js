@@ -128,6 +128,8 @@ function curve(rows, column) {
 }
 
 function drawCurves(box, rows) {
+  // A fetch that answers after the page has moved on has nowhere to draw.
+  if (!box) return;
   const charts = [
     { title: "episode return", series: [{ name: "return", color: "#0b57d0", points: curve(rows, "episode_return") }] },
     { title: "goal achievement", series: [
@@ -195,7 +197,9 @@ async function jobPage(id) {
   const summary = async () => {
     const j = await json(`/v1/jobs/${id}`);
     const p = j.progress ?? {};
-    page.querySelector("#summary").innerHTML = html`${j.task}, <span class="status-${j.status}" id="job-status">${j.status}</span>,
+    const line = page.querySelector("#summary");
+    if (!line) return j;
+    line.innerHTML = html`${j.task}, <span class="status-${j.status}" id="job-status">${j.status}</span>,
       ${p.env_steps ?? 0} of ${p.total_steps ?? ""} steps` + (j.error ? html` — ${j.error.message}` : "");
     return j;
   };
@@ -352,7 +356,7 @@ async function evaluationPage(id) {
     return;
   }
   const [scene, recording, bytes] = await Promise.all([
-    json(`/v1/tasks/${e.task}/scene`),
+    json(e.model_id ? `/v1/models/${e.model_id}/scene` : `/v1/tasks/${e.task}/scene`),
     json(`/v1/evaluations/${id}/recording`),
     (await call(`/v1/evaluations/${id}/module.wasm`)).arrayBuffer(),
   ]);

@@ -1,8 +1,9 @@
 // The web UI in headless Chromium (Debian's, at /usr/bin/chromium), driven by
 // playwright-core: run by tests/ui.rs against a service it started, with an API key, a
-// trained job, a job still training, a sweep of two configurations and a hostile module.
+// trained job, a job still training, a sweep of two configurations, a hostile module and a
+// job trained on an uploaded model.
 //
-//   node ui.mjs BASE_URL API_KEY TRAINED_JOB RUNNING_JOB SWEEP HOSTILE_MODULE SCREENSHOT_DIR
+//   node ui.mjs BASE_URL API_KEY TRAINED_JOB RUNNING_JOB SWEEP HOSTILE_MODULE SCREENSHOT_DIR MODEL_JOB
 //
 // Exits non-zero, with the reason, when the UI does not do what it must.
 
@@ -10,7 +11,7 @@ import { chromium } from "playwright-core";
 import { readFileSync, mkdirSync } from "node:fs";
 import { join } from "node:path";
 
-const [base, key, trained, running, sweep, hostile, shots] = process.argv.slice(2);
+const [base, key, trained, running, sweep, hostile, shots, onModel] = process.argv.slice(2);
 mkdirSync(shots, { recursive: true });
 
 const browser = await chromium.launch({
@@ -79,6 +80,21 @@ try {
   await page.waitForFunction(() => Number(document.querySelector("#scene").dataset.step) >= 30);
   await page.click("#play");
   await page.screenshot({ path: join(shots, "replay.png") });
+
+  // A job on an uploaded model replays too: its bodies (the floor, the sled's box, the
+  // pole's mesh) from the model's scene, drawn z-up, and its actions rerun bit for bit.
+  await page.goto(`${base}/#/jobs/${onModel}`);
+  await page.click("#evaluate");
+  await page.waitForURL(/#\/evaluations\//);
+  await page.waitForSelector("#bitcheck[data-steps]", { timeout: 60_000 });
+  const [same, length] = await page.$eval("#bitcheck", (p) => [Number(p.dataset.matching), Number(p.dataset.steps)]);
+  check(length === 60, `the model's episode has ${length} steps, not 60`);
+  check(same === length, `only ${same} of ${length} actions on the model are bit-identical`);
+  check((await page.textContent("#webgl")) === "", "no WebGL: the model's bodies were not drawn");
+  await page.click("#play");
+  await page.waitForFunction(() => Number(document.querySelector("#scene").dataset.step) >= 20);
+  await page.click("#play");
+  await page.screenshot({ path: join(shots, "model-replay.png") });
 
   // The sweep: a row per configuration, and its curves.
   await page.goto(`${base}/#/sweeps/${sweep}`);

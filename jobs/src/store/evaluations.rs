@@ -43,6 +43,9 @@ pub struct EvaluationRequest {
     pub source: ModuleSource,
     /// The wall-time limit of one attempt.
     pub wall_seconds: u64,
+    /// The model a template task is over (its scene is the model's).
+    #[serde(default)]
+    pub model_id: Option<String>,
 }
 
 /// What an evaluation gave.

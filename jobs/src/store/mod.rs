@@ -665,6 +665,7 @@ mod tests {
             job_id: None,
             source: ModuleSource::Upload,
             wall_seconds: 0,
+            model_id: None,
         };
         let spec = JobSpec::defaults_for("pendulum").unwrap();
         let made = store
