@@ -268,6 +268,15 @@ async fn a_job_trains_a_template_over_an_uploaded_model_to_its_policy() {
     let mut unknown = spec.clone();
     unknown["model"]["id"] = json!("0".repeat(64));
     assert_eq!(field(&app.post("/v1/jobs", &unknown).await), "model.id");
+    // Not even an id, with a NUL that PostgreSQL's text cannot hold: refused before any
+    // query, the same on both stores.
+    unknown["model"]["id"] = json!("x\u{0}y");
+    assert_eq!(field(&app.post("/v1/jobs", &unknown).await), "model.id");
+    let sweep = json!({"name": "bad", "base": unknown, "grid": {"seed": [1]}, "seeds": 1});
+    assert_eq!(
+        field(&app.post("/v1/sweeps", &sweep).await),
+        "base.model.id"
+    );
 
     let job = app.submit(&spec).await;
     let done = app.wait_for(&job, |j| j.status.is_final(), 120).await;

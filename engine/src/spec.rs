@@ -302,6 +302,12 @@ impl JobSpec {
                         message: "required: the model's id".into(),
                     });
                 }
+                if !model::files::is_id(&m.id) {
+                    return Err(Problem {
+                        field: "model.id".into(),
+                        message: "not a model id (64 lowercase hex digits)".into(),
+                    });
+                }
                 let loaded = model::cache::get(&m.id).ok_or_else(|| Problem {
                     field: "model.id".into(),
                     message: format!("no model `{}` is loaded", m.id),
@@ -340,7 +346,7 @@ impl JobSpec {
         // tenant's model before it validates a submission, and a spec read back later
         // (a claim, a stored sweep) was validated so then.
         let unloaded = self.model.as_ref().is_some_and(|m| {
-            !m.id.is_empty()
+            model::files::is_id(&m.id)
                 && tasks::TEMPLATES.contains(&self.task.as_str())
                 && model::cache::get(&m.id).is_none()
         });

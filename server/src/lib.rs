@@ -304,20 +304,38 @@ async fn load_named_models(
     let Ok(value) = serde_json::from_str::<serde_json::Value>(text) else {
         return Ok(Vec::new());
     };
-    let mut ids: Vec<&str> = Vec::new();
-    for spec in [&value, &value["base"]] {
+    // Each id with the field that names it, for the 422 of a model the tenant lacks.
+    let mut ids: Vec<(&str, &str)> = Vec::new();
+    for (spec, field) in [(&value, "model.id"), (&value["base"], "base.model.id")] {
         if let Some(id) = spec["model"]["id"].as_str() {
-            ids.push(id);
+            ids.push((id, field));
         }
     }
     if let Some(values) = value["grid"]["model.id"].as_array() {
-        ids.extend(values.iter().filter_map(|v| v.as_str()));
+        ids.extend(
+            values
+                .iter()
+                .filter_map(|v| v.as_str())
+                .map(|id| (id, "grid.model.id")),
+        );
     }
     ids.sort_unstable();
-    ids.dedup();
+    ids.dedup_by_key(|(id, _)| *id);
     let mut loaded = Vec::with_capacity(ids.len());
-    for id in ids {
-        loaded.push(models::tenant_model(&s.store, &s.limits.model, tenant, id).await?);
+    for (id, field) in ids {
+        let model = models::tenant_model(&s.store, &s.limits.model, tenant, id)
+            .await
+            .map_err(|p| {
+                if p.errors.is_empty() {
+                    return p;
+                }
+                let named = p.errors.into_iter().map(|e| engine::spec::Problem {
+                    field: field.into(),
+                    message: e.message,
+                });
+                Problem::fields(named.collect())
+            })?;
+        loaded.push(model);
     }
     Ok(loaded)
 }

@@ -85,6 +85,13 @@ pub async fn tenant_model(
     tenant: &str,
     id: &str,
 ) -> Result<Arc<Model>, Problem> {
+    // Checked before the database sees it: PostgreSQL's text cannot hold every string.
+    if !engine::model::files::is_id(id) {
+        return Err(Problem::fields(vec![field(
+            "model.id",
+            "not a model id (64 lowercase hex digits)",
+        )]));
+    }
     let Some(files) = store.model_files(tenant, id).await? else {
         return Err(Problem::fields(vec![field(
             "model.id",

@@ -156,6 +156,13 @@ impl ModelFiles {
     }
 }
 
+/// Whether `s` has the shape of a model id: 64 lowercase hex digits (a sha256).
+pub fn is_id(s: &str) -> bool {
+    s.len() == 64
+        && s.bytes()
+            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+}
+
 /// The formats a description may have.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
