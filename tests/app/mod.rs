@@ -261,54 +261,10 @@ pub fn small_job(total_steps: u64) -> Value {
     })
 }
 
-/// A sled on a slide along x with a hinged pole on top, a motor on each, on a floor.
-pub const SLED: &str = r#"<mujoco model="sled">
-  <compiler angle="radian"/>
-  <option timestep="0.01"/>
-  <worldbody>
-    <geom name="floor" type="plane" size="10 10 0.1" contype="1" conaffinity="1"/>
-    <body name="sled" pos="0 0 0.1">
-      <joint name="rootx" type="slide" axis="1 0 0"/>
-      <geom type="box" size="0.2 0.1 0.05" mass="2" contype="1" conaffinity="0"/>
-      <body name="pole" pos="0 0 0.05">
-        <joint name="hinge" type="hinge" axis="0 1 0" range="-0.5 0.5" limited="true"/>
-        <geom type="mesh" mesh="pole" mass="0.5" contype="1" conaffinity="0"/>
-      </body>
-    </body>
-  </worldbody>
-  <asset><mesh name="pole" file="meshes/pole.obj"/></asset>
-  <actuator>
-    <motor name="push" joint="rootx" gear="10" ctrlrange="-1 1" ctrllimited="true"/>
-    <motor name="tilt" joint="hinge" gear="1" ctrlrange="-1 1" ctrllimited="true"/>
-  </actuator>
-</mujoco>"#;
-
-/// The pole: a box 4 cm square and 50 cm tall as an OBJ mesh.
-pub fn pole_obj() -> String {
-    let mut s = String::new();
-    for z in [0.0, 0.5] {
-        for (x, y) in [(-0.02, -0.02), (0.02, -0.02), (0.02, 0.02), (-0.02, 0.02)] {
-            s += &format!("v {x} {y} {z}\n");
-        }
-    }
-    for f in [
-        [1, 3, 2],
-        [1, 4, 3],
-        [5, 6, 7],
-        [5, 7, 8],
-        [1, 2, 6],
-        [1, 6, 5],
-        [2, 3, 7],
-        [2, 7, 6],
-        [3, 4, 8],
-        [3, 8, 7],
-        [4, 1, 5],
-        [4, 5, 8],
-    ] {
-        s += &format!("f {} {} {}\n", f[0], f[1], f[2]);
-    }
-    s
-}
+/// A sled on a slide along x with a hinged pole on top (a mesh), a motor on each, on a
+/// floor: `tests/fixtures/sled.xml` and the mesh it names.
+pub const SLED: &str = include_str!("../fixtures/sled.xml");
+pub const POLE_OBJ: &str = include_str!("../fixtures/meshes/pole.obj");
 
 const BOUNDARY: &str = "gage-test-boundary-7f3a";
 
@@ -341,6 +297,6 @@ pub fn upload_model(parts: &[(&str, &str, Vec<u8>)], auth: Option<&str>) -> Requ
 pub fn sled_parts() -> Vec<(&'static str, &'static str, Vec<u8>)> {
     vec![
         ("model", "sled.xml", SLED.as_bytes().to_vec()),
-        ("file", "meshes/pole.obj", pole_obj().into_bytes()),
+        ("file", "meshes/pole.obj", POLE_OBJ.as_bytes().to_vec()),
     ]
 }

@@ -142,14 +142,14 @@ impl ForwardParams {
 /// The template's catalog entry for `model` under `params`.
 pub fn info(model: &Model, params: &ForwardParams) -> TaskInfo {
     let s = model.summary();
-    let probe = Probe::new(model, params);
+    let observed = ObservedState::new(model);
     let mut observations = Vec::new();
-    for (k, name) in probe.qpos_names.iter().enumerate() {
-        if !probe.excluded.contains(&k) {
+    for (k, name) in observed.qpos_names.iter().enumerate() {
+        if !observed.excluded.contains(&k) {
             observations.push(Component::free(name));
         }
     }
-    for name in &probe.qvel_names {
+    for name in &observed.qvel_names {
         observations.push(match params.velocity_clip {
             Some(c) => Component::within(name, c),
             None => Component::free(name),
@@ -221,15 +221,15 @@ pub fn info(model: &Model, params: &ForwardParams) -> TaskInfo {
 }
 
 /// Names and the excluded root coordinates, from a model's layout.
-struct Probe {
+struct ObservedState {
     qpos_names: Vec<String>,
     qvel_names: Vec<String>,
     /// `qpos` indices left out of the observation: the root's world x and y.
     excluded: Vec<usize>,
 }
 
-impl Probe {
-    fn new(model: &Model, _params: &ForwardParams) -> Self {
+impl ObservedState {
+    fn new(model: &Model) -> Self {
         let s = model.summary();
         let root = s.bodies.first().and_then(|b| b.name.clone());
         let (mut qpos_names, mut qvel_names, mut excluded) = (Vec::new(), Vec::new(), Vec::new());
@@ -318,7 +318,7 @@ impl Forward {
             .map(|b| b.body)
             .unwrap_or_else(RigidBodyHandle::invalid);
         let multibody = handles.joints.iter().find_map(|j| j.joint);
-        let probe = Probe::new(model, params);
+        let observed = ObservedState::new(model);
         let (nq, nv) = (layout.nq(), layout.nv());
         let ctrl = vec![0.0; s.actuators.len()];
         Self {
@@ -332,7 +332,7 @@ impl Forward {
                 torso,
                 multibody,
             },
-            excluded: probe.excluded,
+            excluded: observed.excluded,
             state: RefCell::new((vec![0.0; nq], vec![0.0; nv])),
             ctrl,
         }
@@ -472,29 +472,19 @@ mod tests {
     use crate::model::{cache, ModelFiles, ModelLimits};
     use crate::tasks::TaskSource;
 
-    /// A sled on a slide along x with a hinged pole on top, a motor on each, on a floor.
-    const SLED: &str = r#"<mujoco model="sled">
-  <compiler angle="radian"/>
-  <option timestep="0.01" gravity="0 0 -9.81"/>
-  <worldbody>
-    <geom name="floor" type="plane" size="10 10 0.1" contype="1" conaffinity="1"/>
-    <body name="sled" pos="0 0 0.1">
-      <joint name="rootx" type="slide" axis="1 0 0"/>
-      <geom type="box" size="0.2 0.1 0.05" mass="2" contype="1" conaffinity="0"/>
-      <body name="pole" pos="0 0 0.05">
-        <joint name="hinge" type="hinge" axis="0 1 0" range="-0.5 0.5" limited="true"/>
-        <geom type="capsule" fromto="0 0 0 0 0 0.5" size="0.02" mass="0.5" contype="1" conaffinity="0"/>
-      </body>
-    </body>
-  </worldbody>
-  <actuator>
-    <motor name="push" joint="rootx" gear="10" ctrlrange="-1 1" ctrllimited="true"/>
-    <motor name="tilt" joint="hinge" gear="1" ctrlrange="-1 1" ctrllimited="true"/>
-  </actuator>
-</mujoco>"#;
+    /// A sled on a slide along x with a hinged pole on top (a mesh), a motor on each, on a
+    /// floor: the fixture the service's tests upload too.
+    const SLED: &str = include_str!("../../../tests/fixtures/sled.xml");
+    const POLE_OBJ: &str = include_str!("../../../tests/fixtures/meshes/pole.obj");
+
+    fn sled_files(xml: &str) -> ModelFiles {
+        let files = [("sled.xml", xml), ("meshes/pole.obj", POLE_OBJ)]
+            .map(|(p, t)| (p.to_string(), t.as_bytes().to_vec()));
+        ModelFiles::new("sled.xml", files.into()).unwrap()
+    }
 
     fn sled(params: ForwardParams) -> (Arc<Model>, TaskSource) {
-        let files = ModelFiles::single("sled.xml", SLED).unwrap();
+        let files = sled_files(SLED);
         let dir = tempfile::tempdir().unwrap();
         files.write_to(dir.path()).unwrap();
         let model =
@@ -592,7 +582,7 @@ mod tests {
     #[test]
     fn a_model_without_actuators_or_mass_is_refused() {
         let load = |xml: &str| {
-            let files = ModelFiles::single("m.xml", xml).unwrap();
+            let files = sled_files(xml);
             let dir = tempfile::tempdir().unwrap();
             files.write_to(dir.path()).unwrap();
             Model::load(&files, dir.path(), &ModelLimits::default())
