@@ -30,6 +30,9 @@ pub enum PolicyCommand {
         record: Option<PathBuf>,
         #[arg(long, default_value_t = 1, requires = "record")]
         record_episodes: usize,
+        /// The robot (MJCF) that a template's module (`--task forward`) was trained on.
+        #[arg(long)]
+        model: Option<PathBuf>,
     },
     /// Actions of a policy module for a batch of observations, computed in the sandbox.
     Act {
@@ -119,13 +122,18 @@ pub fn run(cmd: PolicyCommand) -> Result<()> {
             sampling,
             record,
             record_episodes,
-        } => eval(
-            policy,
-            task,
-            episodes,
-            sampling,
-            record.map(|r| (r, record_episodes)),
-        ),
+            model,
+        } => {
+            // Held while the module runs: its spec names the model by id.
+            let _model = model.as_deref().map(crate::model::load).transpose()?;
+            eval(
+                policy,
+                task,
+                episodes,
+                sampling,
+                record.map(|r| (r, record_episodes)),
+            )
+        }
         PolicyCommand::Act {
             policy,
             obs,
@@ -200,17 +208,25 @@ fn eval(
 /// parameters it was trained with), or for a module without metadata the task's
 /// defaults.
 fn module_spec(policy: &Policy, task: &str) -> Result<JobSpec> {
-    tasks::info(task).with_context(|| {
-        format!(
-            "unknown task `{task}`; the tasks are {}",
-            tasks::names().join(", ")
-        )
-    })?;
+    if tasks::info(task).is_none() && !tasks::TEMPLATES.contains(&task) {
+        bail!(
+            "unknown task `{task}`; the tasks are {}, and the templates {}",
+            tasks::names().join(", "),
+            tasks::TEMPLATES.join(", ")
+        );
+    }
     match &policy.metadata {
         Some(m) if m.task != task => {
             bail!("the module was trained on `{}`, not `{task}`", m.task)
         }
-        Some(m) => Ok(serde_json::from_value(m.spec.clone()).context("the module's spec")?),
+        Some(m) => {
+            let spec: JobSpec =
+                serde_json::from_value(m.spec.clone()).context("the module's spec")?;
+            if let Err(p) = spec.task_source() {
+                bail!("{p} (a template's module needs --model with the file it was trained on)");
+            }
+            Ok(spec)
+        }
         None => Ok(JobSpec::defaults_for(task)?),
     }
 }

@@ -683,3 +683,66 @@ fn the_experiment_sweep_files_expand() {
         ]
     );
 }
+
+#[test]
+fn a_template_over_a_model_file_trains_and_its_module_runs_on_that_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let model = fixtures.join("sled.xml");
+    let model = model.to_str().unwrap();
+    let inspected = gage(&["model", "inspect", model, "--json"]);
+    assert!(
+        inspected.status.success(),
+        "{}",
+        String::from_utf8_lossy(&inspected.stderr)
+    );
+    let summary: Value = serde_json::from_slice(&inspected.stdout).unwrap();
+    assert_eq!(summary["dof"], 2);
+    // The spec leaves out the model's id: --model fills it in.
+    let spec = json!({"task": "forward", "model": {"forward": {"frame_skip": 2}},
+        "task_params": {"episode_length": 40}, "total_steps": 1024, "seed": 1, "num_envs": 4,
+        "ppo": {"num_steps_per_env": 128, "actor_hidden": [16, 16], "critic_hidden": [16, 16]}});
+    let spec_path = dir.path().join("spec.json");
+    std::fs::write(&spec_path, spec.to_string()).unwrap();
+    let out = dir.path().join("run");
+    let trained = gage(&[
+        "train",
+        spec_path.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--model",
+        model,
+        "--quiet",
+    ]);
+    assert!(
+        trained.status.success(),
+        "{}",
+        String::from_utf8_lossy(&trained.stderr)
+    );
+    let written: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("spec.json")).unwrap()).unwrap();
+    assert_eq!(written["model"]["id"], summary["id"]);
+    let module = out.join("policy.wasm");
+    let eval = |extra: &[&str]| {
+        let mut args = vec![
+            "policy",
+            "eval",
+            module.to_str().unwrap(),
+            "--task",
+            "forward",
+        ];
+        args.extend_from_slice(extra);
+        gage(&args)
+    };
+    let ran = eval(&["--episodes", "2", "--model", model]);
+    assert!(
+        ran.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ran.stderr)
+    );
+    let report: Value = serde_json::from_slice(&ran.stdout).unwrap();
+    assert_eq!(report["per_episode"][0]["length"], 40);
+    let without = eval(&["--episodes", "1"]);
+    assert!(!without.status.success());
+    assert!(String::from_utf8_lossy(&without.stderr).contains("--model"));
+}

@@ -179,7 +179,8 @@ pub fn describe(name: &str, task: &dyn Task) -> Scene {
     // Up is against gravity; a world without gravity keeps y.
     let g = physics.gravity;
     let up = if g.length() > 0.0 {
-        -g / g.length()
+        // + 0.0 turns a negated zero component's -0.0 into 0.0.
+        -g / g.length() + 0.0
     } else {
         Vector::Y
     };
