@@ -257,10 +257,13 @@ impl Model {
     }
 }
 
-/// MuJoCo lets two geoms touch when `contype` of either shares a bit with `conaffinity`
-/// of the other: rapier's OR test on memberships = contype, filter = conaffinity.
-/// (The loader's symmetric encoding lets a robot's own legs collide where MuJoCo's
-/// models rule it out; its asymmetric one, under rapier's AND test, drops the floor.)
+/// MuJoCo's contact rules on the loader's colliders:
+/// - two geoms touch when `contype` of either shares a bit with `conaffinity` of the
+///   other: rapier's OR test on memberships = contype, filter = conaffinity (the loader's
+///   symmetric encoding lets a robot's own legs collide where MuJoCo's models rule it
+///   out; its asymmetric one, under rapier's AND test, drops the floor);
+/// - a contact's friction is the larger of the two geoms' (rapier averages them by
+///   default: gymnasium's cheetah, 0.4 on a floor of 1, would slide at 0.7 instead of 1).
 fn mujoco_contact_rule(colliders: &mut ColliderSet) {
     for (_, c) in colliders.iter_mut() {
         let g = c.collision_groups();
@@ -269,6 +272,7 @@ fn mujoco_contact_rule(colliders: &mut ColliderSet) {
             g.filter,
             InteractionTestMode::Or,
         ));
+        c.set_friction_combine_rule(CoefficientCombineRule::Max);
     }
 }
 

@@ -512,6 +512,12 @@ mod tests {
         assert_eq!(names, ["hinge", "rootx_vel", "hinge_vel"]);
         assert_eq!(source.info().action_dim(), 2);
         assert!((source.info().control_dt - 0.05).abs() < 1e-7);
+        // MuJoCo's contact rules: OR on contype/conaffinity, the larger friction.
+        let world = model.instantiate().physics;
+        for (_, c) in world.colliders.iter() {
+            assert_eq!(c.collision_groups().test_mode, InteractionTestMode::Or);
+            assert_eq!(c.friction_combine_rule(), CoefficientCombineRule::Max);
+        }
     }
 
     #[test]
