@@ -136,28 +136,10 @@ fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
         .context("finding gymnasium's models")?;
     let assets = std::path::PathBuf::from(String::from_utf8_lossy(&assets.stdout).trim());
     let files: Vec<_> = MUJOCO_MODELS.iter().map(|f| assets.join(f)).collect();
-    let run = Command::new(&python)
-        .arg(root.join("bench/mujoco_step.py"))
-        .args(["--seconds", &seconds.to_string()])
-        .args(&files)
-        .output()
-        .context("running bench/mujoco_step.py")?;
-    if !run.status.success() {
-        anyhow::bail!(
-            "bench/mujoco_step.py failed: {}",
-            String::from_utf8_lossy(&run.stderr)
-        );
-    }
-    let mujoco: Vec<Value> = String::from_utf8_lossy(&run.stdout)
-        .lines()
-        .map(serde_json::from_str)
-        .collect::<Result<_, _>>()
-        .context("bench/mujoco_step.py's output")?;
-    let version = mujoco
-        .first()
-        .and_then(|l| l["mujoco"].as_str())
-        .unwrap_or("?")
-        .to_string();
+    let mut args = vec!["--seconds".to_string(), seconds.to_string()];
+    args.extend(files.iter().map(|f| f.display().to_string()));
+    let mujoco = ScriptFigures::run(&python, "mujoco_step.py", &args)?;
+    let version = mujoco.version("mujoco");
     println!("physics steps per CPU-second, zero control, one thread: rapier (multibody joints) against MuJoCo {version}");
     println!(
         "{:<20} {:>12} {:>12} {:>8}",
@@ -165,12 +147,7 @@ fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
     );
     for (file, path) in MUJOCO_MODELS.iter().zip(&files) {
         let stem = file.trim_end_matches(".xml");
-        let limits = engine::model::ModelLimits::default();
-        let dir = path.parent().context("a model's directory")?;
-        let files =
-            engine::model::ModelFiles::collect(file, &limits, |p| std::fs::read(dir.join(p)))?;
-        let model = engine::model::Model::load(&files, dir, &limits)?;
-        let mut world = model.instantiate().physics;
+        let mut world = crate::model::load(path)?.instantiate().physics;
         let start = cpu_seconds();
         let mut steps = 0u64;
         while cpu_seconds() - start < seconds {
@@ -181,11 +158,7 @@ fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
         }
         let ours = steps as f64 / (cpu_seconds() - start);
         let name = format!("physics.mujoco.{stem}");
-        let theirs = mujoco
-            .iter()
-            .find(|l| l["name"] == name.as_str())
-            .and_then(|l| l["value"].as_f64())
-            .with_context(|| format!("{name} missing from bench/mujoco_step.py's output"))?;
+        let theirs = mujoco.value(&name)?;
         println!(
             "{stem:<20} {ours:>12.0} {theirs:>12.0} {:>7.2}x",
             ours / theirs
@@ -727,39 +700,64 @@ fn torch_step_ms(seconds: f64) -> Result<Option<(String, f64, f64)>> {
     if !python.exists() {
         return Ok(None);
     }
-    let run = Command::new(&python)
-        .arg(root.join("bench/torch_step.py"))
-        .args(["--seconds", &seconds.to_string()])
-        .output()
-        .with_context(|| format!("running {}", python.display()))?;
-    if !run.status.success() {
-        anyhow::bail!(
-            "bench/torch_step.py failed: {}",
-            String::from_utf8_lossy(&run.stderr)
-        );
+    let torch = ScriptFigures::run(
+        &python,
+        "torch_step.py",
+        &["--seconds".to_string(), seconds.to_string()],
+    )?;
+    Ok(Some((
+        torch.version("torch"),
+        torch.value("step.torch.1_thread")?,
+        torch.value("step.torch.2_threads")?,
+    )))
+}
+
+/// The figures a peer's script under `bench/` prints, one JSON object a line with `name`
+/// and `value` (the first line also names the peer's version).
+struct ScriptFigures {
+    script: &'static str,
+    lines: Vec<Value>,
+}
+
+impl ScriptFigures {
+    /// Runs `bench/<script>` with `python` and `args`.
+    fn run(python: &Path, script: &'static str, args: &[String]) -> Result<Self> {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let run = Command::new(python)
+            .arg(root.join("bench").join(script))
+            .args(args)
+            .output()
+            .with_context(|| format!("running bench/{script} with {}", python.display()))?;
+        if !run.status.success() {
+            anyhow::bail!(
+                "bench/{script} failed: {}",
+                String::from_utf8_lossy(&run.stderr)
+            );
+        }
+        let lines = String::from_utf8_lossy(&run.stdout)
+            .lines()
+            .map(serde_json::from_str)
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("bench/{script}'s output"))?;
+        Ok(Self { script, lines })
     }
-    let lines: Vec<Value> = String::from_utf8_lossy(&run.stdout)
-        .lines()
-        .map(serde_json::from_str)
-        .collect::<Result<_, _>>()
-        .context("bench/torch_step.py's output")?;
-    let ms = |name: &str| {
-        lines
+
+    fn value(&self, name: &str) -> Result<f64> {
+        self.lines
             .iter()
             .find(|l| l["name"] == name)
             .and_then(|l| l["value"].as_f64())
-            .with_context(|| format!("{name} missing from bench/torch_step.py's output"))
-    };
-    let version = lines
-        .first()
-        .and_then(|l| l["torch"].as_str())
-        .unwrap_or("?")
-        .to_string();
-    Ok(Some((
-        version,
-        ms("step.torch.1_thread")?,
-        ms("step.torch.2_threads")?,
-    )))
+            .with_context(|| format!("{name} missing from bench/{}'s output", self.script))
+    }
+
+    /// The version the first line gives under `key`.
+    fn version(&self, key: &str) -> String {
+        self.lines
+            .first()
+            .and_then(|l| l[key].as_str())
+            .unwrap_or("?")
+            .to_string()
+    }
 }
 
 /// The policy module of a 60-64-64-8 ELU actor with normalization (a PPO policy's shape):

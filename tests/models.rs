@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
 
-use engine::model::{cache, Model, ModelError, ModelFiles, ModelLimits};
+use engine::model::{Model, ModelError};
 use engine::tasks::forward::ForwardParams;
 use engine::tasks::{to_task_units, TaskSource};
 use rand::{Rng, SeedableRng};
@@ -53,12 +53,10 @@ const GYMNASIUM: &[&str] = &[
     "humanoid.xml",
 ];
 
-fn load(path: &Path) -> Result<Arc<Model>, ModelError> {
-    let dir = path.parent().unwrap();
-    let main = path.file_name().unwrap().to_str().unwrap();
-    let limits = ModelLimits::default();
-    let files = ModelFiles::collect(main, &limits, |p| std::fs::read(dir.join(p)))?;
-    Ok(cache::insert(Model::load(&files, dir, &limits)?))
+/// The model `path` describes, loaded as `gage model inspect` and `gage train --model`
+/// load it.
+fn load(path: &Path) -> anyhow::Result<Arc<Model>> {
+    gage::model::load(path)
 }
 
 #[test]
@@ -97,7 +95,7 @@ fn dm_controls_quadruped_is_refused_with_what_cannot_be_expressed() {
     // Its legs are driven through tendons and coupled by tendon equalities, with
     // first-order activation dynamics: none of which a tree of multibody joints holds.
     let e = load(&suite.join("quadruped.xml")).unwrap_err();
-    match e {
+    match e.downcast::<ModelError>().unwrap() {
         ModelError::Unsupported {
             file,
             line,

@@ -10,7 +10,7 @@ use std::time::Duration;
 use engine::model::{cache, Model, ModelError, ModelFiles, ModelLimits};
 
 /// How long loading a model may take. The limits on bytes, bodies and triangles bound
-/// it already (gymnasium's humanoid loads in milliseconds); this bounds what they miss.
+/// it already; this bounds what they miss.
 pub const LOAD_TIMEOUT: Duration = Duration::from_secs(20);
 
 /// `files` checked and parsed within [`LOAD_TIMEOUT`], or the loaded model of the same id.

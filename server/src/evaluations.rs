@@ -14,11 +14,11 @@ use engine::evaluation::{Sampling, SamplingMode};
 use engine::spec::Problem as FieldProblem;
 use engine::tasks::{self, TaskParams};
 use jobs::store::{EvaluationRecord, EvaluationRequest, ModuleSource, Status};
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 
 use crate::auth::Tenant;
 use crate::policy::stored_policy;
-use crate::{bad_query, query, AppState, PageQuery, PageRequest, Problem, BODY_LIMIT};
+use crate::{bad_query, query, AppState, Page, PageQuery, PageRequest, Problem, BODY_LIMIT};
 
 /// The largest seed: the largest integer a JSON number carries exactly into JavaScript,
 /// where a replay seeds the module again.
@@ -390,31 +390,19 @@ pub async fn get(
     Ok(Json(tenant_evaluation(&s, &tenant, &id).await?))
 }
 
-#[derive(Serialize)]
-pub struct EvaluationPage {
-    evaluations: Vec<EvaluationRecord>,
-    has_more: bool,
-    next_cursor: Option<String>,
-}
-
 /// `GET /v1/evaluations`
 pub async fn list(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
     q: Result<Query<PageQuery>, QueryRejection>,
-) -> Result<Json<EvaluationPage>, Problem> {
+) -> Result<Json<Page<EvaluationRecord>>, Problem> {
     let q = query(q)?;
     let page = PageRequest::new(q.after.as_deref(), q.limit)?;
     let rows = s
         .store
         .list_evaluations(&tenant, page.before, page.limit + 1)
         .await?;
-    let (evaluations, has_more, next_cursor) = page.split(rows, |e| e.seq);
-    Ok(Json(EvaluationPage {
-        evaluations,
-        has_more,
-        next_cursor,
-    }))
+    Ok(Json(page.page("evaluations", rows, |e| e.seq)))
 }
 
 /// `GET /v1/evaluations/{id}/module.wasm`: the module the evaluation runs, which a replay

@@ -419,19 +419,11 @@ fn decode_cursor(c: &str) -> Option<i64> {
         .and_then(|h| i64::from_str_radix(h, 16).ok())
 }
 
-/// One page of `GET /v1/jobs`.
-#[derive(serde::Serialize)]
-struct JobPage {
-    jobs: Vec<Job>,
-    has_more: bool,
-    next_cursor: Option<String>,
-}
-
 async fn list_jobs(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
     q: Result<Query<ListQuery>, QueryRejection>,
-) -> Result<Json<JobPage>, Problem> {
+) -> Result<Json<Page<Job>>, Problem> {
     let q = query(q)?;
     let page = PageRequest::new(q.after.as_deref(), q.limit)?;
     let status = match &q.status {
@@ -448,12 +440,7 @@ async fn list_jobs(
             q.task.as_deref(),
         )
         .await?;
-    let (jobs, has_more, next_cursor) = page.split(jobs, |j| j.seq);
-    Ok(Json(JobPage {
-        jobs,
-        has_more,
-        next_cursor,
-    }))
+    Ok(Json(page.page("jobs", jobs, |j| j.seq)))
 }
 
 /// The query of a list without filters.
@@ -487,21 +474,54 @@ impl PageRequest {
         Ok(Self { before, limit })
     }
 
-    /// Items fetched with `limit + 1` as the page, whether more follow, and the cursor
-    /// of the next page.
-    fn split<T>(
-        &self,
-        mut items: Vec<T>,
-        seq: impl Fn(&T) -> i64,
-    ) -> (Vec<T>, bool, Option<String>) {
+    /// Items fetched with `limit + 1` as the page, listed under `name`, with whether more
+    /// follow and the cursor of the next page.
+    fn page<T>(&self, name: &'static str, mut items: Vec<T>, seq: impl Fn(&T) -> i64) -> Page<T> {
         let has_more = items.len() as i64 > self.limit;
         items.truncate(self.limit as usize);
-        let next = if has_more {
+        let next_cursor = if has_more {
             items.last().map(|i| format!("c{:x}", seq(i)))
         } else {
             None
         };
-        (items, has_more, next)
+        Page {
+            name,
+            items,
+            has_more,
+            next_cursor,
+        }
+    }
+}
+
+/// One page of a list (`GET /v1/jobs`, `/v1/sweeps`, `/v1/evaluations`, `/v1/models`):
+/// `{<name>: [...], "has_more": ..., "next_cursor": ...}`.
+pub(crate) struct Page<T> {
+    name: &'static str,
+    items: Vec<T>,
+    has_more: bool,
+    next_cursor: Option<String>,
+}
+
+impl<T> Page<T> {
+    /// The same page with `items` in place of its own (each made from one of them).
+    fn with_items<U>(self, items: Vec<U>) -> Page<U> {
+        Page {
+            name: self.name,
+            items,
+            has_more: self.has_more,
+            next_cursor: self.next_cursor,
+        }
+    }
+}
+
+impl<T: serde::Serialize> serde::Serialize for Page<T> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = s.serialize_map(Some(3))?;
+        map.serialize_entry(self.name, &self.items)?;
+        map.serialize_entry("has_more", &self.has_more)?;
+        map.serialize_entry("next_cursor", &self.next_cursor)?;
+        map.end()
     }
 }
 

@@ -18,10 +18,9 @@ use axum::Json;
 use engine::model::{Model, ModelError, ModelFiles, ModelLimits};
 use engine::spec::Problem as FieldProblem;
 use jobs::store::{Deleted, ModelRecord, Store};
-use serde::Serialize;
 
 use crate::auth::Tenant;
-use crate::{query, AppState, PageQuery, PageRequest, Problem};
+use crate::{query, AppState, Page, PageQuery, PageRequest, Problem};
 
 fn field(field: &str, message: impl Into<String>) -> FieldProblem {
     FieldProblem {
@@ -185,30 +184,18 @@ pub async fn create(
 }
 
 /// One page of `GET /v1/models`.
-#[derive(Serialize)]
-pub struct ModelPage {
-    models: Vec<ModelRecord>,
-    has_more: bool,
-    next_cursor: Option<String>,
-}
-
 pub async fn list(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
     q: Result<Query<PageQuery>, QueryRejection>,
-) -> Result<Json<ModelPage>, Problem> {
+) -> Result<Json<Page<ModelRecord>>, Problem> {
     let q = query(q)?;
     let page = PageRequest::new(q.after.as_deref(), q.limit)?;
     let models = s
         .store
         .list_models(&tenant, page.before, page.limit + 1)
         .await?;
-    let (models, has_more, next_cursor) = page.split(models, |m| m.seq);
-    Ok(Json(ModelPage {
-        models,
-        has_more,
-        next_cursor,
-    }))
+    Ok(Json(page.page("models", models, |m| m.seq)))
 }
 
 pub async fn get(

@@ -17,8 +17,8 @@ use serde::Serialize;
 
 use crate::auth::Tenant;
 use crate::{
-    abandon_on_error, admit_active, json_text, query, reserve_key, AppState, Idempotent, PageQuery,
-    PageRequest, Problem,
+    abandon_on_error, admit_active, json_text, query, reserve_key, AppState, Idempotent, Page,
+    PageQuery, PageRequest, Problem,
 };
 
 /// Metric rows read per child: more than any job logs (a row per iteration).
@@ -237,7 +237,7 @@ pub async fn get(
 
 /// A sweep in a list: no summary, only its children's states.
 #[derive(Serialize)]
-struct SweepItem {
+pub(crate) struct SweepItem {
     id: String,
     name: String,
     status: Status,
@@ -245,41 +245,30 @@ struct SweepItem {
     children: ChildCounts,
 }
 
-#[derive(Serialize)]
-pub struct SweepPage {
-    sweeps: Vec<SweepItem>,
-    has_more: bool,
-    next_cursor: Option<String>,
-}
-
 pub async fn list(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
     q: Result<Query<PageQuery>, QueryRejection>,
-) -> Result<Json<SweepPage>, Problem> {
+) -> Result<Json<Page<SweepItem>>, Problem> {
     let q = query(q)?;
     let page = PageRequest::new(q.after.as_deref(), q.limit)?;
     let sweeps = s
         .store
         .list_sweeps(&tenant, page.before, page.limit + 1)
         .await?;
-    let (sweeps, has_more, next_cursor) = page.split(sweeps, |w| w.seq);
-    let mut items = Vec::with_capacity(sweeps.len());
-    for w in sweeps {
+    let page = page.page("sweeps", sweeps, |w| w.seq);
+    let mut items = Vec::with_capacity(page.items.len());
+    for w in &page.items {
         let counts = ChildCounts::of(&s.store.sweep_children(&w.id).await?);
         items.push(SweepItem {
-            id: w.id,
-            name: w.name,
+            id: w.id.clone(),
+            name: w.name.clone(),
             status: counts.status(),
             created_at: w.created_at,
             children: counts,
         });
     }
-    Ok(Json(SweepPage {
-        sweeps: items,
-        has_more,
-        next_cursor,
-    }))
+    Ok(Json(page.with_items(items)))
 }
 
 pub async fn cancel(

@@ -68,7 +68,8 @@ pub struct ModelLimits {
 }
 
 impl Default for ModelLimits {
-    /// Humanoid-sized robots (13 bodies, 27 dof) with detailed meshes fit many times over.
+    /// gymnasium's humanoid (13 bodies, 23 dof) fits many times over, with room for
+    /// detailed meshes.
     fn default() -> Self {
         Self {
             max_bytes: 16 << 20,

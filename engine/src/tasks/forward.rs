@@ -214,8 +214,8 @@ pub fn info(model: &Model, params: &ForwardParams) -> TaskInfo {
         control_dt: s.timestep * params.frame_skip as f32,
         physics_substeps: params.frame_skip,
         reward_scale: 1.0,
-        // A model's world holds its bodies, colliders and multibody: measured at 120-330
-        // KB per copy for gymnasium's robots, with room for larger ones.
+        // An estimate, not measured for models: the catalog's locomotion copies measured
+        // 118-218 KB each, and a model's meshes may add to that.
         memory_per_env_bytes: 1 << 20,
     }
 }
