@@ -657,7 +657,7 @@ components:
       required: [task, total_steps]
       additionalProperties: false
       properties:
-        task: { type: string, enum: [cartpole, cartpole_swingup, pendulum, mountain_car, decoy, ant_beam, ant_ball_pole, biped_tightrope, ant_dribble, cheetah_flip, forward], description: "A name from /v1/tasks, or with `model` the template over it (forward)" }
+        task: { type: string, enum: [cartpole, cartpole_swingup, pendulum, mountain_car, decoy, ant_beam, ant_ball_pole, biped_tightrope, ant_dribble, cheetah_flip, forward, velocity_tracking], description: "A name from /v1/tasks, or with `model` the template over it (forward, velocity_tracking)" }
         model:
           type: object
           nullable: true
@@ -679,6 +679,21 @@ components:
                 reset_noise: { type: number, minimum: 0, default: 0.1 }
                 target_speed: { type: number, exclusiveMinimum: true, minimum: 0, default: 1 }
                 velocity_clip: { type: number, exclusiveMinimum: true, minimum: 0, nullable: true }
+            velocity_tracking:
+              type: object
+              additionalProperties: false
+              description: "The velocity_tracking template (legged-gym / IsaacLab): a commanded planar velocity and yaw rate per episode; goal terms lin_vel and yaw_rate, penalties lin_vel_z, ang_vel_xy, torque, joint_acceleration, action_rate; actions are joint position targets; the episode ends when the base touches anything"
+              properties:
+                frame_skip: { type: integer, minimum: 1, maximum: 100, default: 4 }
+                torso: { type: string, nullable: true, description: "The base body (default: the model's first body)" }
+                lin_vel_x: { type: array, items: { type: number }, minItems: 2, maxItems: 2, default: [-1, 1], description: "The commanded forward velocity's range (m/s, base frame)" }
+                lin_vel_y: { type: array, items: { type: number }, minItems: 2, maxItems: 2, default: [-1, 1], description: "The commanded sideways velocity's range (m/s)" }
+                yaw_rate: { type: array, items: { type: number }, minItems: 2, maxItems: 2, default: [-1, 1], description: "The commanded yaw rate's range (rad/s)" }
+                tracking_std: { type: number, exclusiveMinimum: true, minimum: 0, default: 0.5 }
+                stiffness: { type: number, exclusiveMinimum: true, minimum: 0, default: 25, description: "The PD servos' stiffness on motor actuators (N m/rad or N/m)" }
+                damping: { type: number, minimum: 0, default: 0.5, description: "The PD servos' damping on motor actuators" }
+                terminate_on_base_contact: { type: boolean, default: true }
+                reset_noise: { type: number, minimum: 0, default: 0.1 }
         task_params:
           type: object
           additionalProperties: false

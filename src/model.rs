@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use engine::model::{cache, Model, ModelFiles, ModelLimits};
-use engine::tasks::TaskSource;
+use engine::tasks::{velocity_tracking, TaskSource};
 
 #[derive(clap::Subcommand)]
 pub enum ModelCommand {
@@ -56,10 +56,21 @@ pub fn run(command: ModelCommand) -> Result<()> {
             }
             let forward = TaskSource::forward(model.clone(), Default::default());
             println!(
-                "forward   {} observations, {} actions",
+                "forward            {} observations, {} actions",
                 forward.info().obs_dim(),
                 forward.info().action_dim()
             );
+            match velocity_tracking::unsupported(&model) {
+                Some(why) => println!("velocity_tracking  not available: {why}"),
+                None => {
+                    let source = TaskSource::velocity_tracking(model.clone(), Default::default());
+                    println!(
+                        "velocity_tracking  {} observations, {} actions",
+                        source.info().obs_dim(),
+                        source.info().action_dim()
+                    );
+                }
+            }
             Ok(())
         }
     }

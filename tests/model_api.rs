@@ -243,6 +243,57 @@ async fn bad_models_are_refused_naming_the_part_and_the_line() {
 }
 
 #[tokio::test]
+async fn velocity_tracking_over_an_uploaded_model_checks_its_section_and_trains() {
+    let app = App::start(1).await;
+    let id = upload_sled(&app).await.json()["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let spec = json!({
+        "task": "velocity_tracking",
+        "model": {"id": id, "velocity_tracking": {"lin_vel_x": [0.0, 0.5], "stiffness": 40.0}},
+        "task_params": {"episode_length": 40},
+        "total_steps": 512,
+        "seed": 5,
+        "num_envs": 4,
+        "ppo": {"num_steps_per_env": 64, "actor_hidden": [16, 16], "critic_hidden": [16, 16]}
+    });
+    let mut bad = spec.clone();
+    bad["model"]["velocity_tracking"]["stiffness"] = json!(0.0);
+    assert_eq!(
+        field(&app.post("/v1/jobs", &bad).await),
+        "model.velocity_tracking.stiffness"
+    );
+    // The other template's section would be ignored: refused instead.
+    let mut other = spec.clone();
+    other["model"]["forward"] = json!({"frame_skip": 2});
+    assert_eq!(field(&app.post("/v1/jobs", &other).await), "model.forward");
+    let mut weights = spec.clone();
+    weights["task_params"]["weights"] = json!({"healthy": 1.0});
+    assert_eq!(
+        field(&app.post("/v1/jobs", &weights).await),
+        "task_params.weights.healthy"
+    );
+
+    let job = app.submit(&spec).await;
+    let done = app.wait_for(&job, |j| j.status.is_final(), 120).await;
+    assert_eq!(
+        done.status,
+        jobs::store::Status::Succeeded,
+        "{:?}",
+        done.error
+    );
+    let policy = app.get(&format!("/v1/jobs/{job}/policy")).await.json();
+    let metadata: &Value = &policy["metadata"];
+    assert_eq!(metadata["task"], "velocity_tracking");
+    assert_eq!(metadata["spec"]["model"]["id"], id.as_str());
+    // The base's 12 (velocities, gravity, command), the hinge's position and velocity,
+    // the two previous actions.
+    assert_eq!(metadata["observations"].as_array().unwrap().len(), 16);
+    assert_eq!(metadata["actions"][0]["name"], "push_target");
+}
+
+#[tokio::test]
 async fn a_job_trains_a_template_over_an_uploaded_model_to_its_policy() {
     let app = App::start(1).await;
     let id = upload_sled(&app).await.json()["id"]

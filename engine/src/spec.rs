@@ -12,13 +12,14 @@ use crate::rl::ppo::PpoConfig;
 use crate::rl::rnd::RndParams;
 use crate::rl::sac::SacConfig;
 use crate::tasks::forward::ForwardParams;
+use crate::tasks::velocity_tracking::VelocityTrackingParams;
 use crate::tasks::{self, TaskInfo, TaskParams, TaskSource};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct JobSpec {
     /// A task name from the catalog (`gage tasks`), or, with `model`, the template to
-    /// put over the model (`forward`).
+    /// put over the model (`forward` or `velocity_tracking`).
     pub task: String,
     /// The user's robot that `task` is a template over.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -66,6 +67,13 @@ pub struct ModelTask {
     /// The `forward` template's parameters.
     #[serde(default)]
     pub forward: ForwardParams,
+    /// The `velocity_tracking` template's parameters.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub velocity_tracking: VelocityTrackingParams,
+}
+
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 
 /// The most attempts in a row without progress a spec may allow.
@@ -312,7 +320,12 @@ impl JobSpec {
                     field: "model.id".into(),
                     message: format!("no model `{}` is loaded", m.id),
                 })?;
-                Ok(TaskSource::forward(loaded, m.forward.clone()))
+                Ok(match self.task.as_str() {
+                    "velocity_tracking" => {
+                        TaskSource::velocity_tracking(loaded, m.velocity_tracking.clone())
+                    }
+                    _ => TaskSource::forward(loaded, m.forward.clone()),
+                })
             }
         }
     }
@@ -338,8 +351,36 @@ impl JobSpec {
         };
         if let Some(m) = &self.model {
             let loaded = model::cache::get(&m.id);
-            for (field, message) in m.forward.problems(loaded.as_deref()) {
-                bad(&format!("model.forward.{field}"), message);
+            let loaded = loaded.as_deref();
+            // Each template reads its own section; the other one, given, would be ignored.
+            let (used, unused, problems) = match self.task.as_str() {
+                "velocity_tracking" => (
+                    "velocity_tracking",
+                    ("forward", m.forward != ForwardParams::default()),
+                    m.velocity_tracking.problems(loaded),
+                ),
+                _ => (
+                    "forward",
+                    (
+                        "velocity_tracking",
+                        m.velocity_tracking != VelocityTrackingParams::default(),
+                    ),
+                    m.forward.problems(loaded),
+                ),
+            };
+            for (field, message) in problems {
+                bad(&format!("model.{used}.{field}"), message);
+            }
+            if let (name, true) = unused {
+                bad(
+                    &format!("model.{name}"),
+                    format!("the `{name}` template's parameters, but the task is `{used}`"),
+                );
+            }
+            if self.task == "velocity_tracking" {
+                if let Some(message) = loaded.and_then(tasks::velocity_tracking::unsupported) {
+                    bad("model.id", message);
+                }
             }
         }
         // A model's reward terms are known where it is loaded: the server loads the

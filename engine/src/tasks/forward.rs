@@ -22,14 +22,12 @@
 use std::cell::RefCell;
 use std::sync::Arc;
 
-use rand_distr::{Distribution, StandardNormal};
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::world::World;
-use super::{uniform, Component, RewardTerm, StepResult, Task, TaskInfo, TermKind};
-use crate::model::state::link_pose;
-use crate::model::{Instance, Model, StateLayout};
+use super::model_robot::{unknown_body, Coordinates, ModelRobot};
+use super::{Component, RewardTerm, StepResult, Task, TaskInfo, TermKind};
+use crate::model::Model;
 
 /// The template's parameters, in a job spec's `model.forward`. Defaults are
 /// gymnasium v5's where its environments agree (frame skip 5, noise 0.1, episodes of
@@ -122,18 +120,8 @@ impl ForwardParams {
                 p.push(("velocity_clip".into(), "must be > 0".into()));
             }
         }
-        if let (Some(model), Some(name)) = (model, &self.torso) {
-            if !model
-                .summary()
-                .bodies
-                .iter()
-                .any(|b| b.name.as_ref() == Some(name))
-            {
-                p.push((
-                    "torso".into(),
-                    format!("the model has no body named {name:?}"),
-                ));
-            }
+        if let Some(message) = model.and_then(|m| unknown_body(m, self.torso.as_deref())) {
+            p.push(("torso".into(), message));
         }
         p
     }
@@ -142,10 +130,10 @@ impl ForwardParams {
 /// The template's catalog entry for `model` under `params`.
 pub fn info(model: &Model, params: &ForwardParams) -> TaskInfo {
     let s = model.summary();
-    let observed = ObservedState::new(model);
+    let observed = Coordinates::new(model);
     let mut observations = Vec::new();
     for (k, name) in observed.qpos_names.iter().enumerate() {
-        if !observed.excluded.contains(&k) {
+        if !observed.root_xy.contains(&k) {
             observations.push(Component::free(name));
         }
     }
@@ -220,130 +208,32 @@ pub fn info(model: &Model, params: &ForwardParams) -> TaskInfo {
     }
 }
 
-/// Names and the excluded root coordinates, from a model's layout.
-struct ObservedState {
-    qpos_names: Vec<String>,
-    qvel_names: Vec<String>,
-    /// `qpos` indices left out of the observation: the root's world x and y.
-    excluded: Vec<usize>,
-}
-
-impl ObservedState {
-    fn new(model: &Model) -> Self {
-        let s = model.summary();
-        let root = s.bodies.first().and_then(|b| b.name.clone());
-        let (mut qpos_names, mut qvel_names, mut excluded) = (Vec::new(), Vec::new(), Vec::new());
-        for (k, j) in s.joints.iter().enumerate() {
-            let name = j.name.clone().unwrap_or_else(|| format!("joint{k}"));
-            let on_root = j.body == root;
-            match j.kind.as_str() {
-                "free" => {
-                    if on_root {
-                        excluded.extend([qpos_names.len(), qpos_names.len() + 1]);
-                    }
-                    for c in ["x", "y", "z", "qw", "qx", "qy", "qz"] {
-                        qpos_names.push(format!("{name}_{c}"));
-                    }
-                    for c in ["vx", "vy", "vz", "wx", "wy", "wz"] {
-                        qvel_names.push(format!("{name}_{c}"));
-                    }
-                }
-                "ball" => {
-                    for c in ["qw", "qx", "qy", "qz"] {
-                        qpos_names.push(format!("{name}_{c}"));
-                    }
-                    for c in ["wx", "wy", "wz"] {
-                        qvel_names.push(format!("{name}_{c}"));
-                    }
-                }
-                kind => {
-                    let horizontal = j.axis[2].abs() < 0.01;
-                    if on_root && kind == "slide" && horizontal {
-                        excluded.push(qpos_names.len());
-                    }
-                    qpos_names.push(name.clone());
-                    qvel_names.push(format!("{name}_vel"));
-                }
-            }
-        }
-        Self {
-            qpos_names,
-            qvel_names,
-            excluded,
-        }
-    }
-}
-
 /// One environment copy of `forward` over a model.
 pub struct Forward {
     info: Arc<TaskInfo>,
     params: ForwardParams,
-    world: World,
-    instance: InstanceHandles,
+    robot: ModelRobot,
+    /// `qpos` indices left out of the observation: the root's world x and y.
     excluded: Vec<usize>,
     /// Scratch for `qpos` and `qvel`, written by `observe` (which takes `&self`).
     state: RefCell<(Vec<f32>, Vec<f32>)>,
-    ctrl: Vec<f32>,
-}
-
-/// What stays of an [`Instance`] once its world is in a [`World`].
-struct InstanceHandles {
-    hooks: Option<rapier3d_mjcf::MjcfContactHooks>,
-    handles: rapier3d_mjcf::MjcfRobotHandles<Option<MultibodyJointHandle>>,
-    layout: StateLayout,
-    torso: RigidBodyHandle,
-    /// A link of the robot's multibody, for the reset's noise.
-    multibody: Option<MultibodyJointHandle>,
 }
 
 impl Forward {
     pub fn new(model: &Model, params: &ForwardParams, info: Arc<TaskInfo>) -> Self {
-        let Instance {
-            physics,
-            hooks,
-            handles,
-            layout,
-        } = model.instantiate();
-        let s = model.summary();
-        let torso_index = match &params.torso {
-            Some(name) => s.bodies.iter().position(|b| b.name.as_ref() == Some(name)),
-            None => None,
-        }
-        .unwrap_or(0);
-        // MJCF body i (world = 0) is the last rapier body made for it: the loader puts
-        // intermediate bodies for a body's extra joints before it.
-        let torso = model
-            .rapier_body_of(torso_index + 1)
-            .and_then(|i| handles.bodies.get(i).cloned().flatten())
-            .map(|b| b.body)
-            .unwrap_or_else(RigidBodyHandle::invalid);
-        let multibody = handles.joints.iter().find_map(|j| j.joint);
-        let observed = ObservedState::new(model);
-        let (nq, nv) = (layout.nq(), layout.nv());
-        let ctrl = vec![0.0; s.actuators.len()];
+        let robot = ModelRobot::new(model, params.torso.as_deref());
+        let (nq, nv) = (robot.layout.nq(), robot.layout.nv());
         Self {
             info,
             params: params.clone(),
-            world: World::new(physics),
-            instance: InstanceHandles {
-                hooks,
-                handles,
-                layout,
-                torso,
-                multibody,
-            },
-            excluded: observed.excluded,
+            robot,
+            excluded: Coordinates::new(model).root_xy,
             state: RefCell::new((vec![0.0; nq], vec![0.0; nv])),
-            ctrl,
         }
     }
 
-    fn torso_pose(&self) -> Pose {
-        link_pose(&self.world.physics, self.instance.torso)
-    }
-
     fn healthy(&self) -> bool {
-        let pose = self.torso_pose();
+        let pose = self.robot.torso_pose();
         let within = |r: Option<[f32; 2]>, v: f32| r.is_none_or(|[lo, hi]| v >= lo && v <= hi);
         let pitch = pose.rotation.to_scaled_axis().y;
         within(self.params.healthy_z, pose.translation.z)
@@ -361,31 +251,14 @@ impl Task for Forward {
     }
 
     fn reset(&mut self, rng: &mut dyn rand::RngCore) {
-        self.world.reset();
-        let c = self.params.reset_noise;
-        if let Some(link) = self.instance.multibody {
-            let n = self
-                .world
-                .physics
-                .multibody_joints
-                .get(link)
-                .map_or(0, |(mb, _)| mb.ndofs());
-            let disp: Vec<f32> = (0..n).map(|_| uniform(rng, c)).collect();
-            let vel: Vec<f32> = (0..n)
-                .map(|_| {
-                    let z: f32 = StandardNormal.sample(rng);
-                    c * z
-                })
-                .collect();
-            self.world.set_multibody_state(link, &disp, &vel);
-        }
+        self.robot.reset(rng, self.params.reset_noise);
     }
 
     fn observe(&self, obs: &mut [f32]) {
         let mut state = self.state.borrow_mut();
         let (qpos, qvel) = &mut *state;
-        self.instance.layout.qpos(&self.world.physics, qpos);
-        self.instance.layout.qvel(&self.world.physics, qvel);
+        self.robot.qpos(qpos);
+        self.robot.qvel(qvel);
         let mut i = 0;
         for (k, q) in qpos.iter().enumerate() {
             if !self.excluded.contains(&k) {
@@ -415,21 +288,10 @@ impl Task for Forward {
         terms: &mut [f32],
         metrics: &mut [f32],
     ) -> StepResult {
-        self.ctrl.copy_from_slice(action);
-        let w = &mut self.world.physics;
-        self.instance.handles.apply_controls_multibody(
-            &mut w.bodies,
-            &mut w.multibody_joints,
-            &self.ctrl,
-        );
-        let x_before = self.torso_pose().translation.x;
-        for _ in 0..self.params.frame_skip {
-            match &self.instance.hooks {
-                Some(h) => self.world.physics.step_with_events(h, &()),
-                None => self.world.step(),
-            }
-        }
-        let x_after = self.torso_pose().translation.x;
+        self.robot.drive(action);
+        let x_before = self.robot.torso_pose().translation.x;
+        self.robot.step(self.params.frame_skip);
+        let x_after = self.robot.torso_pose().translation.x;
         let v = (x_after - x_before) / self.info.control_dt;
         let mut ctrl_cost = 0.0;
         for (j, p) in policy.iter().enumerate() {
@@ -440,7 +302,7 @@ impl Task for Forward {
         let healthy = self.healthy();
         let finite = v.is_finite() && {
             let qpos = &mut self.state.get_mut().0;
-            self.instance.layout.qpos(&self.world.physics, qpos);
+            self.robot.qpos(qpos);
             qpos.iter().all(|q| q.is_finite())
         };
         terms[0] = if finite { v } else { 0.0 };
@@ -462,7 +324,7 @@ impl Task for Forward {
     }
 
     fn physics(&self) -> &PhysicsWorld {
-        &self.world.physics
+        &self.robot.world.physics
     }
 }
 

@@ -13,10 +13,12 @@ mod cheetah_flip;
 mod decoy;
 pub mod forward;
 pub mod legged;
+mod model_robot;
 mod mountain_car;
 mod pendulum;
 mod robots;
 pub mod scene;
+pub mod velocity_tracking;
 mod world;
 
 use std::collections::BTreeMap;
@@ -272,7 +274,7 @@ pub fn make(name: &str) -> Option<Box<dyn Task>> {
 }
 
 /// The templates a job may put over a model (`model` in a job spec).
-pub const TEMPLATES: &[&str] = &["forward"];
+pub const TEMPLATES: &[&str] = &["forward", "velocity_tracking"];
 
 /// What a job's environments are: a catalog task, or a template over a loaded model.
 /// Every environment copy of a run is made from one source, so a model is parsed once.
@@ -285,6 +287,11 @@ pub enum TaskSource {
     Forward {
         model: Arc<crate::model::Model>,
         params: forward::ForwardParams,
+        info: Arc<TaskInfo>,
+    },
+    VelocityTracking {
+        model: Arc<crate::model::Model>,
+        params: velocity_tracking::VelocityTrackingParams,
         info: Arc<TaskInfo>,
     },
 }
@@ -307,9 +314,24 @@ impl TaskSource {
         }
     }
 
+    /// The `velocity_tracking` template over `model`.
+    pub fn velocity_tracking(
+        model: Arc<crate::model::Model>,
+        params: velocity_tracking::VelocityTrackingParams,
+    ) -> Self {
+        let info = Arc::new(velocity_tracking::info(&model, &params));
+        TaskSource::VelocityTracking {
+            model,
+            params,
+            info,
+        }
+    }
+
     pub fn info(&self) -> &TaskInfo {
         match self {
-            TaskSource::Catalog { info, .. } | TaskSource::Forward { info, .. } => info,
+            TaskSource::Catalog { info, .. }
+            | TaskSource::Forward { info, .. }
+            | TaskSource::VelocityTracking { info, .. } => info,
         }
     }
 
@@ -322,6 +344,15 @@ impl TaskSource {
                 params,
                 info,
             } => Box::new(forward::Forward::new(model, params, info.clone())),
+            TaskSource::VelocityTracking {
+                model,
+                params,
+                info,
+            } => Box::new(velocity_tracking::VelocityTracking::new(
+                model,
+                params,
+                info.clone(),
+            )),
         }
     }
 
@@ -329,7 +360,9 @@ impl TaskSource {
     pub fn model(&self) -> Option<&Arc<crate::model::Model>> {
         match self {
             TaskSource::Catalog { .. } => None,
-            TaskSource::Forward { model, .. } => Some(model),
+            TaskSource::Forward { model, .. } | TaskSource::VelocityTracking { model, .. } => {
+                Some(model)
+            }
         }
     }
 }

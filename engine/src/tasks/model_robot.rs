@@ -1,0 +1,224 @@
+//! A model's robot in one environment copy: its world, the handles a template reads and
+//! drives, and the names and slots of its coordinates. What every template over a model
+//! (`forward`, `velocity_tracking`) shares.
+
+use rand_distr::{Distribution, StandardNormal};
+use rapier3d::prelude::*;
+use rapier3d_mjcf::{MjcfContactHooks, MjcfRobotHandles};
+
+use super::uniform;
+use super::world::World;
+use crate::model::state::link_pose;
+use crate::model::{Instance, Model, StateLayout};
+
+/// The model's coordinates by name, and which of them belong to the root body (the one
+/// the robot's base is: the first body of the model).
+pub struct Coordinates {
+    pub qpos_names: Vec<String>,
+    pub qvel_names: Vec<String>,
+    /// `qpos` indices of the root's world x and y: a free root's first two, and a root
+    /// slide along a horizontal axis (planar walkers).
+    pub root_xy: Vec<usize>,
+    /// Every `qpos` and `qvel` index of a joint on the root body.
+    pub root_qpos: Vec<usize>,
+    pub root_qvel: Vec<usize>,
+    /// Each joint's first `qpos` and `qvel` index, in the summary's joint order.
+    pub joint_slots: Vec<(usize, usize)>,
+}
+
+impl Coordinates {
+    pub fn new(model: &Model) -> Self {
+        let s = model.summary();
+        let root = s.bodies.first().and_then(|b| b.name.clone());
+        let mut c = Self {
+            qpos_names: Vec::new(),
+            qvel_names: Vec::new(),
+            root_xy: Vec::new(),
+            root_qpos: Vec::new(),
+            root_qvel: Vec::new(),
+            joint_slots: Vec::new(),
+        };
+        for (k, j) in s.joints.iter().enumerate() {
+            let name = j.name.clone().unwrap_or_else(|| format!("joint{k}"));
+            let on_root = j.body == root;
+            let (q0, v0) = (c.qpos_names.len(), c.qvel_names.len());
+            c.joint_slots.push((q0, v0));
+            match j.kind.as_str() {
+                "free" => {
+                    if on_root {
+                        c.root_xy.extend([q0, q0 + 1]);
+                    }
+                    for n in ["x", "y", "z", "qw", "qx", "qy", "qz"] {
+                        c.qpos_names.push(format!("{name}_{n}"));
+                    }
+                    for n in ["vx", "vy", "vz", "wx", "wy", "wz"] {
+                        c.qvel_names.push(format!("{name}_{n}"));
+                    }
+                }
+                "ball" => {
+                    for n in ["qw", "qx", "qy", "qz"] {
+                        c.qpos_names.push(format!("{name}_{n}"));
+                    }
+                    for n in ["wx", "wy", "wz"] {
+                        c.qvel_names.push(format!("{name}_{n}"));
+                    }
+                }
+                kind => {
+                    let horizontal = j.axis[2].abs() < 0.01;
+                    if on_root && kind == "slide" && horizontal {
+                        c.root_xy.push(q0);
+                    }
+                    c.qpos_names.push(name.clone());
+                    c.qvel_names.push(format!("{name}_vel"));
+                }
+            }
+            if on_root {
+                c.root_qpos.extend(q0..c.qpos_names.len());
+                c.root_qvel.extend(v0..c.qvel_names.len());
+            }
+        }
+        c
+    }
+
+    /// The `qpos` and `qvel` index of the hinge or slide joint named `joint`.
+    pub fn scalar_joint(&self, model: &Model, joint: &str) -> Option<(usize, usize)> {
+        let s = model.summary();
+        let k = s
+            .joints
+            .iter()
+            .position(|j| j.name.as_deref() == Some(joint))?;
+        matches!(s.joints[k].kind.as_str(), "hinge" | "slide").then_some(self.joint_slots[k])
+    }
+}
+
+/// The problem with naming `name` as a template's torso, if any.
+pub fn unknown_body(model: &Model, name: Option<&str>) -> Option<String> {
+    let name = name?;
+    let known = model
+        .summary()
+        .bodies
+        .iter()
+        .any(|b| b.name.as_deref() == Some(name));
+    (!known).then(|| format!("the model has no body named {name:?}"))
+}
+
+/// One environment copy of a model's robot.
+pub struct ModelRobot {
+    pub world: World,
+    hooks: Option<MjcfContactHooks>,
+    pub handles: MjcfRobotHandles<Option<MultibodyJointHandle>>,
+    pub layout: StateLayout,
+    torso: RigidBodyHandle,
+    /// A link of the robot's multibody, for the reset's noise.
+    multibody: Option<MultibodyJointHandle>,
+}
+
+impl ModelRobot {
+    /// A fresh copy of `model`; `torso` names the body whose motion the template
+    /// rewards (the model's first body when absent or unknown).
+    pub fn new(model: &Model, torso: Option<&str>) -> Self {
+        let Instance {
+            physics,
+            hooks,
+            handles,
+            layout,
+        } = model.instantiate();
+        let s = model.summary();
+        let torso_index = torso
+            .and_then(|name| {
+                s.bodies
+                    .iter()
+                    .position(|b| b.name.as_deref() == Some(name))
+            })
+            .unwrap_or(0);
+        // MJCF body i (world = 0) is the last rapier body made for it: the loader puts
+        // intermediate bodies for a body's extra joints before it.
+        let torso = model
+            .rapier_body_of(torso_index + 1)
+            .and_then(|i| handles.bodies.get(i).cloned().flatten())
+            .map(|b| b.body)
+            .unwrap_or_else(RigidBodyHandle::invalid);
+        let multibody = handles.joints.iter().find_map(|j| j.joint);
+        Self {
+            world: World::new(physics),
+            hooks,
+            handles,
+            layout,
+            torso,
+            multibody,
+        }
+    }
+
+    pub fn torso_pose(&self) -> Pose {
+        link_pose(&self.world.physics, self.torso)
+    }
+
+    /// The torso's linear and angular velocity in the world frame.
+    pub fn torso_velocity(&self) -> (Vector, Vector) {
+        self.world
+            .physics
+            .bodies
+            .get(self.torso)
+            .map_or((Vector::ZERO, Vector::ZERO), |b| (b.linvel(), b.angvel()))
+    }
+
+    /// Whether any collider of the torso touches anything.
+    pub fn torso_touches(&self) -> bool {
+        let w = &self.world.physics;
+        w.bodies.get(self.torso).is_some_and(|b| {
+            b.colliders().iter().any(|&c| {
+                w.narrow_phase
+                    .contact_pairs_with(c)
+                    .any(|p| p.has_any_active_contact())
+            })
+        })
+    }
+
+    /// Back to the built pose, plus uniform noise of `noise` on every generalized
+    /// coordinate and `noise` times a standard normal on every velocity (a free root's
+    /// orientation is perturbed by a rotation vector, not by adding to its quaternion).
+    pub fn reset(&mut self, rng: &mut dyn rand::RngCore, noise: f32) {
+        self.world.reset();
+        if let Some(link) = self.multibody {
+            let n = self
+                .world
+                .physics
+                .multibody_joints
+                .get(link)
+                .map_or(0, |(mb, _)| mb.ndofs());
+            let disp: Vec<f32> = (0..n).map(|_| uniform(rng, noise)).collect();
+            let vel: Vec<f32> = (0..n)
+                .map(|_| {
+                    let z: f32 = StandardNormal.sample(rng);
+                    noise * z
+                })
+                .collect();
+            self.world.set_multibody_state(link, &disp, &vel);
+        }
+    }
+
+    /// Sets every actuator's control (in the model's control units) for the next steps.
+    pub fn drive(&mut self, ctrl: &[f32]) {
+        let w = &mut self.world.physics;
+        self.handles
+            .apply_controls_multibody(&mut w.bodies, &mut w.multibody_joints, ctrl);
+    }
+
+    /// `n` physics steps, with the model's contact exclusions.
+    pub fn step(&mut self, n: usize) {
+        for _ in 0..n {
+            match &self.hooks {
+                Some(h) => self.world.physics.step_with_events(h, &()),
+                None => self.world.step(),
+            }
+        }
+    }
+
+    pub fn qpos(&self, out: &mut [f32]) {
+        self.layout.qpos(&self.world.physics, out);
+    }
+
+    pub fn qvel(&self, out: &mut [f32]) {
+        self.layout.qvel(&self.world.physics, out);
+    }
+}
