@@ -85,7 +85,18 @@ pub fn load(file: &Path) -> Result<Arc<Model>> {
         .and_then(|n| n.to_str())
         .with_context(|| format!("{} names no file", file.display()))?;
     let limits = ModelLimits::default();
-    let files = ModelFiles::collect(main, &limits, |p| std::fs::read(dir.join(p)))?;
+    // A URDF's `package://NAME/PATH` is PATH from the package's root, a directory above
+    // the description: the nearest one that holds the file.
+    let urdf = main.to_ascii_lowercase().ends_with(".urdf");
+    let read = |p: &str| {
+        let found = dir
+            .ancestors()
+            .take(if urdf { usize::MAX } else { 1 })
+            .map(|d| d.join(p))
+            .find(|f| f.is_file());
+        std::fs::read(found.unwrap_or_else(|| dir.join(p)))
+    };
+    let files = ModelFiles::collect(main, &limits, read)?;
     let model =
         Model::load(&files, dir, &limits).with_context(|| format!("loading {}", file.display()))?;
     Ok(cache::insert(model))

@@ -243,6 +243,57 @@ async fn bad_models_are_refused_naming_the_part_and_the_line() {
 }
 
 #[tokio::test]
+async fn a_urdf_robot_uploads_with_its_package_meshes_and_trains() {
+    let app = App::start(1).await;
+    let urdf = include_str!("fixtures/walker.urdf").as_bytes().to_vec();
+    let mesh = app::POLE_OBJ.as_bytes().to_vec();
+    // Without the mesh its package:// name resolves to, nothing is stored.
+    let lacking = app
+        .send(upload_model(
+            &[("model", "walker.urdf", urdf.clone())],
+            None,
+        ))
+        .await;
+    assert_eq!(lacking.status, 422, "{}", lacking.text());
+    assert!(
+        lacking.text().contains("meshes/pole.obj"),
+        "{}",
+        lacking.text()
+    );
+    let made = app
+        .send(upload_model(
+            &[
+                ("model", "walker.urdf", urdf),
+                ("file", "meshes/pole.obj", mesh),
+            ],
+            None,
+        ))
+        .await;
+    assert_eq!(made.status, 201, "{}", made.text());
+    let model = made.json();
+    let s = &model["summary"];
+    assert_eq!(s["format"], "urdf");
+    assert_eq!(s["dof"], 7, "{s}");
+    assert_eq!(s["actuators"][0]["ctrl_range"], json!([-5.0, 5.0]));
+    let spec = json!({
+        "task": "forward",
+        "model": {"id": model["id"]},
+        "task_params": {"episode_length": 40},
+        "total_steps": 512,
+        "num_envs": 4,
+        "ppo": {"num_steps_per_env": 64, "actor_hidden": [16, 16], "critic_hidden": [16, 16]}
+    });
+    let job = app.submit(&spec).await;
+    let done = app.wait_for(&job, |j| j.status.is_final(), 120).await;
+    assert_eq!(
+        done.status,
+        jobs::store::Status::Succeeded,
+        "{:?}",
+        done.error
+    );
+}
+
+#[tokio::test]
 async fn velocity_tracking_over_an_uploaded_model_checks_its_section_and_trains() {
     let app = App::start(1).await;
     let id = upload_sled(&app).await.json()["id"]

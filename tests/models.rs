@@ -9,6 +9,7 @@ use std::sync::Arc;
 
 use engine::model::{Model, ModelError};
 use engine::tasks::forward::ForwardParams;
+use engine::tasks::velocity_tracking::VelocityTrackingParams;
 use engine::tasks::{to_task_units, TaskSource};
 use rand::{Rng, SeedableRng};
 
@@ -178,6 +179,140 @@ fn gymnasiums_robots_step_stably_under_random_actions() {
             "{file}: a joint passed its limit by {worst} rad"
         );
         println!("{file}: worst limit violation {worst:.3} rad");
+    }
+}
+
+#[test]
+fn gymnasiums_ant_stands_on_velocity_tracking_servos_and_sinks_without_them() {
+    let model = load(&gymnasium_assets().join("ant.xml")).unwrap();
+    let params = VelocityTrackingParams {
+        reset_noise: 0.0,
+        ..VelocityTrackingParams::default()
+    };
+    let source = TaskSource::velocity_tracking(model.clone(), params);
+    let info = source.info().clone();
+    assert_eq!(info.action_dim(), 8);
+    // The ant's ankles are limited to [30, 70] degrees: the targets stay in the range.
+    let ankle = model
+        .summary()
+        .actuators
+        .iter()
+        .position(|a| a.joint == "ankle_1")
+        .unwrap();
+    let (lo, hi) = info.action_bounds(ankle);
+    assert!((lo - 30f32.to_radians()).abs() < 1e-4 && (hi - 70f32.to_radians()).abs() < 1e-4);
+    let torso_height = |task: &dyn engine::tasks::Task| {
+        task.physics()
+            .bodies
+            .iter()
+            .map(|(_, b)| b.translation().z)
+            .fold(f32::MIN, f32::max)
+    };
+    // Every target at its range's middle: the servos hold the ant up on its legs for the
+    // whole 10 s, the base never touching the floor.
+    let mut task = source.make();
+    task.reset(&mut rand_pcg::Pcg64::seed_from_u64(1));
+    let mut terms = vec![0.0; info.reward_terms.len()];
+    let policy = vec![0.0; info.action_dim()];
+    let action: Vec<f32> = (0..info.action_dim())
+        .map(|j| to_task_units(0.0, info.action_bounds(j)))
+        .collect();
+    for i in 0..250 {
+        let step = task.step(&action, &policy, &mut terms, &mut []);
+        assert!(!step.terminated, "the base touched the floor at step {i}");
+    }
+    // The torso is a sphere of 0.25 m: touching the floor below that.
+    let standing = torso_height(task.as_ref());
+    assert!(standing > 0.27, "torso at {standing} m");
+    // The same ant with no force in its joints sinks until its ankles sit on their 30
+    // degree stops: the servos above were holding it higher.
+    let limp = VelocityTrackingParams {
+        reset_noise: 0.0,
+        stiffness: 1e-6,
+        damping: 0.0,
+        ..VelocityTrackingParams::default()
+    };
+    let source = TaskSource::velocity_tracking(model, limp);
+    let mut task = source.make();
+    task.reset(&mut rand_pcg::Pcg64::seed_from_u64(1));
+    for _ in 0..250 {
+        task.step(&action, &policy, &mut terms, &mut []);
+    }
+    let sunk = torso_height(task.as_ref());
+    println!("torso height: {standing} m on servos, {sunk} m limp");
+    assert!(
+        standing > sunk + 0.05,
+        "{standing} m on servos, {sunk} m limp"
+    );
+}
+
+/// solo12 as example-robot-data (from PyPI, in the test venv) ships it for ROS.
+#[test]
+fn solo12_from_its_urdf_loads_with_its_mass_and_stands_on_its_servos() {
+    let robots = PathBuf::from(
+        py("import sysconfig, os; print(os.path.join(sysconfig.get_paths()['purelib'], 'cmeel.prefix/share/example-robot-data/robots'))")
+            .trim(),
+    );
+    let urdf = robots.join("solo_description/robots/solo12.urdf");
+    // The URDF's own figures, read by Python's XML parser: the links' masses and the
+    // moving joints.
+    let script = format!(
+        "import xml.etree.ElementTree as E\nr = E.parse('{}').getroot()\nprint(sum(float(m.get('value')) for m in r.iter('mass')), sum(1 for j in r.iter('joint') if j.get('type') != 'fixed'))",
+        urdf.display()
+    );
+    let figures = py(&script);
+    let mut parts = figures.split_whitespace();
+    let mass: f32 = parts.next().unwrap().parse().unwrap();
+    let moving: usize = parts.next().unwrap().parse().unwrap();
+    let model = load(&urdf).unwrap_or_else(|e| panic!("solo12.urdf: {e:#}"));
+    let s = model.summary();
+    assert_eq!(s.format, engine::model::Format::Urdf);
+    assert_eq!(s.dof, 6 + moving, "a free base and the moving joints");
+    assert_eq!(
+        s.actuators.len(),
+        moving,
+        "a motor per joint with an effort limit"
+    );
+    assert!(
+        (s.total_mass - mass).abs() <= 1e-3 * mass,
+        "total mass {} against the URDF's {mass}",
+        s.total_mass
+    );
+    // Every target at the built pose (legs straight down): the servos hold it up for 5 s,
+    // and random targets keep the state finite.
+    let params = VelocityTrackingParams {
+        reset_noise: 0.0,
+        ..VelocityTrackingParams::default()
+    };
+    let source = TaskSource::velocity_tracking(model, params);
+    let info = source.info().clone();
+    let mut task = source.make();
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(2);
+    task.reset(&mut rng);
+    let mut terms = vec![0.0; info.reward_terms.len()];
+    let zero = vec![0.0; info.action_dim()];
+    let policy: Vec<f32> = (0..info.action_dim())
+        .map(|j| engine::tasks::to_policy_units(0.0, info.action_bounds(j)))
+        .collect();
+    let steps = (5.0 / info.control_dt) as usize;
+    for i in 0..steps {
+        let step = task.step(&zero, &policy, &mut terms, &mut []);
+        assert!(!step.terminated, "the base touched the floor at step {i}");
+    }
+    for _ in 0..1000 {
+        let policy: Vec<f32> = (0..info.action_dim())
+            .map(|_| rng.random_range(-0.2..=0.2))
+            .collect();
+        let action: Vec<f32> = policy
+            .iter()
+            .enumerate()
+            .map(|(j, &p)| to_task_units(p, info.action_bounds(j)))
+            .collect();
+        let step = task.step(&action, &policy, &mut terms, &mut []);
+        assert!(terms.iter().all(|t| t.is_finite()), "{terms:?}");
+        if step.terminated {
+            task.reset(&mut rng);
+        }
     }
 }
 

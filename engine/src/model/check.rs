@@ -50,6 +50,20 @@ const MASS_ATTRIBUTES: &[(&str, usize)] = &[
 /// servo (`kp (ctrl - q) - kv qdot`).
 const ACTUATORS: &[&str] = &["motor", "position"];
 
+/// Checks the description of `files`, MJCF or URDF (through its MJCF translation).
+pub fn check(files: &ModelFiles, limits: &ModelLimits) -> Result<(), ModelError> {
+    match files.format()? {
+        super::Format::Mjcf => check_mjcf(files, limits),
+        super::Format::Urdf => {
+            let mjcf = super::urdf::to_mjcf(files, 0.0)?;
+            check_mjcf(
+                &files.with_description(super::urdf::GENERATED, &mjcf)?,
+                limits,
+            )
+        }
+    }
+}
+
 /// Checks the MJCF description of `files` and every file it includes.
 pub fn check_mjcf(files: &ModelFiles, limits: &ModelLimits) -> Result<(), ModelError> {
     if files.total_bytes() > limits.max_bytes {

@@ -56,7 +56,7 @@ impl ModelFiles {
         files.insert(main.clone(), read(&main).map_err(|e| unreadable(&main, e))?);
         loop {
             let set = Self::new(&main, files.clone())?;
-            match super::check::check_mjcf(&set, limits) {
+            match super::check::check(&set, limits) {
                 Err(ModelError::Missing { path, .. }) if !files.contains_key(&path) => {
                     let bytes = read(&path).map_err(|e| unreadable(&path, e))?;
                     files.insert(path, bytes);
@@ -73,6 +73,22 @@ impl ModelFiles {
             name,
             BTreeMap::from([(name.to_string(), text.as_bytes().to_vec())]),
         )
+    }
+
+    /// The same files with `text` added under `name` as the description: how a
+    /// translated description is checked.
+    pub fn with_description(&self, name: &str, text: &str) -> Result<Self, ModelError> {
+        let mut files = self.files.clone();
+        if files
+            .insert(name.to_string(), text.as_bytes().to_vec())
+            .is_some()
+        {
+            return Err(ModelError::Path {
+                path: name.into(),
+                reason: "is a name this service reserves".into(),
+            });
+        }
+        Self::new(name, files)
     }
 
     pub fn main(&self) -> &str {

@@ -13,6 +13,7 @@ pub mod cache;
 mod check;
 pub mod files;
 pub mod state;
+mod urdf;
 
 use std::path::Path;
 
@@ -168,12 +169,6 @@ pub struct Instance {
 impl Model {
     /// Checks and parses `files`, which the caller has written under `dir`.
     pub fn load(files: &ModelFiles, dir: &Path, limits: &ModelLimits) -> Result<Self, ModelError> {
-        if files.format()? == Format::Urdf {
-            return Err(ModelError::Load(
-                "URDF descriptions are not accepted yet; convert it to MJCF (MuJoCo's `compile` tool does)".into(),
-            ));
-        }
-        check::check_mjcf(files, limits)?;
         let options = MjcfLoaderOptions {
             // The model's own floor is part of the task.
             skip_plane_geoms: false,
@@ -182,9 +177,26 @@ impl Model {
             contact_filter_mode: ContactFilterMode::Asymmetric,
             ..MjcfLoaderOptions::default()
         };
-        let path = dir.join(files.main());
-        let (robot, parsed) = catch(|| MjcfRobot::from_file(&path, options))?
-            .map_err(|e| ModelError::Load(format!("{e:#}")))?;
+        let (robot, parsed) = match files.format()? {
+            Format::Mjcf => {
+                check::check_mjcf(files, limits)?;
+                let path = dir.join(files.main());
+                catch(|| MjcfRobot::from_file(&path, options))?
+                    .map_err(|e| ModelError::Load(format!("{e:#}")))?
+            }
+            Format::Urdf => {
+                let parse = |lift: f32| -> Result<(MjcfRobot, MjcfModel), ModelError> {
+                    let mjcf = urdf::to_mjcf(files, lift)?;
+                    check::check_mjcf(&files.with_description(urdf::GENERATED, &mjcf)?, limits)?;
+                    catch(|| MjcfRobot::from_str(&mjcf, options.clone(), dir))?
+                        .map_err(|e| ModelError::Load(format!("{e:#}")))
+                };
+                // Parsed once where the description puts the root, then again with the
+                // lowest collision point on the floor.
+                let (robot, _) = parse(0.0)?;
+                parse(-lowest_point(&robot))?
+            }
+        };
         let summary = summarize(files, &robot, &parsed)?;
         if summary.dof as u64 > limits.max_dof {
             return Err(ModelError::Limit {
@@ -255,6 +267,30 @@ impl Model {
             handles,
             layout,
         }
+    }
+}
+
+/// The lowest z of any collider of `robot` but the floor (a half-space), at its built
+/// pose; 0 when it has none.
+fn lowest_point(robot: &MjcfRobot) -> f32 {
+    let mut w = PhysicsWorld::new();
+    robot.clone().insert_using_multibody_joints(
+        &mut w.bodies,
+        &mut w.colliders,
+        &mut w.multibody_joints,
+        &mut w.impulse_joints,
+        MjcfMultibodyOptions::empty(),
+    );
+    let lowest = w
+        .colliders
+        .iter()
+        .filter(|(_, c)| c.shape().as_halfspace().is_none())
+        .map(|(_, c)| c.compute_aabb().mins.z)
+        .fold(f32::INFINITY, f32::min);
+    if lowest.is_finite() {
+        lowest
+    } else {
+        0.0
     }
 }
 
@@ -418,7 +454,7 @@ fn summarize(
     Ok(ModelSummary {
         id: files.id(),
         name: parsed.name.clone(),
-        format: Format::Mjcf,
+        format: files.format()?,
         timestep: parsed.option.timestep as f32,
         gravity: [g.x, g.y, g.z],
         total_mass,
