@@ -147,7 +147,7 @@ fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
     );
     for (file, path) in MUJOCO_MODELS.iter().zip(&files) {
         let stem = file.trim_end_matches(".xml");
-        let mut world = crate::model::load(path)?.instantiate().physics;
+        let mut world = crate::model::load(path)?.instantiate();
         let start = cpu_seconds();
         let mut steps = 0u64;
         while cpu_seconds() - start < seconds {

@@ -156,6 +156,16 @@ impl std::fmt::Debug for Model {
     }
 }
 
+impl Instance {
+    /// One physics step, with the model's contact exclusions.
+    pub fn step(&mut self) {
+        match &self.hooks {
+            Some(h) => self.physics.step_with_events(h, &()),
+            None => self.physics.step(),
+        }
+    }
+}
+
 /// One environment copy's physics, with the handles a template reads and drives.
 pub struct Instance {
     pub physics: PhysicsWorld,
@@ -244,10 +254,22 @@ impl Model {
     /// A fresh rapier world of the model at its built pose: multibody joints (impulse
     /// joints let limits overshoot under random torques at rapier's default solver
     /// iterations), the model's gravity and time step, MuJoCo's contact rule.
+    ///
+    /// One solver iteration per step, as MuJoCo solves once per time step: rapier's
+    /// default of 4 rebuilds and factorizes a multibody's mass matrix in each (with the
+    /// solves against it, three quarters of a humanoid's step), which made gymnasium's
+    /// robots 2.7-3.4x slower without changing how far they sink into the floor at rest
+    /// (at most 1 mm either way; MuJoCo's soft contacts 4 mm) or how much energy a
+    /// passive chain loses (14.4 J of 58.9 J in 10 s, 14.0 J with four iterations). Joints pass their
+    /// limits more under random full torques (the ant's by 0.12 rad against 0.03), still
+    /// less than MuJoCo's soft limits on the same files. Each is tested against MuJoCo.
     pub fn instantiate(&self) -> Instance {
         let mut physics = PhysicsWorld::new();
         physics.gravity = self.robot.gravity;
         physics.integration_parameters.dt = self.summary.timestep;
+        physics.integration_parameters.num_solver_iterations = 1;
+        // rapier times every stage of a step by default: 5-8 % of these models' steps.
+        physics.physics_pipeline.counters.disable();
         let robot = self.robot.clone();
         let layout_source = robot.qpos_dofs.clone();
         let handles = robot.insert_using_multibody_joints(

@@ -52,6 +52,8 @@ pub struct World {
 impl World {
     /// Takes a fully built scene; its current state becomes the reset state.
     pub fn new(mut physics: PhysicsWorld) -> Self {
+        // rapier times every stage of a step by default, which nothing here reads.
+        physics.physics_pipeline.counters.disable();
         // A new multibody counts its fixed root as free (6 extra dofs) until forward
         // kinematics runs; settle that before the state is saved.
         let handles: Vec<_> = physics.multibody_joints.iter().map(|(h, ..)| h).collect();
