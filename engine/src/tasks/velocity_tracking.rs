@@ -410,11 +410,6 @@ impl VelocityTracking {
         }
     }
 
-    /// This episode's command.
-    pub fn command(&self) -> [f32; 3] {
-        self.command
-    }
-
     /// The base's linear and angular velocity in its own frame.
     fn base_velocity(&self) -> (Vector, Vector) {
         let r = self.robot.torso_pose().rotation.inverse();
