@@ -358,10 +358,8 @@ async fn an_evaluation_past_its_wall_time_fails_with_the_reason() {
         .await;
     assert_eq!(too_big.status, 413, "{}", too_big.text());
     // One at a time: a second while the first waits is told to retry.
-    app.stop_workers();
-    // A worker looking at the queue as it was told finishes that look (milliseconds, and
-    // the queue is empty) and stops; none is left to take the next evaluation.
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    // Once they have stopped, none is left to take the next evaluation.
+    app.stop_workers().await;
     let asked = json!({"job_id": job, "source": "checkpoint"});
     let first = app.post("/v1/evaluations", &asked).await;
     assert_eq!(first.status, 201, "{}", first.text());

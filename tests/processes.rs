@@ -327,20 +327,31 @@ async fn the_api_holds_its_contract_under_schemathesis() {
         .unwrap()
         .trim()
         .to_string();
-    // The server re-asks whether any key exists at most once a second.
-    std::thread::sleep(Duration::from_millis(1100));
-    let mut anonymous = std::net::TcpStream::connect(&host).unwrap();
-    write!(
-        anonymous,
-        "GET /v1/jobs HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
-    )
-    .unwrap();
-    let mut status = String::new();
-    BufReader::new(anonymous).read_line(&mut status).unwrap();
-    assert!(
-        status.starts_with("HTTP/1.1 401"),
-        "keys are in force: {status}"
-    );
+    // The server re-asks whether any key exists at most once a second: asked until it
+    // refuses an anonymous request, for at most 10 s.
+    let anonymous_status = || {
+        let mut anonymous = std::net::TcpStream::connect(&host).unwrap();
+        write!(
+            anonymous,
+            "GET /v1/jobs HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n"
+        )
+        .unwrap();
+        let mut status = String::new();
+        BufReader::new(anonymous).read_line(&mut status).unwrap();
+        status
+    };
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let status = anonymous_status();
+        if status.starts_with("HTTP/1.1 401") {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "keys are not in force after 10 s: {status}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
     fuzz(&["--header", &format!("Authorization: Bearer {key}")]);
 }
 
@@ -511,10 +522,13 @@ async fn jobs_succeed_through_twenty_kills_of_their_workers() {
             for id in &ids {
                 all_done &= app.job(id).await.status.is_final();
             }
-            assert!(
-                !all_done,
-                "the jobs finished after {kills} kills: give them more work"
-            );
+            // On a machine fast enough to finish them before the twentieth kill, more
+            // jobs keep the workers busy: every job is checked the same way below.
+            if all_done {
+                for _ in 0..5 {
+                    ids.push(app.submit(&small_job(ITERATIONS * 1024)).await);
+                }
+            }
             tokio::time::sleep(Duration::from_millis(50)).await;
             continue;
         }
@@ -538,8 +552,9 @@ async fn jobs_succeed_through_twenty_kills_of_their_workers() {
         attempts += job.attempt;
     }
     assert!(
-        attempts >= 5 + 20,
-        "every kill ended an attempt: {attempts} attempts"
+        attempts >= ids.len() as i64 + 20,
+        "every kill ended an attempt: {attempts} attempts over {} jobs",
+        ids.len()
     );
 }
 

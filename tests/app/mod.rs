@@ -29,6 +29,8 @@ pub struct App {
     pub store: Store,
     router: Router,
     stop: watch::Sender<bool>,
+    /// The embedded workers' tasks, for waiting until they have stopped.
+    workers: std::sync::Mutex<Vec<tokio::task::JoinHandle<()>>>,
     dir: tempfile::TempDir,
     database: String,
 }
@@ -48,6 +50,7 @@ impl App {
         let store = Store::open(&database).await.unwrap();
         let state = server::AppState::new(store.clone(), limits).unwrap();
         let (stop, shutdown) = watch::channel(false);
+        let mut handles = Vec::new();
         for i in 0..workers {
             let cfg = RunnerConfig {
                 name: format!("embedded-{i}"),
@@ -55,12 +58,17 @@ impl App {
                 checkpoint_every: CHECKPOINT_EVERY,
                 ..RunnerConfig::default()
             };
-            tokio::spawn(worker::run(store.clone(), cfg, shutdown.clone()));
+            handles.push(tokio::spawn(worker::run(
+                store.clone(),
+                cfg,
+                shutdown.clone(),
+            )));
         }
         App {
             store,
             router: server::router(state),
             stop,
+            workers: std::sync::Mutex::new(handles),
             dir,
             database,
         }
@@ -172,9 +180,17 @@ impl App {
         self.store.events(id, 0, 1000).await.unwrap()
     }
 
-    /// Tells the embedded workers to stop; they finish what they hold first.
-    pub fn stop_workers(&self) {
+    /// Tells the embedded workers to stop and waits until they have (they finish what
+    /// they hold first), for at most a minute.
+    pub async fn stop_workers(&self) {
         let _ = self.stop.send(true);
+        let handles = std::mem::take(&mut *self.workers.lock().unwrap());
+        for h in handles {
+            tokio::time::timeout(Duration::from_secs(60), h)
+                .await
+                .expect("a worker stops within a minute")
+                .expect("a worker's task ends without a panic");
+        }
     }
 
     pub async fn event_kinds(&self, id: &str) -> Vec<String> {
