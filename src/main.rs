@@ -76,6 +76,15 @@ enum Command {
         #[command(subcommand)]
         command: KeysCommand,
     },
+    /// Write a consistent copy of a live SQLite store to FILE (workers may go on
+    /// training meanwhile); `sqlite://FILE` opens the copy. PostgreSQL: use pg_dump.
+    Backup {
+        /// The store to copy: `sqlite://FILE`.
+        #[arg(long, default_value = "sqlite://gage.db")]
+        database: String,
+        /// Where to write the copy; must not exist.
+        file: std::path::PathBuf,
+    },
     /// Summarize a set of runs: a table and learning-curve plots (experiments/).
     Report(report::ReportArgs),
     /// Run a sweep (a base spec, a grid of values, seeds) locally: children, statistics,
@@ -283,6 +292,7 @@ fn main() -> ExitCode {
         Command::Keys {
             command: KeysCommand::Create { tenant, database },
         } => block_on(service::create_key(&database, &tenant)),
+        Command::Backup { database, file } => block_on(service::backup(&database, &file)),
         Command::Policy { command } => policy::run(command),
         Command::Bench {
             seconds,

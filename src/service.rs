@@ -111,6 +111,16 @@ pub async fn worker(database: &str, concurrency: usize, runner: RunnerConfig) ->
     Ok(())
 }
 
+/// `gage backup`: a consistent copy of the store at `database` in `file`.
+pub async fn backup(database: &str, file: &std::path::Path) -> Result<()> {
+    let store = Store::open(database)
+        .await
+        .with_context(|| format!("opening {database}"))?;
+    store.backup_to(file).await?;
+    println!("{}", file.display());
+    Ok(())
+}
+
 pub async fn create_key(database: &str, tenant: &str) -> Result<()> {
     if tenant.is_empty() || tenant.len() > 64 {
         bail!("--tenant must be 1 to 64 characters");

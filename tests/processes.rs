@@ -713,3 +713,79 @@ async fn a_postgres_restart_mid_job_loses_no_job_and_no_metric_row() {
     let (status, seen) = http(&host, "GET", &format!("/v1/jobs/{id}"), None);
     assert_eq!((status, &seen["status"]), (200, &json!("succeeded")));
 }
+
+/// `gage backup` while a job trains: the copy holds every job that had finished whole
+/// (its status, every metric row, its policy), and the one in flight as a consistent
+/// prefix of its rows. On PostgreSQL the command refuses and names PostgreSQL's tools.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_backup_of_a_live_store_holds_every_finished_job_whole() {
+    let app = App::start(1).await;
+    let file = app.dir().join("copy.db");
+    let backup = || {
+        gage(&[
+            "backup",
+            "--database",
+            &app.database(),
+            file.to_str().unwrap(),
+        ])
+    };
+    if app.database().starts_with("postgres") {
+        let out = backup();
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(!out.status.success());
+        assert!(stderr.contains("pg_dump"), "{stderr}");
+        return;
+    }
+    let done = app.submit(&small_job(8 * 1024)).await;
+    app.wait_for(&done, succeeded, 300).await;
+    let running = app.submit(&small_job(60 * 1024)).await;
+    app.wait_for_rows(&running, 2, 300).await;
+    let out = backup();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!backup().status.success(), "a backup overwrote a file");
+
+    let copy = jobs::store::Store::open(&format!("sqlite://{}", file.display()))
+        .await
+        .unwrap();
+    let tenant = server::OPEN_TENANT;
+    let job = copy.get_job(tenant, &done).await.unwrap().expect("the job");
+    assert_eq!(job.status, Status::Succeeded);
+    let rows = |store: jobs::store::Store, id: String| async move {
+        store
+            .metrics(&id, -1, 10_000)
+            .await
+            .unwrap()
+            .iter()
+            .map(|r| r.get("iteration").unwrap() as u64)
+            .collect::<Vec<u64>>()
+    };
+    assert_eq!(
+        rows(copy.clone(), done.clone()).await,
+        (1..=8).collect::<Vec<_>>()
+    );
+    let policy = copy
+        .policy(tenant, &done)
+        .await
+        .unwrap()
+        .expect("its policy");
+    assert_eq!(
+        policy.sha256,
+        jobs::store::sha256_hex(&policy.wasm),
+        "the module whole"
+    );
+    let live = app.get(&format!("/v1/jobs/{done}/policy.wasm")).await;
+    assert_eq!(live.body, policy.wasm);
+    // The job in flight: a prefix of its rows, with no gap, that the live job went past.
+    let prefix = rows(copy.clone(), running.clone()).await;
+    assert!(prefix.len() >= 2, "{prefix:?}");
+    assert_eq!(prefix, (1..=prefix.len() as u64).collect::<Vec<_>>());
+    app.wait_for(&running, succeeded, 300).await;
+    assert_eq!(
+        app.iterations(&running).await,
+        (1..=60).collect::<Vec<u64>>()
+    );
+}

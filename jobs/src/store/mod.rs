@@ -15,6 +15,7 @@
 //! claim numbers itself (see `jobs.rs`).
 
 mod artifacts;
+mod backup;
 mod evaluations;
 mod history;
 mod idempotency;
@@ -81,6 +82,8 @@ pub enum StoreError {
     /// Stored model files that no longer form a model: retrying will not mend them.
     #[error("the stored model is unusable: {0}")]
     BadModel(String),
+    #[error("backup refused: {0}")]
+    Backup(String),
 }
 
 impl StoreError {
