@@ -675,6 +675,7 @@ components:
                 torso: { type: string, nullable: true, description: "The body whose x velocity is the forward speed (default: the model's first body)" }
                 healthy_z: { type: array, items: { type: number }, minItems: 2, maxItems: 2, nullable: true }
                 healthy_pitch: { type: array, items: { type: number }, minItems: 2, maxItems: 2, nullable: true }
+                healthy_state: { type: array, items: { type: number }, minItems: 2, maxItems: 2, nullable: true, description: "The range every observed coordinate and velocity must stay within (Hopper, Walker2d: [-100, 100])" }
                 terminate_when_unhealthy: { type: boolean, default: true }
                 reset_noise: { type: number, minimum: 0, default: 0.1 }
                 target_speed: { type: number, exclusiveMinimum: true, minimum: 0, default: 1 }

@@ -7,8 +7,8 @@
 //! - `ctrl`: `-sum a_i^2` over the actuators, on the raw policy output mapped to control
 //!   units without clipping (gymnasium charges the action it is given; a Gaussian's draw
 //!   beyond the control range costs more, as in IsaacLab);
-//! - `healthy`: 1 while the health rule holds (torso height, and pitch for planar
-//!   walkers, within their ranges), 0 otherwise and 0 without a rule;
+//! - `healthy`: 1 while the health rule holds (torso height, pitch for planar walkers,
+//!   and the observed state, within their ranges), 0 otherwise and 0 without a rule;
 //! - `speed` (the goal term, for GAGE's g): `clip(v / target_speed, 0, 1)`.
 //!
 //! Observations: `qpos` without the root's x and y (gymnasium's
@@ -50,6 +50,11 @@ pub struct ForwardParams {
     /// (Hopper -0.2-0.2, Walker2d -1-1). No pitch rule when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub healthy_pitch: Option<[f32; 2]>,
+    /// The range every observed coordinate and velocity (before `velocity_clip`) must
+    /// stay within (Hopper, Walker2d: -100-100, gymnasium's `healthy_state_range` over
+    /// the state without the root's x). No state rule when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub healthy_state: Option<[f32; 2]>,
     /// End the episode when the robot is unhealthy.
     #[serde(default = "default_true")]
     pub terminate_when_unhealthy: bool,
@@ -84,6 +89,7 @@ impl Default for ForwardParams {
             torso: None,
             healthy_z: None,
             healthy_pitch: None,
+            healthy_state: None,
             terminate_when_unhealthy: true,
             reset_noise: default_reset_noise(),
             target_speed: default_target_speed(),
@@ -102,6 +108,7 @@ impl ForwardParams {
         for (field, range) in [
             ("healthy_z", self.healthy_z),
             ("healthy_pitch", self.healthy_pitch),
+            ("healthy_state", self.healthy_state),
         ] {
             if let Some([lo, hi]) = range {
                 if lo.is_nan() || hi.is_nan() || lo >= hi {
@@ -232,16 +239,27 @@ impl Forward {
         }
     }
 
-    fn healthy(&self) -> bool {
+    /// Whether the health rule holds, with `qpos` and `qvel` read after the step.
+    fn healthy(&self, qpos: &[f32], qvel: &[f32]) -> bool {
         let pose = self.robot.torso_pose();
         let within = |r: Option<[f32; 2]>, v: f32| r.is_none_or(|[lo, hi]| v >= lo && v <= hi);
         let pitch = pose.rotation.to_scaled_axis().y;
+        let observed = qpos
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| !self.excluded.contains(k))
+            .map(|(_, q)| q)
+            .chain(qvel);
         within(self.params.healthy_z, pose.translation.z)
             && within(self.params.healthy_pitch, pitch)
+            && observed
+                .into_iter()
+                .all(|&v| within(self.params.healthy_state, v))
     }
 
     fn has_health_rule(&self) -> bool {
-        self.params.healthy_z.is_some() || self.params.healthy_pitch.is_some()
+        let p = &self.params;
+        p.healthy_z.is_some() || p.healthy_pitch.is_some() || p.healthy_state.is_some()
     }
 }
 
@@ -299,12 +317,12 @@ impl Task for Forward {
             let raw = lo + (p + 1.0) * 0.5 * (hi - lo);
             ctrl_cost += raw * raw;
         }
-        let healthy = self.healthy();
-        let finite = v.is_finite() && {
-            let qpos = &mut self.state.get_mut().0;
-            self.robot.qpos(qpos);
-            qpos.iter().all(|q| q.is_finite())
-        };
+        let mut state = std::mem::take(self.state.get_mut());
+        self.robot.qpos(&mut state.0);
+        self.robot.qvel(&mut state.1);
+        let healthy = self.healthy(&state.0, &state.1);
+        let finite = v.is_finite() && state.0.iter().all(|q| q.is_finite());
+        *self.state.get_mut() = state;
         terms[0] = if finite { v } else { 0.0 };
         terms[1] = if self.has_health_rule() && healthy {
             1.0
@@ -445,6 +463,29 @@ mod tests {
                 .terminated
         );
         assert_eq!(terms[1], 1.0);
+    }
+
+    #[test]
+    fn a_state_past_its_healthy_range_ends_the_episode() {
+        // Pushed to 1 m/s, the sled's speed leaves a state range of +-0.5.
+        let params = ForwardParams {
+            healthy_state: Some([-0.5, 0.5]),
+            reset_noise: 0.0,
+            ..ForwardParams::default()
+        };
+        let (_, source) = sled(params);
+        let mut task = source.make();
+        task.reset(&mut rand_pcg::Pcg64::new(1, 1));
+        let (mut terms, mut metrics) = (vec![0.0; 4], vec![0.0; 1]);
+        let first = task.step(&[0.0, 0.0], &[0.0, 0.0], &mut terms, &mut metrics);
+        assert!(!first.terminated);
+        assert_eq!(terms[1], 1.0);
+        let ended = (0..40).find(|_| {
+            task.step(&[1.0, 0.0], &[1.0, 0.0], &mut terms, &mut metrics)
+                .terminated
+        });
+        assert!(ended.is_some(), "the sled never left the range");
+        assert_eq!(terms[1], 0.0);
     }
 
     #[test]
