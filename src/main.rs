@@ -128,6 +128,21 @@ enum KeysCommand {
         #[arg(long, default_value = "sqlite://gage.db")]
         database: String,
     },
+    /// List the keys by id (never the key itself), tenant, creation and revocation.
+    List {
+        /// The store: `sqlite://FILE` or `postgres://USER@HOST/DB`.
+        #[arg(long, default_value = "sqlite://gage.db")]
+        database: String,
+    },
+    /// Revoke a key by its id (from `gage keys list`): every server of the store refuses
+    /// it from its next request on. A revoked key stays listed.
+    Revoke {
+        /// The key's id: the first 12 hex digits of its hash.
+        id: String,
+        /// The store: `sqlite://FILE` or `postgres://USER@HOST/DB`.
+        #[arg(long, default_value = "sqlite://gage.db")]
+        database: String,
+    },
 }
 
 /// What the server admits (`GET /v1/limits` shows it).
@@ -289,9 +304,13 @@ fn main() -> ExitCode {
             concurrency,
             runner,
         } => block_on(service::worker(&database, concurrency, runner.config())),
-        Command::Keys {
-            command: KeysCommand::Create { tenant, database },
-        } => block_on(service::create_key(&database, &tenant)),
+        Command::Keys { command } => match command {
+            KeysCommand::Create { tenant, database } => {
+                block_on(service::create_key(&database, &tenant))
+            }
+            KeysCommand::List { database } => block_on(service::list_keys(&database)),
+            KeysCommand::Revoke { id, database } => block_on(service::revoke_key(&database, &id)),
+        },
         Command::Backup { database, file } => block_on(service::backup(&database, &file)),
         Command::Policy { command } => policy::run(command),
         Command::Bench {

@@ -121,6 +121,40 @@ pub async fn backup(database: &str, file: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
+/// `gage keys list`: one line per key, never the key itself.
+pub async fn list_keys(database: &str) -> Result<()> {
+    let store = Store::open(database)
+        .await
+        .with_context(|| format!("opening {database}"))?;
+    let date = |ms: i64| {
+        let t = std::time::UNIX_EPOCH + std::time::Duration::from_millis(ms.max(0) as u64);
+        httpdate::fmt_http_date(t)
+    };
+    println!("{:<14} {:<20} {:<31} revoked", "id", "tenant", "created");
+    for k in store.list_keys().await? {
+        println!(
+            "{:<14} {:<20} {:<31} {}",
+            k.id,
+            k.tenant,
+            date(k.created_at),
+            k.revoked_at.map_or("-".to_string(), date)
+        );
+    }
+    Ok(())
+}
+
+/// `gage keys revoke ID`.
+pub async fn revoke_key(database: &str, id: &str) -> Result<()> {
+    let store = Store::open(database)
+        .await
+        .with_context(|| format!("opening {database}"))?;
+    if !store.revoke_key(id).await? {
+        bail!("no unrevoked key has the id {id:?} (`gage keys list` shows them)");
+    }
+    println!("revoked {id}");
+    Ok(())
+}
+
 pub async fn create_key(database: &str, tenant: &str) -> Result<()> {
     if tenant.is_empty() || tenant.len() > 64 {
         bail!("--tenant must be 1 to 64 characters");

@@ -662,3 +662,50 @@ async fn an_iteration_longer_than_the_lease_keeps_it() {
     );
     assert_eq!(job.attempt, 1);
 }
+
+/// The status of `GET /v1/jobs` with `auth` as the authorization header, if any.
+async fn list_jobs_status(app: &App, auth: Option<String>) -> u16 {
+    let headers: Vec<(&str, &str)> = auth
+        .as_deref()
+        .map(|a| ("authorization", a))
+        .into_iter()
+        .collect();
+    app.send(request("GET", "/v1/jobs", &headers, None))
+        .await
+        .status
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_revoked_key_is_refused_and_revoking_the_last_never_opens_the_server() {
+    let app = App::start(0).await;
+    let key_a = app.store.create_key("a").await.unwrap();
+    let key_b = app.store.create_key("b").await.unwrap();
+    let bearer = |k: &str| Some(format!("Bearer {k}"));
+    let get = |auth: Option<String>| list_jobs_status(&app, auth);
+    assert_eq!(get(bearer(&key_a)).await, 200);
+    let listed = app.store.list_keys().await.unwrap();
+    assert_eq!(listed.len(), 2);
+    let ids: Vec<&str> = listed.iter().map(|k| k.id.as_str()).collect();
+    // An id names a key without revealing it.
+    for (k, key) in listed.iter().zip([&key_a, &key_b]) {
+        assert_eq!(k.id.len(), jobs::store::KEY_ID_DIGITS);
+        assert!(!key.contains(&k.id), "the id is not a piece of the key");
+    }
+    let id_a = listed
+        .iter()
+        .find(|k| k.tenant == "a")
+        .map(|k| k.id.clone())
+        .unwrap();
+    assert!(app.store.revoke_key(&id_a).await.unwrap());
+    assert!(!app.store.revoke_key(&id_a).await.unwrap(), "revoked once");
+    assert!(!app.store.revoke_key("zz").await.unwrap(), "not an id");
+    assert_eq!(get(bearer(&key_a)).await, 401, "the revoked key");
+    assert_eq!(get(bearer(&key_b)).await, 200, "the other tenant's key");
+    let id_b = ids.iter().find(|i| **i != id_a).unwrap().to_string();
+    assert!(app.store.revoke_key(&id_b).await.unwrap());
+    // Every key revoked: still a server with keys, not an open one.
+    assert_eq!(get(None).await, 401, "anonymous after the last revocation");
+    assert_eq!(get(bearer(&key_b)).await, 401);
+    let listed = app.store.list_keys().await.unwrap();
+    assert!(listed.iter().all(|k| k.revoked_at.is_some()), "{listed:?}");
+}

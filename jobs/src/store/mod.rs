@@ -41,6 +41,7 @@ pub use evaluations::{
 pub use history::Event;
 pub use idempotency::Reservation;
 pub use jobs::{Claim, Job, JobError, JobProgress, Status};
+pub use keys::{KeyInfo, KEY_ID_DIGITS};
 pub use leases::Beat;
 pub use models::{Deleted, ModelRecord};
 pub use stats::QueueStats;
