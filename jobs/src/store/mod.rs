@@ -314,6 +314,64 @@ mod tests {
         }
     }
 
+    /// A store's schema: `table.column` and `table:index` names, sorted, for the indexes
+    /// a migration creates (not the ones the database makes for a key or a UNIQUE).
+    async fn schema(store: &Store) -> (Vec<String>, Vec<String>) {
+        let strings = |sql: &'static str| async move {
+            let rows = sqlx::query(sql).fetch_all(&store.pool).await.unwrap();
+            let mut v: Vec<String> = rows.iter().map(|r| r.get::<String, _>(0)).collect();
+            v.sort();
+            v
+        };
+        match store.backend {
+            Backend::Sqlite => (
+                strings(
+                    "SELECT m.name || '.' || p.name FROM sqlite_master m, pragma_table_info(m.name) p \
+                     WHERE m.type = 'table' AND m.name NOT LIKE 'sqlite_%' AND m.name NOT LIKE '_sqlx%'",
+                )
+                .await,
+                strings(
+                    "SELECT tbl_name || ':' || name FROM sqlite_master \
+                     WHERE type = 'index' AND sql IS NOT NULL",
+                )
+                .await,
+            ),
+            Backend::Postgres => (
+                strings(
+                    "SELECT table_name || '.' || column_name FROM information_schema.columns \
+                     WHERE table_schema = current_schema() AND table_name NOT LIKE '_sqlx%'",
+                )
+                .await,
+                strings(
+                    "SELECT tablename || ':' || indexname FROM pg_indexes \
+                     WHERE schemaname = current_schema() AND tablename NOT LIKE '_sqlx%' \
+                     AND indexname NOT IN (SELECT conname FROM pg_constraint)",
+                )
+                .await,
+            ),
+        }
+    }
+
+    #[tokio::test]
+    #[ignore = "needs PostgreSQL: scripts/test runs it with GAGE_TEST_DATABASE set"]
+    async fn the_sqlite_and_postgres_migrations_make_the_same_tables_columns_and_indexes() {
+        assert!(
+            crate::scratch::on_postgres(),
+            "GAGE_TEST_DATABASE must name a PostgreSQL server"
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let sqlite = Store::open(&format!("sqlite://{}", dir.path().join("s.db").display()))
+            .await
+            .unwrap();
+        let postgres = temp_store(dir.path()).await;
+        let (sqlite_columns, sqlite_indexes) = schema(&sqlite).await;
+        let (pg_columns, pg_indexes) = schema(&postgres).await;
+        assert!(sqlite_columns.len() > 50, "{sqlite_columns:?}");
+        assert_eq!(sqlite_columns, pg_columns, "columns");
+        assert!(!sqlite_indexes.is_empty());
+        assert_eq!(sqlite_indexes, pg_indexes, "indexes");
+    }
+
     async fn temp_store(dir: &std::path::Path) -> Store {
         let url = crate::scratch::database(dir).await.unwrap();
         Store::open(&url).await.unwrap()
