@@ -167,7 +167,7 @@ fn write_summary(args: &ReportArgs, groups: &BTreeMap<(String, String), Group>) 
             .iter()
             .filter_map(|r| r.steps.last().copied())
             .fold(0.0, f64::max);
-        // The trap (the test): vanilla PPO's goal achievement stays low while its
+        // The trap holds when vanilla PPO's goal achievement stays low while its
         // auxiliary reward is high, i.e. at least half what standing still earns.
         let trap = if *config == args.vanilla {
             if goal < 0.2 && aux >= 0.5 * g.standing {

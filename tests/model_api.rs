@@ -13,6 +13,19 @@ async fn upload_sled(app: &App) -> Reply {
     app.send(upload_model(&sled_parts(), None)).await
 }
 
+/// The job of `spec`, submitted and waited on until it succeeded.
+async fn trained(app: &App, spec: &Value) -> String {
+    let job = app.submit(spec).await;
+    let done = app.wait_for(&job, |j| j.status.is_final(), 120).await;
+    assert_eq!(
+        done.status,
+        jobs::store::Status::Succeeded,
+        "{:?}",
+        done.error
+    );
+    job
+}
+
 /// The field of a 422's first error.
 fn field(reply: &Reply) -> String {
     assert_eq!(reply.status, 422, "{}", reply.text());
@@ -283,14 +296,7 @@ async fn a_urdf_robot_uploads_with_its_package_meshes_and_trains() {
         "num_envs": 4,
         "ppo": {"num_steps_per_env": 64, "actor_hidden": [16, 16], "critic_hidden": [16, 16]}
     });
-    let job = app.submit(&spec).await;
-    let done = app.wait_for(&job, |j| j.status.is_final(), 120).await;
-    assert_eq!(
-        done.status,
-        jobs::store::Status::Succeeded,
-        "{:?}",
-        done.error
-    );
+    trained(&app, &spec).await;
 }
 
 #[tokio::test]
@@ -326,14 +332,7 @@ async fn velocity_tracking_over_an_uploaded_model_checks_its_section_and_trains(
         "task_params.weights.healthy"
     );
 
-    let job = app.submit(&spec).await;
-    let done = app.wait_for(&job, |j| j.status.is_final(), 120).await;
-    assert_eq!(
-        done.status,
-        jobs::store::Status::Succeeded,
-        "{:?}",
-        done.error
-    );
+    let job = trained(&app, &spec).await;
     let policy = app.get(&format!("/v1/jobs/{job}/policy")).await.json();
     let metadata: &Value = &policy["metadata"];
     assert_eq!(metadata["task"], "velocity_tracking");
@@ -380,14 +379,7 @@ async fn a_job_trains_a_template_over_an_uploaded_model_to_its_policy() {
         "base.model.id"
     );
 
-    let job = app.submit(&spec).await;
-    let done = app.wait_for(&job, |j| j.status.is_final(), 120).await;
-    assert_eq!(
-        done.status,
-        jobs::store::Status::Succeeded,
-        "{:?}",
-        done.error
-    );
+    let job = trained(&app, &spec).await;
     let policy = app.get(&format!("/v1/jobs/{job}/policy")).await.json();
     let metadata: &Value = &policy["metadata"];
     assert_eq!(metadata["task"], "forward");

@@ -114,6 +114,24 @@ fn dm_controls_quadruped_is_refused_with_what_cannot_be_expressed() {
     }
 }
 
+/// A uniformly random action within `+-half` in policy units: the policy output and the
+/// same action in the task's units.
+fn random_action(
+    info: &engine::tasks::TaskInfo,
+    rng: &mut impl Rng,
+    half: f32,
+) -> (Vec<f32>, Vec<f32>) {
+    let policy: Vec<f32> = (0..info.action_dim())
+        .map(|_| rng.random_range(-half..=half))
+        .collect();
+    let action = policy
+        .iter()
+        .enumerate()
+        .map(|(j, &p)| to_task_units(p, info.action_bounds(j)))
+        .collect();
+    (policy, action)
+}
+
 /// MuJoCo on `file` under uniformly random controls for 1,000 control steps of 5
 /// physics steps: the most any limited hinge or slide passed its range by (rad or m).
 fn mujoco_limit_violation(file: &Path) -> f32 {
@@ -157,14 +175,7 @@ fn gymnasiums_robots_step_stably_under_random_actions() {
         let mut metrics = vec![0.0; info.episode_metrics.len()];
         let mut worst = 0.0f32;
         for _ in 0..1000 {
-            let policy: Vec<f32> = (0..info.action_dim())
-                .map(|_| rng.random_range(-1.0..=1.0))
-                .collect();
-            let action: Vec<f32> = policy
-                .iter()
-                .enumerate()
-                .map(|(j, &p)| to_task_units(p, info.action_bounds(j)))
-                .collect();
+            let (policy, action) = random_action(&info, &mut rng, 1.0);
             let step = task.step(&action, &policy, &mut terms, &mut metrics);
             task.observe(&mut obs);
             assert!(
@@ -378,14 +389,7 @@ fn solo12_from_its_urdf_loads_with_its_mass_and_stands_on_its_servos() {
         assert!(!step.terminated, "the base touched the floor at step {i}");
     }
     for _ in 0..1000 {
-        let policy: Vec<f32> = (0..info.action_dim())
-            .map(|_| rng.random_range(-0.2..=0.2))
-            .collect();
-        let action: Vec<f32> = policy
-            .iter()
-            .enumerate()
-            .map(|(j, &p)| to_task_units(p, info.action_bounds(j)))
-            .collect();
+        let (policy, action) = random_action(&info, &mut rng, 0.2);
         let step = task.step(&action, &policy, &mut terms, &mut []);
         assert!(terms.iter().all(|t| t.is_finite()), "{terms:?}");
         if step.terminated {

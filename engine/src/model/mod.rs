@@ -159,10 +159,15 @@ impl std::fmt::Debug for Model {
 impl Instance {
     /// One physics step, with the model's contact exclusions.
     pub fn step(&mut self) {
-        match &self.hooks {
-            Some(h) => self.physics.step_with_events(h, &()),
-            None => self.physics.step(),
-        }
+        step(&mut self.physics, self.hooks.as_ref());
+    }
+}
+
+/// One physics step of a model's world, with its `<contact><exclude>` pairs if any.
+pub fn step(physics: &mut PhysicsWorld, hooks: Option<&MjcfContactHooks>) {
+    match hooks {
+        Some(h) => physics.step_with_events(h, &()),
+        None => physics.step(),
     }
 }
 
@@ -257,7 +262,7 @@ impl Model {
     ///
     /// One solver iteration per step, as MuJoCo solves once per time step: rapier's
     /// default of 4 rebuilds and factorizes a multibody's mass matrix in each (with the
-    /// solves against it, three quarters of a humanoid's step), which made gymnasium's
+    /// solves against it, 70 % of a humanoid's step), which made gymnasium's
     /// robots 2.7-3.4x slower without changing how far they sink into the floor at rest
     /// (at most 1 mm either way; MuJoCo's soft contacts 4 mm) or how much energy a
     /// passive chain loses (14.4 J of 58.9 J in 10 s, 14.0 J with four iterations). Joints pass their
@@ -268,7 +273,7 @@ impl Model {
         physics.gravity = self.robot.gravity;
         physics.integration_parameters.dt = self.summary.timestep;
         physics.integration_parameters.num_solver_iterations = 1;
-        // rapier times every stage of a step by default: 5-8 % of these models' steps.
+        // rapier times every stage of a step by default: 2-8 % of these models' steps.
         physics.physics_pipeline.counters.disable();
         let robot = self.robot.clone();
         let layout_source = robot.qpos_dofs.clone();
@@ -292,8 +297,8 @@ impl Model {
     }
 }
 
-/// The lowest z of any collider of `robot` but the floor (a half-space), at its built
-/// pose; 0 when it has none.
+/// The lowest z of any collider of `robot` but the floor, at its built pose; 0 when it
+/// has none.
 fn lowest_point(robot: &MjcfRobot) -> f32 {
     let mut w = PhysicsWorld::new();
     robot.clone().insert_using_multibody_joints(
@@ -303,17 +308,16 @@ fn lowest_point(robot: &MjcfRobot) -> f32 {
         &mut w.impulse_joints,
         MjcfMultibodyOptions::empty(),
     );
-    let lowest = w
-        .colliders
+    lowest_collider_z(&w.colliders).unwrap_or(0.0)
+}
+
+/// The lowest z of any collider but the floor (a half-space), if there is one.
+fn lowest_collider_z(colliders: &ColliderSet) -> Option<f32> {
+    colliders
         .iter()
         .filter(|(_, c)| c.shape().as_halfspace().is_none())
         .map(|(_, c)| c.compute_aabb().mins.z)
-        .fold(f32::INFINITY, f32::min);
-    if lowest.is_finite() {
-        lowest
-    } else {
-        0.0
-    }
+        .reduce(f32::min)
 }
 
 /// MuJoCo's contact rules on the loader's colliders:

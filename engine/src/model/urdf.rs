@@ -443,7 +443,7 @@ fn escape(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::{Format, Model, ModelLimits};
+    use crate::model::{Format, Model};
 
     /// A box on one hinged leg, floating, in the URDF conventions: full box sizes, a
     /// cylinder's whole length, an effort limit.
@@ -466,10 +466,7 @@ mod tests {
     </robot>"#;
 
     fn load(urdf: &str) -> Result<Model, ModelError> {
-        let files = ModelFiles::single("walker.urdf", urdf)?;
-        let dir = tempfile::tempdir().unwrap();
-        files.write_to(dir.path()).unwrap();
-        Model::load(&files, dir.path(), &ModelLimits::default())
+        crate::testing::models::load(&ModelFiles::single("walker.urdf", urdf)?)
     }
 
     #[test]
@@ -487,12 +484,7 @@ mod tests {
         assert_eq!(s.actuators[0].ctrl_range, [-5.0, 5.0]);
         // Placed on the floor: the leg's tip, 0.3 m below the base's centre, at z = 0.
         let w = model.instantiate().physics;
-        let lowest = w
-            .colliders
-            .iter()
-            .filter(|(_, c)| c.shape().as_halfspace().is_none())
-            .map(|(_, c)| c.compute_aabb().mins.z)
-            .fold(f32::INFINITY, f32::min);
+        let lowest = crate::model::lowest_collider_z(&w.colliders).unwrap();
         assert!(lowest.abs() < 1e-4, "lowest point at {lowest}");
         // Its content id is the URDF's: the translation is not part of it.
         assert_eq!(

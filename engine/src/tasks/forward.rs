@@ -25,7 +25,7 @@ use std::sync::Arc;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::model_robot::{unknown_body, Coordinates, ModelRobot};
+use super::model_robot::{unknown_body, zero_non_finite, Coordinates, ModelRobot};
 use super::{Component, RewardTerm, StepResult, Task, TaskInfo, TermKind};
 use crate::model::Model;
 
@@ -291,12 +291,7 @@ impl Task for Forward {
             };
             i += 1;
         }
-        // A model that blew up must not feed NaN to the network; `step` ends its episode.
-        for o in obs.iter_mut() {
-            if !o.is_finite() {
-                *o = 0.0;
-            }
-        }
+        zero_non_finite(obs);
     }
 
     fn step(
@@ -349,26 +344,11 @@ impl Task for Forward {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::{cache, ModelFiles, ModelLimits};
     use crate::tasks::TaskSource;
-
-    /// A sled on a slide along x with a hinged pole on top (a mesh), a motor on each, on a
-    /// floor: the fixture the service's tests upload too.
-    const SLED: &str = include_str!("../../../tests/fixtures/sled.xml");
-    const POLE_OBJ: &str = include_str!("../../../tests/fixtures/meshes/pole.obj");
-
-    fn sled_files(xml: &str) -> ModelFiles {
-        let files = [("sled.xml", xml), ("meshes/pole.obj", POLE_OBJ)]
-            .map(|(p, t)| (p.to_string(), t.as_bytes().to_vec()));
-        ModelFiles::new("sled.xml", files.into()).unwrap()
-    }
+    use crate::testing::models::{load, loaded, sled_files, SLED};
 
     fn sled(params: ForwardParams) -> (Arc<Model>, TaskSource) {
-        let files = sled_files(SLED);
-        let dir = tempfile::tempdir().unwrap();
-        files.write_to(dir.path()).unwrap();
-        let model =
-            cache::insert(Model::load(&files, dir.path(), &ModelLimits::default()).unwrap());
+        let model = loaded(&sled_files(SLED));
         let source = TaskSource::forward(model.clone(), params);
         (model, source)
     }
@@ -490,12 +470,7 @@ mod tests {
 
     #[test]
     fn a_model_without_actuators_or_mass_is_refused() {
-        let load = |xml: &str| {
-            let files = sled_files(xml);
-            let dir = tempfile::tempdir().unwrap();
-            files.write_to(dir.path()).unwrap();
-            Model::load(&files, dir.path(), &ModelLimits::default())
-        };
+        let load = |xml: &str| load(&sled_files(xml));
         let no_actuators = SLED.split("<actuator>").next().unwrap().to_string() + "</mujoco>";
         let e = load(&no_actuators).unwrap_err();
         assert!(e.to_string().contains("no actuators"), "{e}");

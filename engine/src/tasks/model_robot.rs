@@ -91,6 +91,16 @@ impl Coordinates {
     }
 }
 
+/// Zeroes what is not finite in `obs`: a model that blew up must not feed NaN to the
+/// network (its template's `step` ends the episode).
+pub fn zero_non_finite(obs: &mut [f32]) {
+    for o in obs.iter_mut() {
+        if !o.is_finite() {
+            *o = 0.0;
+        }
+    }
+}
+
 /// The problem with naming `name` as a template's torso, if any.
 pub fn unknown_body(model: &Model, name: Option<&str>) -> Option<String> {
     let name = name?;
@@ -207,10 +217,7 @@ impl ModelRobot {
     /// `n` physics steps, with the model's contact exclusions.
     pub fn step(&mut self, n: usize) {
         for _ in 0..n {
-            match &self.hooks {
-                Some(h) => self.world.physics.step_with_events(h, &()),
-                None => self.world.step(),
-            }
+            crate::model::step(&mut self.world.physics, self.hooks.as_ref());
         }
     }
 

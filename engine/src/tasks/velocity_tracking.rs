@@ -37,7 +37,7 @@ use rapier3d::prelude::*;
 use rapier3d_mjcf::mjcf_rs::extras::ActuatorKind;
 use serde::{Deserialize, Serialize};
 
-use super::model_robot::{unknown_body, Coordinates, ModelRobot};
+use super::model_robot::{unknown_body, zero_non_finite, Coordinates, ModelRobot};
 use super::{Component, RewardTerm, StepResult, Task, TaskInfo, TermKind};
 use crate::model::Model;
 
@@ -183,10 +183,10 @@ struct Servo {
     max_force: f32,
 }
 
-fn servos(model: &Model, params: &VelocityTrackingParams) -> Vec<Servo> {
+/// `robot` is a fresh copy of `model`, at its built pose.
+fn servos(model: &Model, params: &VelocityTrackingParams, robot: &ModelRobot) -> Vec<Servo> {
     let s = model.summary();
     let coordinates = Coordinates::new(model);
-    let robot = ModelRobot::new(model, None);
     let mut built = vec![0.0; robot.layout.nq()];
     robot.qpos(&mut built);
     s.actuators
@@ -285,7 +285,7 @@ pub fn info(model: &Model, params: &VelocityTrackingParams) -> TaskInfo {
     let actions = s
         .actuators
         .iter()
-        .zip(servos(model, params))
+        .zip(servos(model, params, &ModelRobot::new(model, None)))
         .map(|(a, servo)| Component {
             name: format!("{}_target", a.name),
             low: Some(servo.low),
@@ -378,7 +378,7 @@ pub struct VelocityTracking {
 impl VelocityTracking {
     pub fn new(model: &Model, params: &VelocityTrackingParams, info: Arc<TaskInfo>) -> Self {
         let mut robot = ModelRobot::new(model, params.torso.as_deref());
-        let servos = servos(model, params);
+        let servos = servos(model, params, &robot);
         // Motors become servos in rapier's solver: a position actuator with the servo's
         // gains and force cap, which the loader drives as MuJoCo's `<position>`.
         for (h, servo) in robot.handles.actuators.iter_mut().zip(&servos) {
@@ -480,12 +480,7 @@ impl Task for VelocityTracking {
             i += 1;
         }
         obs[i..i + self.prev_action.len()].copy_from_slice(&self.prev_action);
-        // A model that blew up must not feed NaN to the network; `step` ends its episode.
-        for o in obs.iter_mut() {
-            if !o.is_finite() {
-                *o = 0.0;
-            }
-        }
+        zero_non_finite(obs);
     }
 
     fn step(
@@ -542,11 +537,9 @@ impl Task for VelocityTracking {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::{cache, ModelFiles, ModelLimits};
+    use crate::model::ModelFiles;
     use crate::tasks::TaskSource;
-
-    const SLED: &str = include_str!("../../../tests/fixtures/sled.xml");
-    const POLE_OBJ: &str = include_str!("../../../tests/fixtures/meshes/pole.obj");
+    use crate::testing::models::{loaded, sled_files, SLED};
 
     /// A box on a free joint, 5 cm above a floor, with a hinged paddle lying in the box's
     /// plane: dropped, the box itself lands on the floor.
@@ -566,21 +559,8 @@ mod tests {
       <actuator><motor name="hip" joint="hip" ctrlrange="-1 1" gear="2"/></actuator>
     </mujoco>"#;
 
-    /// The model of `files`, whose first is the main file.
-    fn load(files: &[(&str, &str)]) -> Arc<Model> {
-        let main = files[0].0;
-        let files = files
-            .iter()
-            .map(|(p, t)| (p.to_string(), t.as_bytes().to_vec()))
-            .collect();
-        let files = ModelFiles::new(main, files).unwrap();
-        let dir = tempfile::tempdir().unwrap();
-        files.write_to(dir.path()).unwrap();
-        cache::insert(Model::load(&files, dir.path(), &ModelLimits::default()).unwrap())
-    }
-
     fn sled() -> Arc<Model> {
-        load(&[("sled.xml", SLED), ("meshes/pole.obj", POLE_OBJ)])
+        loaded(&sled_files(SLED))
     }
 
     fn rollout(
@@ -679,7 +659,7 @@ mod tests {
 
     #[test]
     fn the_base_touching_the_floor_ends_the_episode() {
-        let model = load(&[("drop.xml", DROP)]);
+        let model = loaded(&ModelFiles::single("drop.xml", DROP).unwrap());
         let source =
             TaskSource::velocity_tracking(model.clone(), VelocityTrackingParams::default());
         assert_eq!(source.info().action_dim(), 1);

@@ -4,6 +4,7 @@
 
 pub mod candle_adam;
 pub mod candle_mlp;
+pub mod models;
 
 use rand::Rng;
 use rand_pcg::Pcg64;
