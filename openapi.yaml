@@ -334,7 +334,7 @@ paths:
   /v1/sweeps/{id}/summary.csv:
     get:
       operationId: getSweepSummaryCsv
-      description: "The summary as CSV, one row per configuration and metric: configuration,values,metric,seeds,mean,sd,ci_low,ci_high,success_fraction,u_vs_c0,p_vs_c0 (empty cells where a value is absent). `gage sweep` writes the same file."
+      description: "The summary as CSV, one row per configuration and metric: configuration,values,metric,seeds,mean,sd,ci_low,ci_high,success_fraction,policy_success_fraction,u_vs_c0,p_vs_c0 (empty cells where a value is absent). `gage sweep` writes the same file."
       parameters: [{ $ref: "#/components/parameters/SweepId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
@@ -701,6 +701,7 @@ components:
           properties:
             episode_length: { type: integer, minimum: 1, nullable: true }
             weights: { type: object, additionalProperties: { type: number } }
+            action_costs: { type: string, enum: [policy_output, clipped], default: policy_output, description: "What the action penalties (control, torque, energy terms) are charged on: the policy's raw output before clipping (IsaacLab's, the default), or the action clipped to its bounds" }
         algorithm: { type: string, enum: [ppo, sac], default: ppo }
         action_space:
           type: object
@@ -711,7 +712,7 @@ components:
         exploration:
           type: object
           required: [type]
-          description: "gage (sigma0, lambda, delta_z0, delta_z1, logit_l2, alpha_mean), entropy (coef), rnd (PPO only: weight, extrinsic_coef, weight_schedule, state_indices, predictor_hidden, target_hidden, num_outputs, learning_rate, state_normalization, reward_normalization), maxinfo (SAC only: ensemble_size, ensemble_hidden, learning_rate, temperature_lr, initial_temperature, temperature, learn_rewards, normalize_info_gain), or none"
+          description: "gage (sigma0, lambda, delta_z0, delta_z1, logit_l2, alpha_mean, floor), entropy (coef), rnd (PPO only: weight, extrinsic_coef, weight_schedule, state_indices, predictor_hidden, target_hidden, num_outputs, learning_rate, state_normalization, reward_normalization), maxinfo (SAC only: ensemble_size, ensemble_hidden, learning_rate, temperature_lr, initial_temperature, temperature, learn_rewards, normalize_info_gain), or none"
           properties:
             type: { type: string, enum: [gage, entropy, rnd, maxinfo, none] }
             sigma0: { type: number, exclusiveMinimum: true, minimum: 0, nullable: true }
@@ -720,6 +721,7 @@ components:
             delta_z1: { type: number, default: -15 }
             logit_l2: { type: number, minimum: 0, default: 0.01 }
             alpha_mean: { type: number, minimum: 0, default: 0.01 }
+            floor: { type: string, enum: [adaptive, constant, linear], default: adaptive, description: "gage: how the floor moves. adaptive: eqs. 2 and 5 at the tracked goal achievement (GAGE). The controls: constant holds the g = 0 floor (sigma0, delta_z0) for the whole run; linear moves it as if g rose evenly from 0 to 1 over total_steps." }
             coef: { type: number, minimum: 0, nullable: true }
             weight: { type: number, minimum: 0, default: 1, description: "rnd: intrinsic reward weight (table 4), times the task's reward scale" }
             extrinsic_coef: { type: number, minimum: 0, default: 2, description: "rnd: factor on the task's reward (table 4)" }
@@ -834,6 +836,15 @@ components:
           properties:
             metric: { type: string }
             at_least: { type: number }
+        policy_success:
+          type: object
+          nullable: true
+          required: [metric, at_least]
+          additionalProperties: false
+          description: What counts as a success for a child's policy module run deterministically (10 episodes, seed 0), for the policy success fraction
+          properties:
+            metric: { type: string, enum: [policy_return, policy_goal_achievement] }
+            at_least: { type: number }
         metrics:
           type: array
           description: "Training metrics summarized beside the return and goal achievement (e.g. sigma_mean, sigma_lb, sigma_clamp_fraction), by the final value or, with `over: run`, by the mean over all logged rows"
@@ -857,6 +868,18 @@ components:
                 oneOf:
                   - { type: number }
                   - { type: string, enum: [c0] }
+        hypotheses:
+          type: array
+          description: "The comparisons the sweep is run to make, fixed before it runs: configuration against another on one summary metric (two-sided Mann-Whitney U). `gage sweep` adjusts the p-values of every file's hypotheses together (Holm) in hypotheses.csv; the service checks and keeps them with the sweep."
+          items:
+            type: object
+            required: [name, metric, configuration, against]
+            additionalProperties: false
+            properties:
+              name: { type: string, minLength: 1 }
+              metric: { type: string }
+              configuration: { type: integer, minimum: 0 }
+              against: { type: integer, minimum: 0 }
     ChildCounts:
       type: object
       required: [total, queued, running, cancelling, succeeded, failed, cancelled]
@@ -908,6 +931,7 @@ components:
               value: {}
         finished: { type: integer, description: Children that succeeded and are summarized }
         success_fraction: { type: number, nullable: true }
+        policy_success_fraction: { type: number, nullable: true }
         metrics: { type: array, items: { $ref: "#/components/schemas/MetricSummary" } }
         steps_to: { type: array, items: { $ref: "#/components/schemas/StepsToSummary" } }
         jobs:
@@ -1070,7 +1094,7 @@ components:
         seed: { type: integer, format: int64, minimum: 0, maximum: 9007199254740991, default: 0, description: "Seeds the episodes' initial states; episode i's module sampler gets seed + i (at most 2^53 - 1, which a browser reads exactly)" }
         mode: { type: string, enum: [deterministic, stochastic], default: deterministic }
         goal_achievement: { type: number, minimum: 0, maximum: 1, description: Moves the sampling floor to this goal achievement }
-        task_params: { type: object, description: "Replaces the module's task parameters (episode_length, weights)" }
+        task_params: { type: object, description: "Replaces the module's task parameters (episode_length, weights, action_costs)" }
         record: { type: integer, minimum: 0, default: 0, description: The first `record` episodes are recorded step by step }
     Evaluation:
       type: object

@@ -12,6 +12,9 @@
 //! service's `curves.svg` of the same sweep, also for each further metric), and `report/` (`gage report` on `runs/`: one SVG per
 //! task, return, goal achievement and sigma, mean with a one-sd band per configuration).
 //!
+//! With `hypotheses` in any file, `hypotheses.csv` and `.md` in the top directory: every
+//! file's hypotheses with their p-values adjusted together (Holm).
+//!
 //! Resumable: a child with a `summary.json` is done and skipped, one with a checkpoint
 //! continues from it, any other starts afresh.
 
@@ -21,6 +24,7 @@ use std::process::{Child as Process, Command};
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
+use engine::sweep::hypotheses;
 use engine::sweep::summary::{self, Outcome};
 use engine::sweep::{Child, Expansion, SweepSpec};
 
@@ -28,8 +32,8 @@ use crate::report::{self, ReportArgs};
 
 #[derive(clap::Args)]
 pub struct SweepArgs {
-    /// Sweep files (JSON: name, base, grid, seeds, success, metrics, steps_to), run one
-    /// after the other.
+    /// Sweep files (JSON: name, base, grid, seeds, success, policy_success, metrics,
+    /// steps_to, hypotheses), run one after the other.
     #[arg(required = true)]
     pub sweeps: Vec<PathBuf>,
     /// The sweep directory; with several files, one directory per file under it, named
@@ -59,6 +63,7 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         };
         sweeps.push((path, text, spec, expansion, out));
     }
+    let mut tested = Vec::new();
     for (path, text, spec, expansion, out) in sweeps {
         fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
         fs::write(out.join("sweep.json"), &text)?;
@@ -68,7 +73,7 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
             .iter()
             .map(|c| MetricsTable::read(&child_dir(&out, c)))
             .collect::<Result<Vec<_>>>()?;
-        write_summary(&out, &spec, &expansion, &tables)?;
+        tested.extend(write_summary(&out, &spec, &expansion, &tables)?);
         write_curves(&out, &spec, &expansion, &tables)?;
         report::report(ReportArgs {
             runs: out.join("runs"),
@@ -76,6 +81,15 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
             vanilla: "c0".into(),
         })?;
         println!("wrote {}", out.display());
+    }
+    if !tested.is_empty() {
+        hypotheses::holm(&mut tested);
+        fs::write(args.out.join("hypotheses.csv"), hypotheses::to_csv(&tested))?;
+        fs::write(
+            args.out.join("hypotheses.md"),
+            hypotheses::to_markdown(&tested),
+        )?;
+        println!("wrote {}", args.out.join("hypotheses.md").display());
     }
     Ok(())
 }
@@ -183,12 +197,13 @@ impl MetricsTable {
 /// `summary.csv` (a row per configuration and metric), `summary.md` (the same as a
 /// table, with the definitions, and the steps-to table), `steps_to.csv` and
 /// `pairwise.csv`, from every child's metrics.csv and policy module.
+/// Writes the sweep's summary files; returns its hypotheses tested, unadjusted.
 fn write_summary(
     out: &Path,
     spec: &SweepSpec,
     e: &Expansion,
     tables: &[MetricsTable],
-) -> Result<()> {
+) -> Result<Vec<hypotheses::Tested>> {
     let mut outcomes = Vec::with_capacity(e.children.len());
     for (c, metrics) in e.children.iter().zip(tables) {
         let dir = child_dir(out, c);
@@ -209,7 +224,7 @@ fn write_summary(
         out.join("pairwise.csv"),
         summary::pairwise_csv(spec, e, &outcomes),
     )?;
-    Ok(())
+    Ok(hypotheses::test(spec, &outcomes))
 }
 
 /// The metrics whose curves every sweep directory gets, as `curves_<metric>.svg`, beside

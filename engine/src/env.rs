@@ -8,7 +8,7 @@
 use rand_pcg::Pcg64;
 use rayon::prelude::*;
 
-use crate::tasks::{self, RewardModel, Task, TaskInfo, TaskParams, TaskSource};
+use crate::tasks::{self, ActionCosts, RewardModel, Task, TaskInfo, TaskParams, TaskSource};
 
 /// A finished episode.
 #[derive(Clone, Debug, PartialEq)]
@@ -32,6 +32,8 @@ struct Slot {
     step_terms: Vec<f32>,
     step_metrics: Vec<f32>,
     scaled: Vec<f32>,
+    /// The action in policy units as the penalties see it (`ActionCosts::Clipped`).
+    clipped: Vec<f32>,
 }
 
 /// What one vectorized step produced. `final_obs` rows are meaningful where an episode
@@ -50,6 +52,7 @@ pub struct VecEnv {
     /// `info`'s action bounds, once.
     bounds: Vec<(f32, f32)>,
     model: RewardModel,
+    action_costs: ActionCosts,
     obs: Vec<f32>,
     out: StepOut,
 }
@@ -88,6 +91,7 @@ impl VecEnv {
                 step_terms: vec![0.0; info.reward_terms.len()],
                 step_metrics: vec![0.0; info.episode_metrics.len()],
                 scaled: vec![0.0; ad],
+                clipped: vec![0.0; ad],
             });
         }
         Self {
@@ -102,6 +106,7 @@ impl VecEnv {
             bounds: info.all_action_bounds(),
             info,
             model,
+            action_costs: params.action_costs,
             obs,
         }
     }
@@ -141,7 +146,7 @@ impl VecEnv {
     /// Steps every copy with its row of `actions` (`[num_envs, action_dim]`, policy units).
     pub fn step(&mut self, actions: &[f32]) -> &StepOut {
         let (od, ad) = (self.info.obs_dim(), self.info.action_dim());
-        let (bounds, model) = (&self.bounds, &self.model);
+        let (bounds, model, costs) = (&self.bounds, &self.model, self.action_costs);
         let out = &mut self.out;
         let finished: Vec<Option<Episode>> = self
             .slots
@@ -160,9 +165,18 @@ impl VecEnv {
                     for ((s, &a), &b) in slot.scaled.iter_mut().zip(action).zip(bounds) {
                         *s = tasks::to_task_units(a, b);
                     }
+                    let charged = match costs {
+                        ActionCosts::PolicyOutput => action,
+                        ActionCosts::Clipped => {
+                            for (c, &a) in slot.clipped.iter_mut().zip(action) {
+                                *c = a.clamp(-1.0, 1.0);
+                            }
+                            &slot.clipped
+                        }
+                    };
                     let r = slot.task.step(
                         &slot.scaled,
-                        action,
+                        charged,
                         &mut slot.step_terms,
                         &mut slot.step_metrics,
                     );
@@ -270,5 +284,26 @@ mod tests {
         assert_eq!(env.slots[0].scaled, [2.0]);
         env.step(&[-0.5]);
         assert_eq!(env.slots[0].scaled, [-1.0]);
+    }
+
+    /// Mountain car's energy term is -a^2: on the raw output a push of 3 costs 9, on the
+    /// clipped action 1, and within the bounds both agree.
+    #[test]
+    fn action_costs_see_the_raw_or_the_clipped_output() {
+        let energy = |costs: ActionCosts, a: f32| {
+            let params = TaskParams {
+                action_costs: costs,
+                ..TaskParams::default()
+            };
+            let source = TaskSource::catalog("mountain_car").unwrap();
+            let mut env = VecEnv::new(&source, &params, 1, 1, 0);
+            env.step(&[a]);
+            env.step_terms(0)[1]
+        };
+        assert_eq!(energy(ActionCosts::PolicyOutput, 3.0), -9.0);
+        assert_eq!(energy(ActionCosts::Clipped, 3.0), -1.0);
+        assert_eq!(energy(ActionCosts::Clipped, -3.0), -1.0);
+        assert_eq!(energy(ActionCosts::Clipped, 0.5), -0.25);
+        assert_eq!(energy(ActionCosts::PolicyOutput, 0.5), -0.25);
     }
 }

@@ -54,7 +54,10 @@ pub fn compile_checkpoint(
         .task_info()
         .ok_or_else(|| ExportError::UnknownTask(spec.task.clone()))?;
     let tensors = Tensors::decode(&ck.weights)?;
-    let g = ck.state.progress.tracker.g;
+    // A control schedule's module samples at the floor its run ended on: the position
+    // that schedule gives, in the place of g (`abi::Floor::g`).
+    let progress = &ck.state.progress;
+    let g = spec.floor_position(progress.tracker.g, progress.env_steps);
     let model = policy_model(spec, &info, &tensors, g)?;
     let metadata = metadata(spec, &info, g, job_id)?;
     let wasm = wasm_policy::compile(&model, &metadata)?;

@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::model;
+use crate::rl::gage::FloorSchedule;
 use crate::rl::maxinfo::MaxInfoParams;
 use crate::rl::ppo::PpoConfig;
 use crate::rl::rnd::RndParams;
@@ -180,6 +181,11 @@ pub struct GageParams {
     /// L2 penalty on SAC's pre-tanh actor mean (section 4.1), SAC only.
     #[serde(default = "default_alpha_mean")]
     pub alpha_mean: f64,
+    /// How the floor moves: `adaptive` (GAGE, eqs. 2 and 5 at the tracked g), or the
+    /// controls `constant` (the g = 0 floor throughout) and `linear` (as if g rose evenly
+    /// from 0 to 1 over `total_steps`).
+    #[serde(default)]
+    pub floor: FloorSchedule,
 }
 
 impl GageParams {
@@ -216,6 +222,7 @@ impl Default for GageParams {
             delta_z1: default_delta_z1(),
             logit_l2: default_logit_l2(),
             alpha_mean: default_alpha_mean(),
+            floor: FloorSchedule::default(),
         }
     }
 }
@@ -251,6 +258,22 @@ pub struct SpecError {
 }
 
 impl JobSpec {
+    /// GAGE's parameters, when the spec explores with GAGE.
+    pub fn gage(&self) -> Option<&GageParams> {
+        match &self.exploration {
+            Exploration::Gage(g) => Some(g),
+            _ => None,
+        }
+    }
+
+    /// What stands for g in eqs. 2 and 5 after `env_steps` at goal achievement `g`: `g`
+    /// under the adaptive floor (and without GAGE), the control schedule's position
+    /// otherwise.
+    pub fn floor_position(&self, g: f64, env_steps: u64) -> f64 {
+        self.gage()
+            .map_or(g, |p| p.floor.position(g, env_steps, self.total_steps))
+    }
+
     /// Parses and validates; every error names the field it is about.
     pub fn from_json(text: &str) -> Result<Self, SpecError> {
         let de = &mut serde_json::Deserializer::from_str(text);

@@ -71,7 +71,10 @@ pub struct Component {
 /// `set_goal_achievement`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Floor {
-    /// Goal achievement g in [0, 1].
+    /// Goal achievement g in [0, 1], as eqs. 2 and 5 take it. A policy trained under one
+    /// of the control schedules (a constant or a linear floor) carries the schedule's
+    /// position at export instead (0 for a constant floor, the fraction of the run done
+    /// for a linear one), so that it samples at the floor its training ended on.
     pub g: f32,
     /// Continuous: sigma_LB = sigma0 (1 - g) (eq. 2), in policy units ([-1, 1] actions).
     #[serde(skip_serializing_if = "Option::is_none")]

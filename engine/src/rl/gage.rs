@@ -23,6 +23,35 @@ impl GoalTracker {
     }
 }
 
+/// How the floors move over a run. GAGE's own is `adaptive`: eqs. 2 and 5 at the tracked
+/// goal achievement g. The other two are the controls of the paper's appendix C, which
+/// keep the equations and replace g by a position that ignores the agent's success:
+/// `constant` holds the floor at its g = 0 value (sigma_LB = sigma0, delta_z,LB =
+/// delta_z0) for the whole run, `linear` moves it as if g rose from 0 to 1 evenly over the
+/// run's steps (sigma_LB from sigma0 to 0, delta_z,LB from delta_z0 to delta_z1). A
+/// difference between `adaptive` and `constant` at the same sigma0 is then what the
+/// adaptation itself adds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FloorSchedule {
+    #[default]
+    Adaptive,
+    Constant,
+    Linear,
+}
+
+impl FloorSchedule {
+    /// The value that stands for g in eqs. 2 and 5: g itself, 0, or the fraction of the
+    /// run's environment steps done (clamped to [0, 1]).
+    pub fn position(self, g: f64, env_steps: u64, total_steps: u64) -> f64 {
+        match self {
+            FloorSchedule::Adaptive => g,
+            FloorSchedule::Constant => 0.0,
+            FloorSchedule::Linear => (env_steps as f64 / total_steps.max(1) as f64).min(1.0),
+        }
+    }
+}
+
 /// sigma_LB = -sigma0 g + sigma0 (eq. 2).
 pub fn sigma_lb(sigma0: f64, g: f64) -> f64 {
     -sigma0 * g + sigma0
@@ -105,6 +134,32 @@ mod tests {
         assert_eq!(t.g, 0.0);
         t.update(f64::NAN);
         assert_eq!(t.g, 0.0);
+    }
+
+    #[test]
+    fn schedules_stand_in_for_g() {
+        use FloorSchedule::*;
+        for g in [0.0, 0.3, 1.0] {
+            assert_eq!(Adaptive.position(g, 500, 1000), g);
+            assert_eq!(Constant.position(g, 500, 1000), 0.0);
+            assert_eq!(Linear.position(g, 250, 1000), 0.25);
+        }
+        // The constant floor is eq. 2's g = 0 value throughout; the linear one reaches 0
+        // at the last step and stays there if a run overshoots its budget.
+        assert_eq!(sigma_lb(0.8, Constant.position(1.0, 999, 1000)), 0.8);
+        assert_eq!(sigma_lb(0.8, Linear.position(0.0, 0, 1000)), 0.8);
+        assert!((sigma_lb(0.8, Linear.position(0.0, 750, 1000)) - 0.2).abs() < 1e-12);
+        assert_eq!(sigma_lb(0.8, Linear.position(0.0, 1200, 1000)), 0.0);
+        assert_eq!(
+            delta_z_lb(-4.0, -15.0, Constant.position(0.9, 10, 20)),
+            -4.0
+        );
+        assert_eq!(delta_z_lb(-4.0, -15.0, Linear.position(0.0, 20, 20)), -15.0);
+        assert_eq!(
+            Linear.position(0.0, 5, 0),
+            1.0,
+            "a zero budget does not divide by 0"
+        );
     }
 
     #[test]

@@ -36,7 +36,8 @@ pub struct SacConfig {
     pub target_entropy: Option<f64>,
     /// Subtract alpha log pi in the Bellman target.
     pub backup_entropy: bool,
-    /// Global gradient-norm clip; table 5: none for SAC, 1.0 for SAC-GAGE.
+    /// Global gradient-norm clip; table 5: none for SAC, 1.0 for SAC-GAGE when absent.
+    /// 0 turns it off for either (a matched comparison of the two).
     pub max_grad_norm: Option<f64>,
     pub batch_size: usize,
     /// Environment steps of uniformly random actions before learning starts.
@@ -78,7 +79,10 @@ impl SacConfig {
     }
 
     pub fn max_grad_norm(&self, gage: bool) -> Option<f64> {
-        self.max_grad_norm.or(gage.then_some(1.0))
+        match self.max_grad_norm {
+            Some(n) => Some(n).filter(|&n| n > 0.0),
+            None => gage.then_some(1.0),
+        }
     }
 
     /// Field-level problems, as (field, reason).
@@ -92,7 +96,7 @@ impl SacConfig {
             c.positive("critic_lr", lr);
         }
         if let Some(n) = self.max_grad_norm {
-            c.positive("max_grad_norm", n);
+            c.non_negative("max_grad_norm", n);
         }
         c.unit_interval("gamma", self.gamma);
         c.unit_interval("tau", self.tau);
@@ -667,6 +671,26 @@ mod tests {
     use crate::testing::central_difference;
     use rand::SeedableRng;
     use rand_pcg::Pcg64;
+
+    #[test]
+    fn clipping_follows_table_5_and_zero_turns_it_off() {
+        let c = SacConfig::default();
+        assert_eq!(
+            (c.max_grad_norm(false), c.max_grad_norm(true)),
+            (None, Some(1.0))
+        );
+        let off = SacConfig {
+            max_grad_norm: Some(0.0),
+            ..SacConfig::default()
+        };
+        assert_eq!(off.max_grad_norm(true), None);
+        let set = SacConfig {
+            max_grad_norm: Some(0.5),
+            ..SacConfig::default()
+        };
+        assert_eq!(set.max_grad_norm(false), Some(0.5));
+        assert!(off.problems().is_empty());
+    }
 
     fn small() -> SacConfig {
         SacConfig {

@@ -7,6 +7,7 @@
 //! entry's first value (the reference the others are compared against), and the last
 //! entry varies fastest.
 
+pub mod hypotheses;
 pub mod stats;
 pub mod summary;
 
@@ -37,6 +38,10 @@ pub struct SweepSpec {
     /// What counts as a success for one child, for the success fraction.
     #[serde(default)]
     pub success: Option<SuccessRule>,
+    /// What counts as a success for a child's policy module run deterministically: a
+    /// rule on `policy_return` or `policy_goal_achievement`.
+    #[serde(default)]
+    pub policy_success: Option<SuccessRule>,
     /// Training metrics summarized beside the return and goal achievement (GAGE's
     /// `sigma_mean`, `sigma_lb`, `sigma_clamp_fraction`, a task's `gym_return`, ...).
     #[serde(default)]
@@ -45,6 +50,25 @@ pub struct SweepSpec {
     /// the first logged row at which a metric reaches a threshold.
     #[serde(default)]
     pub steps_to: Vec<StepsToRule>,
+    /// The comparisons the sweep is run to make, fixed in the file before it runs. Each
+    /// is tested like the summary's tests (two-sided Mann-Whitney U over the seeds);
+    /// `gage sweep` adjusts the p-values of every hypothesis of the files it is given
+    /// together (Holm), so a campaign's files run in one command share one correction.
+    #[serde(default)]
+    pub hypotheses: Vec<Hypothesis>,
+}
+
+/// One pre-registered comparison: `configuration` against `against` on `metric` (a
+/// summary metric: `goal_achievement`, `policy_goal_achievement`, a further metric's
+/// label, ...).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Hypothesis {
+    /// What the comparison asks, in words.
+    pub name: String,
+    pub metric: String,
+    pub configuration: usize,
+    pub against: usize,
 }
 
 /// The grid entries in document order.
@@ -292,6 +316,20 @@ impl SweepSpec {
                 p.push(problem("success.at_least", "must be a finite number"));
             }
         }
+        if let Some(rule) = &self.policy_success {
+            if !summary::POLICY_METRICS.contains(&rule.metric.as_str()) {
+                p.push(problem(
+                    "policy_success.metric",
+                    format!("must be one of {}", summary::POLICY_METRICS.join(", ")),
+                ));
+            }
+            if !rule.at_least.is_finite() {
+                p.push(problem(
+                    "policy_success.at_least",
+                    "must be a finite number",
+                ));
+            }
+        }
         for (i, m) in self.metrics.iter().enumerate() {
             if !is_metric_name(&m.name) {
                 p.push(problem(format!("metrics[{i}].name"), METRIC_NAME));
@@ -313,12 +351,40 @@ impl SweepSpec {
                 _ => {}
             }
         }
-        let children = self
+        let configurations = self
             .grid
             .0
             .iter()
             .map(|(_, v)| v.len().max(1))
-            .fold(seeds.len().max(1), usize::saturating_mul);
+            .fold(1, usize::saturating_mul);
+        let labels = summary::metric_labels(self);
+        for (i, h) in self.hypotheses.iter().enumerate() {
+            let field = |name: &str| format!("hypotheses[{i}].{name}");
+            if h.name.trim().is_empty() {
+                p.push(problem(field("name"), "say what the comparison asks"));
+            }
+            if !labels.contains(&h.metric) {
+                p.push(problem(
+                    field("metric"),
+                    format!("one of the summary's metrics: {}", labels.join(", ")),
+                ));
+            }
+            for (name, c) in [("configuration", h.configuration), ("against", h.against)] {
+                if c >= configurations {
+                    p.push(problem(
+                        field(name),
+                        format!("the grid has configurations 0 to {}", configurations - 1),
+                    ));
+                }
+            }
+            if h.configuration == h.against {
+                p.push(problem(
+                    field("against"),
+                    "compare two different configurations",
+                ));
+            }
+        }
+        let children = configurations.saturating_mul(seeds.len().max(1));
         if children > MAX_CHILDREN {
             p.push(problem(
                 "grid",
@@ -542,7 +608,25 @@ mod tests {
         )
         .unwrap_err();
         assert!(twice.to_string().contains("twice"), "{twice}");
-        let mut rules = sweep(json!({}), json!(1));
+        let mut rules = sweep(json!({"ppo.lam": [0.9, 0.95]}), json!(1));
+        rules.hypotheses = vec![
+            Hypothesis {
+                name: "c1 differs".into(),
+                metric: "goal_achievment".into(),
+                configuration: 1,
+                against: 0,
+            },
+            Hypothesis {
+                name: " ".into(),
+                metric: "goal_achievement".into(),
+                configuration: 2,
+                against: 2,
+            },
+        ];
+        rules.policy_success = Some(SuccessRule {
+            metric: "goal_achievement".into(),
+            at_least: 0.5,
+        });
         rules.metrics = vec![ExtraMetric {
             name: "../x".into(),
             over: Over::Run,
@@ -558,7 +642,19 @@ mod tests {
             .into_iter()
             .map(|p| p.field)
             .collect();
-        assert_eq!(fields, ["metrics[0].name", "steps_to[0].at_least"]);
+        assert_eq!(
+            fields,
+            [
+                "policy_success.metric",
+                "metrics[0].name",
+                "steps_to[0].at_least",
+                "hypotheses[0].metric",
+                "hypotheses[1].name",
+                "hypotheses[1].configuration",
+                "hypotheses[1].against",
+                "hypotheses[1].against",
+            ]
+        );
     }
 
     #[test]

@@ -19,7 +19,7 @@ use super::stats::{
     bootstrap_interval, bootstrap_median_interval, final_value, finite_mean, mann_whitney, mean,
     median, sd,
 };
-use super::{Expansion, ExtraMetric, Over, SweepSpec, Threshold};
+use super::{Expansion, ExtraMetric, Over, SuccessRule, SweepSpec, Threshold};
 
 /// Metrics from training's logged rows...
 pub const TRAINING_METRICS: [&str; 2] = ["episode_return", "goal_achievement"];
@@ -62,6 +62,8 @@ pub struct Outcome {
     pub configuration: usize,
     pub finals: Vec<f64>,
     pub success_value: Option<f64>,
+    /// The policy module's value of the `policy_success` rule's metric.
+    pub policy_success_value: Option<f64>,
     /// (env_steps, value) of every logged row with a step count, one list per
     /// `steps_to` rule; `None` where the child does not log the rule's metric.
     pub curves: Vec<Option<Vec<(f64, f64)>>>,
@@ -92,6 +94,12 @@ impl Outcome {
             })
         }));
         finals.extend([policy.0, policy.1]);
+        let policy_success_value = spec.policy_success.as_ref().and_then(|rule| {
+            POLICY_METRICS
+                .iter()
+                .position(|m| *m == rule.metric)
+                .map(|i| [policy.0, policy.1][i])
+        });
         // A child that does not log the rule's metric does not meet the rule.
         let success_value = spec
             .success
@@ -119,6 +127,7 @@ impl Outcome {
             configuration,
             finals,
             success_value,
+            policy_success_value,
             curves,
         })
     }
@@ -163,6 +172,8 @@ pub struct ConfigurationSummary {
     pub finished: usize,
     /// Of those, the fraction meeting the sweep's success rule; absent without a rule.
     pub success_fraction: Option<f64>,
+    /// The fraction whose policy module meets the `policy_success` rule; absent without one.
+    pub policy_success_fraction: Option<f64>,
     pub metrics: Vec<MetricSummary>,
     /// One per `steps_to` rule.
     pub steps_to: Vec<StepsToSummary>,
@@ -207,13 +218,18 @@ pub fn summarize(
                 .iter()
                 .filter(|o| o.configuration == c.index)
                 .collect();
-            let success_fraction = spec.success.as_ref().map(|rule| {
-                let met = mine
-                    .iter()
-                    .filter(|o| o.success_value.is_some_and(|v| v >= rule.at_least))
-                    .count();
-                met as f64 / mine.len() as f64
-            });
+            let fraction = |rule: &Option<SuccessRule>, value: fn(&Outcome) -> Option<f64>| {
+                rule.as_ref().and_then(|rule| {
+                    let met = mine
+                        .iter()
+                        .filter(|o| value(o).is_some_and(|v| v >= rule.at_least))
+                        .count();
+                    finite(met as f64 / mine.len() as f64)
+                })
+            };
+            let success_fraction = fraction(&spec.success, |o| o.success_value);
+            let policy_success_fraction =
+                fraction(&spec.policy_success, |o| o.policy_success_value);
             let metrics = names
                 .iter()
                 .enumerate()
@@ -244,7 +260,8 @@ pub fn summarize(
                     })
                     .collect(),
                 finished: mine.len(),
-                success_fraction: success_fraction.filter(|f| f.is_finite()),
+                success_fraction,
+                policy_success_fraction,
                 metrics,
                 steps_to: steps_to
                     .iter()
@@ -307,7 +324,11 @@ fn steps_summary(
 /// One value per finished seed of configuration `c` that has one (`value` gives `None`
 /// or NaN where it has not), sorted: the interval resamples by position, so the same
 /// values give the same interval whatever order the children were read in.
-fn per_seed(outcomes: &[Outcome], c: usize, value: impl Fn(&Outcome) -> Option<f64>) -> Vec<f64> {
+pub(super) fn per_seed(
+    outcomes: &[Outcome],
+    c: usize,
+    value: impl Fn(&Outcome) -> Option<f64>,
+) -> Vec<f64> {
     let mut xs: Vec<f64> = outcomes
         .iter()
         .filter(|o| o.configuration == c)
@@ -343,20 +364,20 @@ fn values_text(c: &ConfigurationSummary) -> String {
 }
 
 /// A number as CSV writes it: empty when absent or not finite.
-fn cell(x: Option<f64>) -> String {
+pub(super) fn cell(x: Option<f64>) -> String {
     x.and_then(finite).map_or(String::new(), |x| x.to_string())
 }
 
 /// One row per configuration and metric.
 pub fn to_csv(summary: &[ConfigurationSummary]) -> String {
     let mut csv = String::from(
-        "configuration,values,metric,seeds,mean,sd,ci_low,ci_high,success_fraction,u_vs_c0,p_vs_c0\n",
+        "configuration,values,metric,seeds,mean,sd,ci_low,ci_high,success_fraction,policy_success_fraction,u_vs_c0,p_vs_c0\n",
     );
     for c in summary {
         for m in &c.metrics {
             let _ = writeln!(
                 csv,
-                "c{},\"{}\",{},{},{},{},{},{},{},{},{}",
+                "c{},\"{}\",{},{},{},{},{},{},{},{},{},{}",
                 c.configuration,
                 values_text(c).replace('"', "\"\""),
                 m.metric,
@@ -366,6 +387,7 @@ pub fn to_csv(summary: &[ConfigurationSummary]) -> String {
                 cell(Some(m.ci_low)),
                 cell(Some(m.ci_high)),
                 cell(c.success_fraction),
+                cell(c.policy_success_fraction),
                 cell(m.u_vs_c0),
                 cell(m.p_vs_c0),
             );
@@ -378,15 +400,15 @@ pub fn to_csv(summary: &[ConfigurationSummary]) -> String {
 pub fn to_markdown(name: &str, summary: &[ConfigurationSummary]) -> String {
     let mut md = format!(
         "# {name}\n\n{DEFINITIONS}\n\n\
-         | configuration | metric | seeds | mean | sd | 95 % interval | success | p vs c0 |\n\
-         |---|---|---|---|---|---|---|---|\n"
+         | configuration | metric | seeds | mean | sd | 95 % interval | success | policy success | p vs c0 |\n\
+         |---|---|---|---|---|---|---|---|---|\n"
     );
     for c in summary {
         let values = values_text(c);
         for m in &c.metrics {
             let _ = writeln!(
                 md,
-                "| c{} ({}) | {} | {} | {:.3} | {:.3} | [{:.3}, {:.3}] | {} | {} |",
+                "| c{} ({}) | {} | {} | {:.3} | {:.3} | [{:.3}, {:.3}] | {} | {} | {} |",
                 c.configuration,
                 if values.is_empty() { "base" } else { &values },
                 m.metric,
@@ -396,6 +418,8 @@ pub fn to_markdown(name: &str, summary: &[ConfigurationSummary]) -> String {
                 m.ci_low,
                 m.ci_high,
                 c.success_fraction.map_or("-".into(), |f| format!("{f:.2}")),
+                c.policy_success_fraction
+                    .map_or("-".into(), |f| format!("{f:.2}")),
                 m.p_vs_c0.map_or("-".into(), |p| format!("{p:.3}")),
             );
         }
@@ -541,6 +565,33 @@ mod tests {
         assert_eq!(s[0].metrics[1].p_vs_c0, None);
         assert_eq!(s[0].success_fraction, Some(1.0 / 3.0));
         assert_eq!(s[1].success_fraction, Some(1.0));
+        assert_eq!(s[0].policy_success_fraction, None, "no policy rule");
+        // The policy module's rule reads its own value, not training's.
+        let mut judged = spec.clone();
+        judged.policy_success = Some(SuccessRule {
+            metric: "policy_goal_achievement".into(),
+            at_least: 0.65,
+        });
+        let policy_outcome = |configuration: usize, goal: f64| {
+            let rows = vec![0.0; 10];
+            Outcome::new(&judged, configuration, |_| Some(rows.clone()), (1.0, goal)).unwrap()
+        };
+        let p = summarize(
+            &judged,
+            &e,
+            &[
+                policy_outcome(0, 0.6),
+                policy_outcome(0, 0.7),
+                policy_outcome(1, 0.9),
+            ],
+        );
+        assert_eq!(p[0].policy_success_fraction, Some(0.5));
+        assert_eq!(p[1].policy_success_fraction, Some(1.0));
+        assert_eq!(
+            p[1].success_fraction,
+            Some(0.0),
+            "training's rows are all 0"
+        );
         // The reading order does not change the summary.
         let mut reversed = outcomes.to_vec();
         reversed.reverse();

@@ -196,6 +196,28 @@ pub struct TaskParams {
     /// Reward weight overrides by term name.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub weights: BTreeMap<String, f32>,
+    /// What a task's action penalties are charged on.
+    #[serde(default, skip_serializing_if = "ActionCosts::is_default")]
+    pub action_costs: ActionCosts,
+}
+
+/// What the action penalties see (the control, torque and energy terms of every task).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionCosts {
+    /// The policy's raw output, before clipping (IsaacLab's penalties, which the paper's
+    /// tasks use): pushing past a bound costs more although it moves nothing more. Under a
+    /// Gaussian policy the expected cost then grows with sigma^2 even at the bounds.
+    #[default]
+    PolicyOutput,
+    /// The action clipped to its bounds, as applied: what the actuator really spent.
+    Clipped,
+}
+
+impl ActionCosts {
+    fn is_default(&self) -> bool {
+        *self == ActionCosts::default()
+    }
 }
 
 /// What one control step produced, besides the new state.

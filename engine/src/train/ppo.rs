@@ -158,17 +158,16 @@ impl PpoRun {
         self.progress.env_steps >= self.spec.total_steps
     }
 
-    fn gage(&self) -> Option<&crate::spec::GageParams> {
-        match &self.spec.exploration {
-            Exploration::Gage(g) => Some(g),
-            _ => None,
-        }
+    /// What stands for g in eqs. 2 and 5 now: g, or the control schedule's position.
+    fn floor_position(&self) -> f64 {
+        self.spec.floor_position(self.g(), self.progress.env_steps)
     }
 
     /// sigma_LB now (0 without GAGE).
     pub fn sigma_lb(&self) -> f64 {
-        self.gage()
-            .map(|g| gage::sigma_lb(g.sigma0(self.spec.algorithm), self.g()))
+        self.spec
+            .gage()
+            .map(|g| gage::sigma_lb(g.sigma0(self.spec.algorithm), self.floor_position()))
             .unwrap_or(0.0)
     }
 
@@ -181,10 +180,12 @@ impl PpoRun {
 
     /// delta_z,LB now, for categorical heads under GAGE.
     pub fn delta_z_lb(&self) -> Option<f64> {
-        match (self.policy.shape.head, self.gage()) {
-            (HeadKind::Categorical { .. }, Some(g)) => {
-                Some(gage::delta_z_lb(g.delta_z0, g.delta_z1, self.g()))
-            }
+        match (self.policy.shape.head, self.spec.gage()) {
+            (HeadKind::Categorical { .. }, Some(g)) => Some(gage::delta_z_lb(
+                g.delta_z0,
+                g.delta_z1,
+                self.floor_position(),
+            )),
             _ => None,
         }
     }
@@ -696,6 +697,62 @@ mod tests {
         }
         assert!(g_moved, "episodes finished and moved g");
         assert!(clamped_somewhere, "the test must exercise the clamp");
+    }
+
+    /// The control schedules ignore g: a constant floor stays at sigma0 (delta_z0), a
+    /// linear one falls with the steps done; the policy module carries the floor the
+    /// run ended on.
+    #[test]
+    fn control_schedules_set_the_floor_from_the_steps_not_from_g() {
+        let run = |task: &str, action_space: &str, floor: &str| {
+            PpoRun::new(
+                &spec(&format!(
+                    r#"{{"task": "{task}", "total_steps": 4096, "num_envs": 8, "seed": 3,
+                    "action_space": {action_space},
+                    "exploration": {{"type": "gage", "sigma0": 0.4, "lambda": 0.5,
+                                     "floor": "{floor}"}},
+                    "ppo": {{"num_steps_per_env": 128, "actor_hidden": [16],
+                            "critic_hidden": [16], "init_noise_std": 0.01}}}}"#
+                )),
+                0,
+            )
+            .unwrap()
+        };
+        let continuous = r#"{"type": "continuous"}"#;
+        let discrete = r#"{"type": "discrete", "bins": 5}"#;
+        let mut constant = run("pendulum", continuous, "constant");
+        let mut linear = run("pendulum", continuous, "linear");
+        let mut discrete_linear = run("cartpole", discrete, "linear");
+        let mut discrete_constant = run("cartpole", discrete, "constant");
+        let mut g_moved = false;
+        while !constant.done() {
+            constant.iterate().unwrap();
+            linear.iterate().unwrap();
+            discrete_linear.iterate().unwrap();
+            discrete_constant.iterate().unwrap();
+            g_moved |= constant.g() > 0.0 && discrete_constant.g() > 0.0;
+            assert_eq!(constant.sigma_lb(), 0.4);
+            for &s in constant.policy().sigma() {
+                assert!(s as f64 >= 0.4 - 1e-6, "sigma {s} under the constant floor");
+            }
+            let done = linear.progress.env_steps as f64 / 4096.0;
+            assert!((linear.sigma_lb() - 0.4 * (1.0 - done)).abs() < 1e-12);
+            assert_eq!(discrete_constant.delta_z_lb(), Some(-4.0));
+            let done = discrete_linear.progress.env_steps as f64 / 4096.0;
+            let dz = discrete_linear.delta_z_lb().unwrap();
+            assert!((dz - (-4.0 - 11.0 * done)).abs() < 1e-12, "{dz} at {done}");
+        }
+        assert!(g_moved, "g rose, and the floors did not follow it");
+        assert_eq!(linear.sigma_lb(), 0.0, "the linear floor ends at 0");
+        let floor = |t: &PpoRun| {
+            crate::export::compile_checkpoint(&t.spec, &t.checkpoint().unwrap(), None)
+                .unwrap()
+                .metadata
+                .floor
+        };
+        assert_eq!(floor(&constant).sigma_lb, Some(0.4));
+        assert_eq!(floor(&linear).sigma_lb, Some(0.0));
+        assert_eq!(floor(&discrete_constant).delta_z_lb, Some(-4.0));
     }
 
     #[test]

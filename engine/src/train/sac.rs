@@ -90,12 +90,12 @@ impl SacRun {
 
     /// sigma_LB now (0 without GAGE).
     pub fn sigma_lb(&self) -> f64 {
-        match &self.spec.exploration {
-            Exploration::Gage(g) => {
-                gage::sigma_lb(g.sigma0(self.spec.algorithm), self.progress.tracker.g)
-            }
-            _ => 0.0,
-        }
+        let position = self
+            .spec
+            .floor_position(self.progress.tracker.g, self.progress.env_steps);
+        self.spec.gage().map_or(0.0, |g| {
+            gage::sigma_lb(g.sigma0(self.spec.algorithm), position)
+        })
     }
 
     fn terms(&self) -> SacTerms {
@@ -463,6 +463,30 @@ mod tests {
         let again = r.checkpoint().unwrap();
         assert_eq!(again.state, ck.state);
         assert_eq!(again.weights, ck.weights);
+    }
+
+    /// SAC under the control schedules: the constant floor stays at sigma0, the linear
+    /// one reaches 0 at the run's last step.
+    #[test]
+    fn control_schedules_move_the_sac_floor_with_the_steps() {
+        let run = |floor: &str| {
+            let s = JobSpec::from_json(&format!(
+                r#"{{"task": "pendulum", "algorithm": "sac", "total_steps": 600, "num_envs": 2,
+                    "exploration": {{"type": "gage", "floor": "{floor}"}},
+                    "sac": {{"actor_hidden": [8], "critic_hidden": [8], "learning_starts": 100,
+                            "log_every": 300, "batch_size": 16}}}}"#
+            ))
+            .unwrap();
+            let mut t = SacRun::new(&s, 0).unwrap();
+            let mut floors = vec![t.sigma_lb()];
+            for _ in 0..2 {
+                t.iterate().unwrap();
+                floors.push(t.sigma_lb());
+            }
+            floors
+        };
+        assert_eq!(run("constant"), [1.0, 1.0, 1.0]);
+        assert_eq!(run("linear"), [1.0, 0.5, 0.0]);
     }
 
     /// MaxInfoSAC updates its ensemble and its temperature with every update, logs its
