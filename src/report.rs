@@ -43,7 +43,10 @@ struct Run {
 /// yardstick for "high auxiliary reward"), and its curves.
 fn read_run(dir: &Path) -> Result<(String, f64, Run)> {
     let spec = JobSpec::from_json(&fs::read_to_string(dir.join("spec.json"))?)?;
-    let info = tasks::info(&spec.task).with_context(|| format!("unknown task {}", spec.task))?;
+    // A template's task is known while its model is loaded (gage sweep --model holds it).
+    let info = spec
+        .task_info()
+        .with_context(|| format!("unknown task {} (or its model is not loaded)", spec.task))?;
     let model = RewardModel::new(&info, &spec.task_params);
     let standing = tasks::standing_still_auxiliary(&info, &model) as f64;
     let goal_max = model.goal_max_per_step as f64 * model.episode_length as f64;

@@ -43,9 +43,24 @@ pub struct SweepArgs {
     /// Children trained at the same time; the cores are shared out among them.
     #[arg(long, default_value_t = 2)]
     pub parallel: usize,
+    /// Robot models (MJCF or URDF) that the files' specs name by `model.id`, the sha256
+    /// of the model's files (`gage model inspect FILE` prints it): a sweep file then pins
+    /// the exact bytes it was run on. Each child gets the one its spec names.
+    #[arg(long = "model")]
+    pub models: Vec<PathBuf>,
 }
 
 pub fn sweep(args: SweepArgs) -> Result<()> {
+    // Held for the whole sweep: specs find their model among the loaded ones by id.
+    let models = args
+        .models
+        .iter()
+        .map(|file| Ok((crate::model::load(file)?, file.clone())))
+        .collect::<Result<Vec<_>>>()?;
+    let model_files: Vec<(String, PathBuf)> = models
+        .iter()
+        .map(|(m, file)| (m.id().to_string(), file.clone()))
+        .collect();
     // Every file is checked before the first child trains.
     let mut sweeps = Vec::with_capacity(args.sweeps.len());
     for path in &args.sweeps {
@@ -55,6 +70,18 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         let expansion = spec
             .expand()
             .with_context(|| format!("in {}", path.display()))?;
+        for c in &expansion.children {
+            if let Some(m) = &c.spec.model {
+                if !model_files.iter().any(|(id, _)| *id == m.id) {
+                    bail!(
+                        "in {}: the specs name the model `{}`: give its file with --model \
+                         (`gage model inspect FILE` prints a file's id)",
+                        path.display(),
+                        m.id
+                    );
+                }
+            }
+        }
         let out = match args.sweeps.len() {
             1 => args.out.clone(),
             _ => args
@@ -67,7 +94,7 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
     for (path, text, spec, expansion, out) in sweeps {
         fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
         fs::write(out.join("sweep.json"), &text)?;
-        run_children(path, &out, args.parallel, &expansion)?;
+        run_children(path, &out, args.parallel, &expansion, &model_files)?;
         let tables = expansion
             .children
             .iter()
@@ -102,8 +129,15 @@ fn child_dir(out: &Path, c: &Child) -> PathBuf {
 }
 
 /// Trains every child not done yet, `parallel` at a time, each a `gage train` process
-/// with its share of the cores. A failed child is reported and the others go on.
-fn run_children(path: &Path, out: &Path, parallel: usize, e: &Expansion) -> Result<()> {
+/// with its share of the cores (and the model file its spec names among `models`, as
+/// (id, file)). A failed child is reported and the others go on.
+fn run_children(
+    path: &Path,
+    out: &Path,
+    parallel: usize,
+    e: &Expansion,
+    models: &[(String, PathBuf)],
+) -> Result<()> {
     let parallel = parallel.max(1);
     // The threads `gage --threads` gave this process (all cores by default), shared out.
     let threads = (rayon::current_num_threads() / parallel).max(1).to_string();
@@ -129,6 +163,12 @@ fn run_children(path: &Path, out: &Path, parallel: usize, e: &Expansion) -> Resu
             fs::create_dir_all(&dir)?;
             let mut cmd = Command::new(&exe);
             cmd.args(["--threads", &threads, "train", "--quiet"]);
+            if let Some(m) = &c.spec.model {
+                // Expansion validated the spec, so its model is among those loaded.
+                if let Some((_, file)) = models.iter().find(|(id, _)| *id == m.id) {
+                    cmd.arg("--model").arg(file);
+                }
+            }
             if dir.join("checkpoint").join("state.json").exists() {
                 cmd.arg("--resume").arg(&dir);
             } else {

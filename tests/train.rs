@@ -746,3 +746,66 @@ fn a_template_over_a_model_file_trains_and_its_module_runs_on_that_model() {
     assert!(!without.status.success());
     assert!(String::from_utf8_lossy(&without.stderr).contains("--model"));
 }
+
+/// A sweep file pins its model by id; `gage sweep --model FILE` trains every child on
+/// that file and summarizes them; without the file the sweep is refused before any child
+/// trains.
+#[test]
+fn a_sweep_over_a_model_trains_every_child_on_the_file_its_id_names() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/sled.xml");
+    let model = model.to_str().unwrap();
+    let inspected = gage(&["model", "inspect", model, "--json"]);
+    let id = serde_json::from_slice::<Value>(&inspected.stdout).unwrap()["id"].clone();
+    let sweep = json!({"name": "sled", "seeds": 1,
+        "base": {"task": "forward", "model": {"id": id, "forward": {"frame_skip": 2}},
+            "task_params": {"episode_length": 40}, "total_steps": 512, "num_envs": 4,
+            "ppo": {"num_steps_per_env": 64, "actor_hidden": [8], "critic_hidden": [8]}},
+        "grid": {"exploration": [{"type": "gage"}, {"type": "gage", "floor": "constant"}]},
+        "hypotheses": [{"name": "the floors differ", "metric": "episode_return",
+                        "configuration": 1, "against": 0}]});
+    let file = dir.path().join("sled.json");
+    std::fs::write(&file, sweep.to_string()).unwrap();
+    let out = dir.path().join("out");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "sweep",
+            file.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--parallel",
+            "1",
+        ];
+        args.extend_from_slice(extra);
+        gage(&args)
+    };
+    let refused = run(&[]);
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("model"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    assert!(!out.join("runs").exists(), "nothing trained");
+    let ran = run(&["--model", model]);
+    assert!(
+        ran.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ran.stderr)
+    );
+    for c in ["c0", "c1"] {
+        let spec: Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join(format!("runs/forward/{c}/seed1/spec.json")))
+                .unwrap(),
+        )
+        .unwrap();
+        assert_eq!(spec["model"]["id"], id);
+    }
+    let summary = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+    assert_eq!(summary.lines().count(), 1 + 2 * 4, "{summary}");
+    let tested = std::fs::read_to_string(out.join("hypotheses.csv")).unwrap();
+    assert!(
+        tested.contains("sled,\"the floors differ\",episode_return,c1,c0,1,1,"),
+        "{tested}"
+    );
+}

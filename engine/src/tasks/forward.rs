@@ -51,8 +51,8 @@ pub struct ForwardParams {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub healthy_pitch: Option<[f32; 2]>,
     /// The range every observed coordinate and velocity (before `velocity_clip`) must
-    /// stay within (Hopper, Walker2d: -100-100, gymnasium's `healthy_state_range` over
-    /// the state without the root's x). No state rule when absent.
+    /// stay within (Hopper: -100-100, gymnasium's `healthy_state_range` over the state
+    /// without the root's x; Walker2d has no such rule). No state rule when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub healthy_state: Option<[f32; 2]>,
     /// End the episode when the robot is unhealthy.
