@@ -270,6 +270,71 @@ async fn a_client_generated_from_openapi_yaml_submits_and_reads_a_job_and_a_swee
     assert!(stdout.starts_with("ok "), "{stdout}");
 }
 
+/// The project's Python client (`clients/python`) against a served API with a worker: its
+/// quickstart trains a job and waits on its event stream, runs the policy under the
+/// wasmtime package with actions equal to the server's `act` bit for bit, shows a refused
+/// spec's field errors, pages through the jobs and runs a sweep; then its pytest file
+/// checks errors, pages, evaluations, models and the policy's ABI on the same server.
+#[tokio::test(flavor = "multi_thread")]
+async fn the_python_client_runs_its_quickstart_and_its_tests_against_a_live_server() {
+    let python = python_venv().join("bin/python");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let client = root.join("clients/python");
+    // scripts/test installs the client into the venv, which brings its dependencies.
+    let mut installed = Command::new(&python);
+    installed.args([
+        "-c",
+        "import gage_client, httpx, tqdm, wasmtime, pandas, pytest",
+    ]);
+    let out = output(installed).await;
+    assert!(
+        out.status.success(),
+        "target/py-venv lacks the Python client or its dependencies: run scripts/test, \
+         which installs clients/python into it: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let app = App::start(1).await;
+    let url = app.listen().await;
+    // The checkout's source goes first on the path: the copy installed by an earlier
+    // scripts/test may be older than the code under test. Nothing is written into the
+    // tree (no bytecode, no pytest cache).
+    let python_in_tree = || {
+        let mut command = Command::new(&python);
+        command
+            .current_dir(&client)
+            .env("PYTHONPATH", client.join("src"))
+            .env("PYTHONDONTWRITEBYTECODE", "1");
+        command
+    };
+    let mut quickstart = python_in_tree();
+    quickstart
+        .arg(client.join("examples/quickstart.py"))
+        .arg(&url);
+    let out = output(quickstart).await;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.lines().last().is_some_and(|l| l.starts_with("ok ")),
+        "{stdout}"
+    );
+    // Without GAGE_URL the pytest file fails rather than skips: given it, its tests run.
+    let mut pytest = python_in_tree();
+    pytest
+        .args(["-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"])
+        .env("GAGE_URL", &url);
+    let out = output(pytest).await;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && stdout.contains(" passed"),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// schemathesis (in `target/py-venv`, which scripts/test makes) against a real `gage
 /// serve`: every check and every phase (its configuration, tests/schemathesis/, says
 /// what it leaves out and why), first without keys, then with one; any failure fails.
