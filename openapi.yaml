@@ -759,8 +759,8 @@ components:
         total_steps: { type: integer, minimum: 1 }
         seed: { type: integer, minimum: 0, default: 0 }
         num_envs: { type: integer, minimum: 1, maximum: 65536, default: 1024 }
-        ppo: { type: object, description: "PPO hyper-parameters (paper table 4 defaults); see the README" }
-        sac: { type: object, description: "SAC hyper-parameters (paper table 5 defaults); see the README" }
+        ppo: { type: object, description: "PPO hyper-parameters (paper table 4 defaults); every field in docs/spec.md" }
+        sac: { type: object, description: "SAC hyper-parameters (paper table 5 defaults); every field in docs/spec.md" }
         max_attempts:
           type: integer
           nullable: true

@@ -1,4 +1,4 @@
-//! The contract between a policy module and its host, ABI version 1 (DESIGN.md).
+//! The contract between a policy module and its host, ABI version 1.
 //!
 //! The module imports nothing and exports its `memory` and the functions of [`EXPORTS`].
 //! The host writes raw observations (f32, little-endian) at `obs_ptr()`, calls

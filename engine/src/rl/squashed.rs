@@ -169,7 +169,8 @@ mod tests {
             .sum::<f64>()
     }
 
-    /// The candle expressions of the candle SAC (actor_dist, sample, squashed_log_prob).
+    /// The same distribution written in candle's autograd (actor_dist, sample,
+    /// squashed_log_prob), the reference the hand-written gradients are checked against.
     fn candle_grad(
         output: &[f32],
         (rows, a): (usize, usize),

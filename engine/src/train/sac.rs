@@ -321,8 +321,8 @@ impl SacRun {
     }
 
     /// Networks (targets under `target.`), temperature, the three optimizers' moments and
-    /// the loop's state, under the names of the candle SAC's checkpoints (an optimizer's
-    /// moments as `{optimizer}.m.{tensor}` and `.v.`); under MaxInfoSAC also the ensemble,
+    /// the loop's state, under stable names (an optimizer's moments as
+    /// `{optimizer}.m.{tensor}` and `.v.`), so that stored checkpoints keep loading; under MaxInfoSAC also the ensemble,
     /// its moments, beta, the target policy (`target.actor.*`) and the three
     /// normalizers. The replay buffer is not saved.
     pub fn checkpoint(&self) -> Result<Checkpoint, TrainError> {
@@ -574,7 +574,7 @@ mod tests {
         );
     }
 
-    /// The names and shapes of the candle SAC's checkpoints.
+    /// The checkpoint's tensor names and shapes, which stored checkpoints rely on.
     #[test]
     fn checkpoint_tensors_keep_their_names_and_shapes() {
         let s = JobSpec::from_json(
