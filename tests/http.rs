@@ -143,12 +143,20 @@ async fn a_cancelled_job_ends_cancelled() {
     let again = app.cancel(&id).await;
     assert_eq!(again.status, 409, "{}", again.text());
     assert_eq!(again.content_type(), "application/problem+json");
-    // A queued job is cancelled at once.
+    let events = app.get(&format!("/v1/jobs/{id}/events")).await.json();
+    assert_eq!(
+        kinds(&events),
+        ["queued", "running", "cancel_requested", "cancelled"]
+    );
+    // A queued job is cancelled at once, and its history says so as a worker's would.
     let idle = App::start(0).await;
     let queued = idle.submit(&small_job(1000)).await;
     let cancelled = idle.cancel(&queued).await;
     assert_eq!(cancelled.status, 202);
     assert_eq!(cancelled.json()["status"], "cancelled");
+    assert_eq!(idle.cancel(&queued).await.status, 409);
+    let events = idle.get(&format!("/v1/jobs/{queued}/events")).await.json();
+    assert_eq!(kinds(&events), ["queued", "cancel_requested", "cancelled"]);
 }
 
 /// A NUL character, which PostgreSQL's text cannot hold, gets the same answer on both

@@ -272,6 +272,18 @@ async fn cancelling_a_sweep_stops_every_child() {
         for child in conf["jobs"].as_array().unwrap() {
             let job = app.job(child["id"].as_str().unwrap()).await;
             assert_eq!(job.status, Status::Cancelled);
+            // A running child ends through its worker, a queued one at the request: each
+            // history ends the same way, once.
+            let events = app.get(&format!("/v1/jobs/{}/events", job.id)).await.json();
+            let kinds: Vec<&str> = events["events"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|e| e["kind"].as_str().unwrap())
+                .collect();
+            assert_eq!(kinds.last(), Some(&"cancelled"), "{kinds:?}");
+            let count = |k: &str| kinds.iter().filter(|x| **x == k).count();
+            assert_eq!((count("cancel_requested"), count("cancelled")), (1, 1));
         }
     }
     let again = app.send(request("POST", &cancel, &[], None)).await;

@@ -229,26 +229,47 @@ impl Store {
 
     /// Requests cancellation. A queued job is cancelled at once; a running one is marked
     /// `cancelling` for its worker to honour. Returns the job as it now is, or `None`.
+    ///
+    /// The change and its events in one transaction, and events only for a change: a
+    /// queued job gets `cancel_requested` then `cancelled` (no worker will end it and say
+    /// so), a running one `cancel_requested`, and a repeated request nothing.
     pub async fn request_cancel(&self, tenant: &str, id: &str) -> Result<Option<Job>> {
         let now = now_ms();
-        sqlx::query(&self.sql(
+        let mut tx = self.pool.begin().await?;
+        let changed = sqlx::query(&self.sql(
             "UPDATE jobs SET status = CASE status WHEN 'queued' THEN 'cancelled' ELSE 'cancelling' END, \
              finished_at = CASE status WHEN 'queued' THEN ? ELSE finished_at END \
-             WHERE id = ? AND tenant = ? AND status IN ('queued', 'running')",
+             WHERE id = ? AND tenant = ? AND status IN ('queued', 'running') RETURNING status, attempt",
         ))
         .bind(now)
         .bind(id)
         .bind(tenant)
-        .execute(&self.pool)
+        .fetch_optional(&mut *tx)
         .await?;
-        let job = self.get_job(tenant, id).await?;
-        if let Some(j) = &job {
-            if matches!(j.status, Status::Cancelling | Status::Cancelled) {
-                self.event(id, "cancel_requested", serde_json::json!({}))
-                    .await?;
-            }
+        if let Some(row) = changed {
+            self.cancel_events_in(&mut tx, id, &row).await?;
         }
-        Ok(job)
+        tx.commit().await?;
+        self.get_job(tenant, id).await
+    }
+
+    /// The events of a cancellation just made (`row`: the job's new `status` and its
+    /// `attempt`), in its transaction: `cancel_requested`, then `cancelled` for a job that
+    /// was queued, which no worker will end and report.
+    pub(super) async fn cancel_events_in(
+        &self,
+        conn: &mut sqlx::AnyConnection,
+        id: &str,
+        row: &sqlx::any::AnyRow,
+    ) -> Result<()> {
+        self.event_in(&mut *conn, id, "cancel_requested", serde_json::json!({}))
+            .await?;
+        if row.try_get::<String, _>("status")? == Status::Cancelled.as_str() {
+            let attempt: i64 = row.try_get("attempt")?;
+            let detail = serde_json::json!({"attempt": attempt});
+            self.event_in(&mut *conn, id, "cancelled", detail).await?;
+        }
+        Ok(())
     }
 
     /// Takes a runnable queued job with a lease (one statement: atomic). Fair between

@@ -198,29 +198,22 @@ impl Store {
     pub async fn cancel_sweep(&self, tenant: &str, sweep_id: &str) -> Result<usize> {
         let now = now_ms();
         let mut tx = self.pool.begin().await?;
-        let ids: Vec<String> = sqlx::query(&self.sql(
+        let changed = sqlx::query(&self.sql(
             "UPDATE jobs SET status = CASE status WHEN 'queued' THEN 'cancelled' ELSE 'cancelling' END, \
              finished_at = CASE status WHEN 'queued' THEN ? ELSE finished_at END \
-             WHERE sweep_id = ? AND tenant = ? AND status IN ('queued', 'running') RETURNING id",
+             WHERE sweep_id = ? AND tenant = ? AND status IN ('queued', 'running') \
+             RETURNING id, status, attempt",
         ))
         .bind(now)
         .bind(sweep_id)
         .bind(tenant)
         .fetch_all(&mut *tx)
-        .await?
-        .iter()
-        .map(|r| r.try_get("id"))
-        .collect::<std::result::Result<_, _>>()?;
-        for id in &ids {
-            sqlx::query(&self.sql(
-                "INSERT INTO events (job_id, at, kind, detail) VALUES (?, ?, 'cancel_requested', '{}')",
-            ))
-            .bind(id)
-            .bind(now)
-            .execute(&mut *tx)
-            .await?;
+        .await?;
+        for row in &changed {
+            let id: String = row.try_get("id")?;
+            self.cancel_events_in(&mut tx, &id, row).await?;
         }
         tx.commit().await?;
-        Ok(ids.len())
+        Ok(changed.len())
     }
 }
