@@ -75,6 +75,7 @@ paths:
         - { name: task, in: query, required: false, schema: { type: string } }
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: A page of jobs
           content:
@@ -87,6 +88,7 @@ paths:
       parameters: [{ $ref: "#/components/parameters/JobId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: The job
           content:
@@ -99,6 +101,7 @@ paths:
       parameters: [{ $ref: "#/components/parameters/JobId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "202":
           description: Cancellation accepted
           content:
@@ -116,6 +119,7 @@ paths:
         - { name: format, in: query, required: false, schema: { type: string, enum: [json, csv] } }
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: One row per iteration (PPO) or per log_every steps (SAC)
           content:
@@ -138,6 +142,7 @@ paths:
         - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 1000, default: 100 } }
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: State changes, retries and errors
           content:
@@ -158,6 +163,7 @@ paths:
         - { name: Last-Event-ID, in: header, required: false, schema: { type: string } }
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: An event stream
           content:
@@ -178,6 +184,7 @@ paths:
         - { name: If-None-Match, in: header, required: false, schema: { type: string } }
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: The module
           headers:
@@ -199,6 +206,7 @@ paths:
         - { $ref: "#/components/parameters/PolicySource" }
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: The policy's metadata
           content:
@@ -222,6 +230,7 @@ paths:
             schema: { $ref: "#/components/schemas/ActRequest" }
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: One action row per observation row
           content:
@@ -237,6 +246,7 @@ paths:
       parameters: [{ $ref: "#/components/parameters/JobId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: An SVG document
           content:
@@ -298,6 +308,7 @@ paths:
         - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 100, default: 20 } }
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: A page of sweeps
           content:
@@ -311,6 +322,7 @@ paths:
       parameters: [{ $ref: "#/components/parameters/SweepId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: The sweep
           content:
@@ -324,6 +336,7 @@ paths:
       parameters: [{ $ref: "#/components/parameters/SweepId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "202":
           description: Cancellation accepted
           content:
@@ -338,6 +351,7 @@ paths:
       parameters: [{ $ref: "#/components/parameters/SweepId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: The summary
           content:
@@ -353,6 +367,7 @@ paths:
         - { name: metric, in: query, required: false, description: "A logged column (goal_achievement, episode_return, g, sigma_mean, ...)", schema: { type: string, default: goal_achievement } }
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: An SVG document
           content:
@@ -366,6 +381,7 @@ paths:
       summary: What this server admits, and the tenant's active jobs
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: The limits
           content:
@@ -460,6 +476,7 @@ paths:
         - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 100, default: 20 } }
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: One page
           content:
@@ -472,6 +489,7 @@ paths:
       parameters: [{ $ref: "#/components/parameters/EvaluationId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: The evaluation, with its per-episode results once it has succeeded
           content:
@@ -485,6 +503,7 @@ paths:
       parameters: [{ $ref: "#/components/parameters/EvaluationId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: The module
           content:
@@ -498,6 +517,7 @@ paths:
       parameters: [{ $ref: "#/components/parameters/EvaluationId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: The recording
           content:
@@ -530,6 +550,7 @@ paths:
                 file: { type: array, items: { type: string, format: binary }, description: "Files the description names" }
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: The same files were stored already
           content:
@@ -555,6 +576,7 @@ paths:
         - { name: limit, in: query, required: false, schema: { type: integer, minimum: 1, maximum: 100, default: 20 } }
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: One page
           content:
@@ -567,6 +589,7 @@ paths:
       parameters: [{ $ref: "#/components/parameters/ModelId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: The model, with its bodies, joints, actuators, degrees of freedom, mass and time step
           content:
@@ -579,6 +602,7 @@ paths:
       parameters: [{ $ref: "#/components/parameters/ModelId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "204": { description: Deleted }
         "404": { $ref: "#/components/responses/Problem" }
         "409": { $ref: "#/components/responses/Problem" }
@@ -589,6 +613,7 @@ paths:
       parameters: [{ $ref: "#/components/parameters/ModelId" }]
       responses:
         "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
         "200":
           description: The scene
           content:
@@ -997,7 +1022,7 @@ components:
         memory_per_env_bytes: { type: integer, description: "An upper estimate of one environment copy's memory, used by admission control" }
     Limits:
       type: object
-      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, max_active_jobs_per_tenant, default_max_attempts, max_evaluation_episodes, max_recorded_episodes, max_module_bytes, evaluation_wall_seconds, max_active_evaluations_per_tenant, max_recorded_steps, model, max_models_per_tenant, active_jobs]
+      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, max_active_jobs_per_tenant, default_max_attempts, max_evaluation_episodes, max_recorded_episodes, max_module_bytes, evaluation_wall_seconds, max_active_evaluations_per_tenant, max_recorded_steps, model, max_models_per_tenant, rate_limit, active_jobs]
       properties:
         max_job_memory_bytes: { type: integer, description: "A job's estimated peak memory" }
         max_job_env_steps: { type: integer, description: "A job's environment steps (PPO counts whole rollouts)" }
@@ -1020,6 +1045,14 @@ components:
             max_dof: { type: integer, description: "Degrees of freedom (MuJoCo's nv)" }
             max_triangles: { type: integer, description: "Triangles over every mesh file" }
         max_models_per_tenant: { type: integer, description: "Models one tenant may store; more is a 403" }
+        rate_limit:
+          type: object
+          nullable: true
+          description: "Requests each API key may make: a token bucket of `burst` refilled at `requests_per_second` (a key-less server's requests share one); more is a 429 (type /problems/rate-limited) with Retry-After. Health, readiness, /metrics, /openapi.yaml and the UI's files are never limited. null: no limit (gage serve --rate-limit N [--rate-burst B])."
+          required: [requests_per_second, burst]
+          properties:
+            requests_per_second: { type: integer, minimum: 1 }
+            burst: { type: integer, minimum: 1 }
         active_jobs: { type: integer, description: "The calling tenant's queued and running jobs" }
     PolicyInfo:
       type: object

@@ -7,7 +7,7 @@ use std::time::Duration;
 use clap::{Parser, Subcommand};
 use engine::model::ModelLimits;
 use gage::{bench, local, model, policy, report, service, store_bench, sweep};
-use jobs::limits::Limits;
+use jobs::limits::{Limits, RateLimit};
 use worker::RunnerConfig;
 
 #[derive(Parser)]
@@ -198,6 +198,13 @@ struct LimitsArgs {
     /// Models one tenant may store; more is a 403.
     #[arg(long, default_value_t = Limits::default().max_models_per_tenant)]
     max_models_per_tenant: i64,
+    /// Requests per second each API key may make (a key-less server's requests share
+    /// one allowance); more is a 429 with Retry-After. 0: no limit.
+    #[arg(long, default_value_t = 0)]
+    rate_limit: u32,
+    /// Requests a key may make at once before the rate applies (default: one second's).
+    #[arg(long)]
+    rate_burst: Option<u32>,
 }
 
 impl LimitsArgs {
@@ -221,6 +228,10 @@ impl LimitsArgs {
                 max_triangles: self.max_model_triangles,
             },
             max_models_per_tenant: self.max_models_per_tenant,
+            rate_limit: (self.rate_limit > 0).then(|| RateLimit {
+                requests_per_second: self.rate_limit,
+                burst: self.rate_burst.unwrap_or(self.rate_limit).max(1),
+            }),
         }
     }
 }

@@ -2,7 +2,7 @@
 //! store, without a socket; jobs that must train do so on embedded workers.
 
 use engine::train::{Metrics, MetricsRow};
-use jobs::limits::Limits;
+use jobs::limits::{Limits, RateLimit};
 use jobs::store::Status;
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -498,8 +498,11 @@ async fn the_served_openapi_document_matches_the_code() {
 fn tiny_sweep() -> Value {
     json!({"name": "t", "base": small_job(10), "grid": {"ppo.lam": [0.9, 0.95]}, "seeds": 1,
            "success": {"metric": "goal_achievement", "at_least": 0.5},
+           "policy_success": {"metric": "policy_goal_achievement", "at_least": 0.5},
            "metrics": [{"name": "sigma_mean", "over": "final"}],
-           "steps_to": [{"metric": "episode_return", "at_least": "c0"}]})
+           "steps_to": [{"metric": "episode_return", "at_least": "c0"}],
+           "hypotheses": [{"name": "lam matters", "metric": "goal_achievement",
+                           "configuration": 1, "against": 0}]})
 }
 
 /// A tenant at its cap on queued plus running jobs gets a 429 with Retry-After, and the
@@ -539,6 +542,65 @@ async fn a_tenant_over_its_active_job_cap_is_told_to_retry() {
     assert_eq!(shown["max_active_jobs_per_tenant"], 2);
     assert_eq!(shown["active_jobs"], 2);
     assert_eq!(shown["max_job_memory_bytes"], limits.max_job_memory_bytes);
+}
+
+/// With a rate limit each key has its own bucket: past its burst a 429 with Retry-After
+/// and the limit named, while another key and the unauthenticated routes pass; the
+/// bucket refills at the rate; /v1/limits and /metrics show the limit.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_key_past_its_rate_limit_is_told_to_retry_and_others_are_not() {
+    let limits = Limits {
+        rate_limit: Some(RateLimit {
+            requests_per_second: 5,
+            burst: 3,
+        }),
+        ..Limits::default()
+    };
+    let app = App::start_with(0, limits).await;
+    let a = format!("Bearer {}", app.store.create_key("a").await.unwrap());
+    let b = format!("Bearer {}", app.store.create_key("b").await.unwrap());
+    let get = |auth: &str, path: &str| request("GET", path, &[("authorization", auth)], None);
+    for _ in 0..3 {
+        assert_eq!(app.send(get(&a, "/v1/jobs")).await.status, 200);
+    }
+    let refused = app.send(get(&a, "/v1/jobs")).await;
+    assert_eq!(refused.status, 429, "{}", refused.text());
+    assert_eq!(refused.header("retry-after"), "1");
+    assert_eq!(refused.json()["type"], "/problems/rate-limited");
+    assert!(refused.json()["detail"]
+        .as_str()
+        .unwrap()
+        .contains("5 requests a second, 3 at once"));
+    let shown = app.send(get(&b, "/v1/limits")).await;
+    assert_eq!(shown.status, 200, "another key has its own bucket");
+    assert_eq!(
+        shown.json()["rate_limit"],
+        json!({"requests_per_second": 5, "burst": 3})
+    );
+    for path in ["/healthz", "/readyz", "/openapi.yaml"] {
+        for _ in 0..10 {
+            assert_eq!(app.get(path).await.status, 200, "{path} is never limited");
+        }
+    }
+    let metrics = app.get("/metrics").await;
+    let metrics = metrics.text();
+    assert!(
+        metrics.contains("gage_rate_limit_requests{bound=\"rate\"} 5"),
+        "{metrics}"
+    );
+    assert!(metrics.contains("status=\"429\""), "the refusal is counted");
+    // One request's worth refills in 200 ms at 5 a second: wait for it, bounded.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    loop {
+        if app.send(get(&a, "/v1/jobs")).await.status == 200 {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the bucket never refilled"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
 }
 
 #[tokio::test(flavor = "multi_thread")]

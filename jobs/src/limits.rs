@@ -42,6 +42,17 @@ pub struct Limits {
     pub model: ModelLimits,
     /// Models one tenant may store; more is a 403.
     pub max_models_per_tenant: i64,
+    /// Requests each API key may make (a key-less server's requests share one
+    /// allowance); more is a 429 with `Retry-After`. `None`: no limit, what a server of
+    /// one user's wants.
+    pub rate_limit: Option<RateLimit>,
+}
+
+/// A token bucket per key: `burst` requests at once, refilled at `requests_per_second`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RateLimit {
+    pub requests_per_second: u32,
+    pub burst: u32,
 }
 
 impl Default for Limits {
@@ -60,6 +71,7 @@ impl Default for Limits {
             max_recorded_steps: 20_000,
             model: ModelLimits::default(),
             max_models_per_tenant: 100,
+            rate_limit: None,
         }
     }
 }

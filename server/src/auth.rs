@@ -10,7 +10,7 @@ use axum::http::header::AUTHORIZATION;
 use axum::http::request::Parts;
 use axum::http::StatusCode;
 
-use jobs::store::{now_ms, Store, StoreError};
+use jobs::store::{now_ms, sha256_hex, Store, StoreError};
 
 use crate::{AppState, Problem};
 
@@ -60,6 +60,7 @@ impl FromRequestParts<AppState> for Tenant {
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, Problem> {
         if !state.keys.any(&state.store).await? {
+            state.rate.admit(OPEN_TENANT)?;
             return Ok(Tenant(OPEN_TENANT.to_string()));
         }
         let key = parts
@@ -68,8 +69,14 @@ impl FromRequestParts<AppState> for Tenant {
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.strip_prefix("Bearer "))
             .ok_or_else(|| unauthorized("send an API key as `Authorization: Bearer <key>`"))?;
-        match state.store.tenant_for_key(key.trim()).await? {
-            Some(tenant) => Ok(Tenant(tenant)),
+        let key = key.trim();
+        match state.store.tenant_for_key(key).await? {
+            Some(tenant) => {
+                // Buckets by the key's hash, as the store knows it: the key itself is
+                // kept nowhere.
+                state.rate.admit(&sha256_hex(key.as_bytes()))?;
+                Ok(Tenant(tenant))
+            }
             None => Err(unauthorized("unknown API key")),
         }
     }

@@ -9,6 +9,7 @@ mod nul;
 mod policy;
 mod problem;
 mod prometheus;
+mod rate;
 mod stream;
 mod sweeps;
 mod ui;
@@ -47,16 +48,19 @@ pub struct AppState {
     pub requests: prometheus::RequestCounts,
     pub sandbox: policy::Sandbox,
     pub keys: auth::KeyCheck,
+    pub rate: rate::RateLimits,
 }
 
 impl AppState {
     pub fn new(store: Store, limits: Limits) -> Result<Self, wasm_policy::HostError> {
+        let rate = rate::RateLimits::new(limits.rate_limit);
         Ok(Self {
             store,
             limits,
             requests: prometheus::RequestCounts::default(),
             sandbox: policy::Sandbox::new()?,
             keys: auth::KeyCheck::default(),
+            rate,
         })
     }
 }

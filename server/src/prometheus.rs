@@ -110,5 +110,22 @@ pub async fn render(State(s): State<AppState>) -> Result<Response, Problem> {
         "Least lease time left on a running job (negative: a worker stopped heartbeating).",
         &lease,
     );
+    let rate: Vec<(String, f64)> = s
+        .limits
+        .rate_limit
+        .map(|l| {
+            vec![
+                ("{bound=\"rate\"}".into(), l.requests_per_second as f64),
+                ("{bound=\"burst\"}".into(), l.burst as f64),
+            ]
+        })
+        .unwrap_or_default();
+    family(
+        &mut out,
+        "gage_rate_limit_requests",
+        "gauge",
+        "Each API key's request allowance: per second (rate) and at once (burst); absent without a limit. Refused requests count as status 429 in gage_http_requests_total.",
+        &rate,
+    );
     Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out).into_response())
 }
