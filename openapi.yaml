@@ -157,7 +157,7 @@ paths:
   /v1/jobs/{id}/events/stream:
     get:
       operationId: streamJobEvents
-      description: Server-sent events; each state change has its event number as id (resume with Last-Event-ID); `progress` events; a final `done`.
+      description: Server-sent events; each state change has its event number as id (resume with Last-Event-ID); `progress` events; a final `done`, or, once the stream's API key is revoked or expires, a final `unauthorized` (checked again every second).
       parameters:
         - { $ref: "#/components/parameters/JobId" }
         - { name: Last-Event-ID, in: header, required: false, schema: { type: string } }

@@ -124,11 +124,27 @@ enum KeysCommand {
     Create {
         #[arg(long)]
         tenant: String,
+        /// Refuse the key this many days from now on (fractions allowed); never by default.
+        #[arg(long)]
+        expires_in_days: Option<f64>,
         /// The store: `sqlite://FILE` (one machine) or `postgres://USER@HOST/DB` (many).
         #[arg(long, default_value = "sqlite://gage.db")]
         database: String,
     },
-    /// List the keys by id (never the key itself), tenant, creation and revocation.
+    /// Replace a key by a new one for the same tenant (printed once), with the same
+    /// expiry; the old key is revoked at once, or expires after --grace-seconds.
+    Rotate {
+        /// The old key's id (from `gage keys list`).
+        id: String,
+        /// Seconds the old key keeps working, for clients to move to the new one.
+        #[arg(long, default_value_t = 0)]
+        grace_seconds: u64,
+        /// The store: `sqlite://FILE` or `postgres://USER@HOST/DB`.
+        #[arg(long, default_value = "sqlite://gage.db")]
+        database: String,
+    },
+    /// List the keys by id (never the key itself), tenant, creation, last use (to the
+    /// minute), expiry and revocation.
     List {
         /// The store: `sqlite://FILE` or `postgres://USER@HOST/DB`.
         #[arg(long, default_value = "sqlite://gage.db")]
@@ -316,9 +332,16 @@ fn main() -> ExitCode {
             runner,
         } => block_on(service::worker(&database, concurrency, runner.config())),
         Command::Keys { command } => match command {
-            KeysCommand::Create { tenant, database } => {
-                block_on(service::create_key(&database, &tenant))
-            }
+            KeysCommand::Create {
+                tenant,
+                expires_in_days,
+                database,
+            } => block_on(service::create_key(&database, &tenant, expires_in_days)),
+            KeysCommand::Rotate {
+                id,
+                grace_seconds,
+                database,
+            } => block_on(service::rotate_key(&database, &id, grace_seconds)),
             KeysCommand::List { database } => block_on(service::list_keys(&database)),
             KeysCommand::Revoke { id, database } => block_on(service::revoke_key(&database, &id)),
         },

@@ -130,14 +130,20 @@ pub async fn list_keys(database: &str) -> Result<()> {
         let t = std::time::UNIX_EPOCH + std::time::Duration::from_millis(ms.max(0) as u64);
         httpdate::fmt_http_date(t)
     };
-    println!("{:<14} {:<20} {:<31} revoked", "id", "tenant", "created");
+    let maybe = |ms: Option<i64>| ms.map_or("-".to_string(), date);
+    println!(
+        "{:<14} {:<20} {:<31} {:<31} {:<31} revoked",
+        "id", "tenant", "created", "last used", "expires"
+    );
     for k in store.list_keys().await? {
         println!(
-            "{:<14} {:<20} {:<31} {}",
+            "{:<14} {:<20} {:<31} {:<31} {:<31} {}",
             k.id,
             k.tenant,
             date(k.created_at),
-            k.revoked_at.map_or("-".to_string(), date)
+            maybe(k.last_used_at),
+            maybe(k.expires_at),
+            maybe(k.revoked_at)
         );
     }
     Ok(())
@@ -155,13 +161,33 @@ pub async fn revoke_key(database: &str, id: &str) -> Result<()> {
     Ok(())
 }
 
-pub async fn create_key(database: &str, tenant: &str) -> Result<()> {
+pub async fn create_key(database: &str, tenant: &str, expires_in_days: Option<f64>) -> Result<()> {
     if tenant.is_empty() || tenant.len() > 64 {
         bail!("--tenant must be 1 to 64 characters");
     }
+    let expires_at = match expires_in_days {
+        Some(d) if !(d > 0.0 && d <= 36_500.0) => {
+            bail!("--expires-in-days must be above 0 and at most 36500")
+        }
+        Some(d) => Some(jobs::store::now_ms() + (d * 86_400_000.0) as i64),
+        None => None,
+    };
     let store = Store::open(database)
         .await
         .with_context(|| format!("opening {database}"))?;
-    println!("{}", store.create_key(tenant).await?);
+    println!("{}", store.create_expiring_key(tenant, expires_at).await?);
+    Ok(())
+}
+
+/// `gage keys rotate ID`: prints the new key.
+pub async fn rotate_key(database: &str, id: &str, grace_seconds: u64) -> Result<()> {
+    let store = Store::open(database)
+        .await
+        .with_context(|| format!("opening {database}"))?;
+    let grace_ms = i64::try_from(grace_seconds.saturating_mul(1000)).unwrap_or(i64::MAX);
+    match store.rotate_key(id, grace_ms).await? {
+        Some(key) => println!("{key}"),
+        None => bail!("no unrevoked key has the id {id:?} (`gage keys list` shows them)"),
+    }
     Ok(())
 }

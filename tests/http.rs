@@ -779,3 +779,106 @@ async fn a_revoked_key_is_refused_and_revoking_the_last_never_opens_the_server()
     let listed = app.store.list_keys().await.unwrap();
     assert!(listed.iter().all(|k| k.revoked_at.is_some()), "{listed:?}");
 }
+
+/// A key's life after creation: its use is recorded, it expires, it is rotated (at once,
+/// or with a grace period during which both keys work), and the new key is the same
+/// tenant's.
+#[tokio::test(flavor = "multi_thread")]
+async fn keys_expire_rotate_and_record_their_last_use() {
+    let app = App::start(0).await;
+    let bearer = |k: &str| Some(format!("Bearer {k}"));
+    let get = |auth: Option<String>| list_jobs_status(&app, auth);
+    let soon = jobs::store::now_ms() + 400;
+    let brief = app
+        .store
+        .create_expiring_key("a", Some(soon))
+        .await
+        .unwrap();
+    let key = app.store.create_key("a").await.unwrap();
+    let id_of = |keys: &[jobs::store::KeyInfo], expiring: bool| {
+        keys.iter()
+            .find(|k| k.expires_at.is_some() == expiring && k.revoked_at.is_none())
+            .map(|k| k.id.clone())
+            .unwrap()
+    };
+    let listed = app.store.list_keys().await.unwrap();
+    assert!(listed.iter().all(|k| k.last_used_at.is_none()));
+    assert_eq!(get(bearer(&brief)).await, 200);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    while get(bearer(&brief)).await == 200 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the key never expired"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    assert!(jobs::store::now_ms() >= soon, "refused only once expired");
+    assert_eq!(get(bearer(&brief)).await, 401);
+    let listed = app.store.list_keys().await.unwrap();
+    assert!(
+        listed.iter().any(|k| k.last_used_at.is_some()),
+        "{listed:?}"
+    );
+    // Rotation at once: the old key is refused, the new one sees the tenant's jobs.
+    let id = app.submit_as(&small_job(1000), &key).await;
+    let id_key = id_of(&listed, false);
+    let rotated = app.store.rotate_key(&id_key, 0).await.unwrap().unwrap();
+    assert_eq!(get(bearer(&key)).await, 401);
+    let seen = app
+        .send(request(
+            "GET",
+            &format!("/v1/jobs/{id}"),
+            &[("authorization", &format!("Bearer {rotated}"))],
+            None,
+        ))
+        .await;
+    assert_eq!(seen.status, 200, "the new key is the same tenant's");
+    assert_eq!(app.store.rotate_key(&id_key, 0).await.unwrap(), None);
+    // With a grace period both keys work, and the old one now expires.
+    let listed = app.store.list_keys().await.unwrap();
+    let id_rotated = id_of(&listed, false);
+    let next = app
+        .store
+        .rotate_key(&id_rotated, 60_000)
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(get(bearer(&rotated)).await, 200, "within its grace");
+    assert_eq!(get(bearer(&next)).await, 200);
+    let old = app.store.list_keys().await.unwrap();
+    let old = old.iter().find(|k| k.id == id_rotated).unwrap();
+    assert!(old.expires_at.is_some_and(|t| t > jobs::store::now_ms()));
+}
+
+/// An event stream open with a key ends, with an `unauthorized` event, once the key is
+/// revoked: within the stream's one-second recheck.
+#[tokio::test(flavor = "multi_thread")]
+async fn an_open_event_stream_ends_when_its_key_is_revoked() {
+    let app = App::start(0).await;
+    let key = app.store.create_key("a").await.unwrap();
+    // No worker: the job stays queued and its stream would stay open for good.
+    let id = app.submit_as(&small_job(1000), &key).await;
+    let id_key = app.store.list_keys().await.unwrap()[0].id.clone();
+    let store = app.store.clone();
+    let revoke = tokio::spawn(async move {
+        tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+        store.revoke_key(&id_key).await.unwrap()
+    });
+    let auth = format!("Bearer {key}");
+    let stream = app.send(request(
+        "GET",
+        &format!("/v1/jobs/{id}/events/stream"),
+        &[("authorization", &auth)],
+        None,
+    ));
+    let reply = tokio::time::timeout(std::time::Duration::from_secs(20), stream)
+        .await
+        .expect("the stream ended after the revocation");
+    assert!(revoke.await.unwrap());
+    assert_eq!(reply.status, 200);
+    let kinds: Vec<String> = sse_events(reply.text())
+        .into_iter()
+        .map(|(_, k, _)| k)
+        .collect();
+    assert_eq!(kinds, ["queued", "unauthorized"], "{kinds:?}");
+}

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use axum::extract::FromRequestParts;
 use axum::http::header::AUTHORIZATION;
 use axum::http::request::Parts;
-use axum::http::StatusCode;
+use axum::http::{HeaderMap, StatusCode};
 
 use jobs::store::{now_ms, sha256_hex, Store, StoreError};
 
@@ -27,7 +27,7 @@ pub struct KeyCheck(Arc<(AtomicBool, AtomicI64)>);
 impl KeyCheck {
     const RECHECK_MS: i64 = 1000;
 
-    async fn any(&self, store: &Store) -> Result<bool, StoreError> {
+    pub(crate) async fn any(&self, store: &Store) -> Result<bool, StoreError> {
         let (seen, checked_at) = &*self.0;
         if seen.load(Ordering::Relaxed) {
             return Ok(true);
@@ -55,6 +55,21 @@ fn unauthorized(detail: &str) -> Problem {
     )
 }
 
+/// The bearer key of a request, if it sends one.
+fn bearer(headers: &HeaderMap) -> Option<&str> {
+    headers
+        .get(AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "))
+        .map(str::trim)
+}
+
+/// The hash of the request's key, as the store keeps keys: what a long-lived response
+/// (the event stream) checks again while it runs.
+pub fn key_hash(headers: &HeaderMap) -> Option<String> {
+    bearer(headers).map(|k| sha256_hex(k.as_bytes()))
+}
+
 impl FromRequestParts<AppState> for Tenant {
     type Rejection = Problem;
 
@@ -63,21 +78,16 @@ impl FromRequestParts<AppState> for Tenant {
             state.rate.admit(OPEN_TENANT)?;
             return Ok(Tenant(OPEN_TENANT.to_string()));
         }
-        let key = parts
-            .headers
-            .get(AUTHORIZATION)
-            .and_then(|v| v.to_str().ok())
-            .and_then(|v| v.strip_prefix("Bearer "))
+        let hash = key_hash(&parts.headers)
             .ok_or_else(|| unauthorized("send an API key as `Authorization: Bearer <key>`"))?;
-        let key = key.trim();
-        match state.store.tenant_for_key(key).await? {
+        match state.store.tenant_for_key_hash(&hash).await? {
             Some(tenant) => {
                 // Buckets by the key's hash, as the store knows it: the key itself is
                 // kept nowhere.
-                state.rate.admit(&sha256_hex(key.as_bytes()))?;
+                state.rate.admit(&hash)?;
                 Ok(Tenant(tenant))
             }
-            None => Err(unauthorized("unknown API key")),
+            None => Err(unauthorized("unknown, revoked or expired API key")),
         }
     }
 }

@@ -1,9 +1,10 @@
 //! `GET /v1/jobs/{id}/events/stream`: server-sent events of a job's state changes (with
 //! their event number as the SSE id, so `Last-Event-ID` resumes after it) and of its
-//! progress, ending with a `done` event once the job has finished.
+//! progress, ending with a `done` event once the job has finished, or with an
+//! `unauthorized` event once its key is revoked or expires.
 
 use std::convert::Infallible;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use axum::extract::{Path, State};
 use axum::http::HeaderMap;
@@ -18,10 +19,17 @@ use crate::{AppState, Problem};
 /// end the wait early (see `Subscription::wait`).
 const POLL: Duration = Duration::from_millis(250);
 
+/// How often an open stream asks again whether its key is still valid: a revoked or
+/// expired key's stream ends within this (plus a poll), on every server of the store.
+const KEY_RECHECK: Duration = Duration::from_secs(1);
+
 struct Cursor {
     store: Store,
     news: Subscription,
     tenant: String,
+    /// The hash of the key the stream was opened with (none on a key-less server), and
+    /// when it was last found valid.
+    key: Option<(String, Instant)>,
     id: String,
     after: i64,
     progress: Option<JobProgress>,
@@ -30,9 +38,33 @@ struct Cursor {
 }
 
 impl Cursor {
+    /// Whether the stream's key is still valid, asked of the store once a [`KEY_RECHECK`].
+    async fn key_valid(&mut self) -> bool {
+        let Some((hash, checked)) = &mut self.key else {
+            return true;
+        };
+        if checked.elapsed() < KEY_RECHECK {
+            return true;
+        }
+        *checked = Instant::now();
+        matches!(self.store.tenant_for_key_hash(hash).await, Ok(Some(t)) if t == self.tenant)
+    }
+
     /// Loads the next batch of SSE events; `false` once the stream is over.
     async fn refill(&mut self) -> bool {
         loop {
+            if !self.key_valid().await {
+                // The response began as a 200: the stream can only say so and end.
+                self.pending
+                    .push(
+                        Event::default().event("unauthorized").data(
+                            serde_json::json!({"detail": "the API key was revoked or expired"})
+                                .to_string(),
+                        ),
+                    );
+                self.finished = true;
+                return true;
+            }
             let events = match self.store.events(&self.id, self.after, 100).await {
                 Ok(e) => e,
                 Err(_) => return false,
@@ -85,6 +117,11 @@ pub async fn job_events_stream(
     headers: HeaderMap,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, Problem> {
     crate::tenant_job(&s.store, &tenant, &id).await?;
+    // A key-less server ignores any key sent, so there is none to check again.
+    let key = match s.keys.any(&s.store).await? {
+        true => crate::auth::key_hash(&headers).map(|h| (h, Instant::now())),
+        false => None,
+    };
     let after = headers
         .get("last-event-id")
         .and_then(|v| v.to_str().ok())
@@ -94,6 +131,7 @@ pub async fn job_events_stream(
         news: s.store.subscribe_job(&id),
         store: s.store.clone(),
         tenant,
+        key,
         id,
         after,
         progress: None,

@@ -128,6 +128,22 @@ impl App {
         reply.json()["id"].as_str().unwrap().to_string()
     }
 
+    /// The same with an API key.
+    pub async fn submit_as(&self, spec: &Value, key: &str) -> String {
+        let auth = format!("Bearer {key}");
+        let body = spec.to_string();
+        let reply = self
+            .send(request(
+                "POST",
+                "/v1/jobs",
+                &[("authorization", &auth)],
+                Some(&body),
+            ))
+            .await;
+        assert_eq!(reply.status, 201, "{}", reply.text());
+        reply.json()["id"].as_str().unwrap().to_string()
+    }
+
     /// The job as the store has it (the tests run without keys: one open tenant).
     pub async fn job(&self, id: &str) -> Job {
         self.store

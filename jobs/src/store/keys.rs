@@ -1,5 +1,6 @@
-//! API keys: created for a tenant, stored only as their SHA-256, listed by an id (the
-//! hash's first 12 hex digits, which does not reveal the key) and revoked by it.
+//! API keys: created for a tenant (optionally expiring), stored only as their SHA-256,
+//! listed by an id (the hash's first 12 hex digits, which does not reveal the key) with
+//! their last use, revoked or rotated by it.
 
 use sqlx::Row;
 
@@ -17,21 +18,40 @@ pub struct KeyInfo {
     /// Milliseconds since the Unix epoch.
     pub created_at: i64,
     pub revoked_at: Option<i64>,
+    pub expires_at: Option<i64>,
+    /// The last request made with it, to within [`LAST_USE_RESOLUTION_MS`].
+    pub last_used_at: Option<i64>,
 }
+
+/// How stale a key's recorded last use may be: it is written at most this often, so a
+/// busy key costs one write a minute, not one per request.
+pub const LAST_USE_RESOLUTION_MS: i64 = 60_000;
 
 impl Store {
     /// Creates an API key for `tenant`; returns the key, which is stored only as a hash.
     pub async fn create_key(&self, tenant: &str) -> Result<String> {
+        self.create_expiring_key(tenant, None).await
+    }
+
+    /// The same, refused from `expires_at` (milliseconds since the epoch) on.
+    pub async fn create_expiring_key(
+        &self,
+        tenant: &str,
+        expires_at: Option<i64>,
+    ) -> Result<String> {
         use rand::RngCore;
         let mut bytes = [0u8; 24];
         rand::rng().fill_bytes(&mut bytes);
         let key = format!("gage_{}", hex::encode(bytes));
-        sqlx::query(&self.sql("INSERT INTO api_keys (hash, tenant, created_at) VALUES (?, ?, ?)"))
-            .bind(sha256_hex(key.as_bytes()))
-            .bind(tenant)
-            .bind(now_ms())
-            .execute(&self.pool)
-            .await?;
+        sqlx::query(&self.sql(
+            "INSERT INTO api_keys (hash, tenant, created_at, expires_at) VALUES (?, ?, ?, ?)",
+        ))
+        .bind(sha256_hex(key.as_bytes()))
+        .bind(tenant)
+        .bind(now_ms())
+        .bind(expires_at)
+        .execute(&self.pool)
+        .await?;
         Ok(key)
     }
 
@@ -45,7 +65,8 @@ impl Store {
     /// Every key, revoked ones too, oldest first.
     pub async fn list_keys(&self) -> Result<Vec<KeyInfo>> {
         let rows = sqlx::query(&self.sql(
-            "SELECT hash, tenant, created_at, revoked_at FROM api_keys ORDER BY created_at, hash",
+            "SELECT hash, tenant, created_at, revoked_at, expires_at, last_used_at FROM api_keys \
+             ORDER BY created_at, hash",
         ))
         .fetch_all(&self.pool)
         .await?;
@@ -57,6 +78,8 @@ impl Store {
                     tenant: r.try_get("tenant")?,
                     created_at: r.try_get("created_at")?,
                     revoked_at: r.try_get("revoked_at")?,
+                    expires_at: r.try_get("expires_at")?,
+                    last_used_at: r.try_get("last_used_at")?,
                 })
             })
             .collect()
@@ -79,14 +102,67 @@ impl Store {
         Ok(done.rows_affected() > 0)
     }
 
-    /// The tenant a key belongs to, or `None` for an unknown or revoked key.
+    /// Replaces the unrevoked key `id` with a new key of the same tenant and expiry:
+    /// returns the new key, or `None` for an unknown or revoked id. The old key is
+    /// revoked at once, or with `grace_ms` expires that much later (if it would not
+    /// expire sooner), so that clients can move to the new one meanwhile.
+    pub async fn rotate_key(&self, id: &str, grace_ms: i64) -> Result<Option<String>> {
+        let Some(old) = self
+            .list_keys()
+            .await?
+            .into_iter()
+            .find(|k| k.id == id.to_ascii_lowercase() && k.revoked_at.is_none())
+        else {
+            return Ok(None);
+        };
+        let key = self
+            .create_expiring_key(&old.tenant, old.expires_at)
+            .await?;
+        if grace_ms <= 0 {
+            self.revoke_key(id).await?;
+        } else {
+            let until = now_ms().saturating_add(grace_ms);
+            sqlx::query(&self.sql(
+                "UPDATE api_keys SET expires_at = ? WHERE substr(hash, 1, 12) = ? \
+                 AND (expires_at IS NULL OR expires_at > ?)",
+            ))
+            .bind(until)
+            .bind(&old.id)
+            .bind(until)
+            .execute(&self.pool)
+            .await?;
+        }
+        Ok(Some(key))
+    }
+
+    /// The tenant a key belongs to, or `None` for an unknown, revoked or expired key.
     pub async fn tenant_for_key(&self, key: &str) -> Result<Option<String>> {
-        let row = sqlx::query(
-            &self.sql("SELECT tenant FROM api_keys WHERE hash = ? AND revoked_at IS NULL"),
-        )
-        .bind(sha256_hex(key.as_bytes()))
+        self.tenant_for_key_hash(&sha256_hex(key.as_bytes())).await
+    }
+
+    /// The same by the key's hash (what a server keeps of a key it has seen), noting the
+    /// key's use when the recorded one is older than [`LAST_USE_RESOLUTION_MS`].
+    pub async fn tenant_for_key_hash(&self, hash: &str) -> Result<Option<String>> {
+        let now = now_ms();
+        let row = sqlx::query(&self.sql(
+            "SELECT tenant, last_used_at FROM api_keys WHERE hash = ? AND revoked_at IS NULL \
+             AND (expires_at IS NULL OR expires_at > ?)",
+        ))
+        .bind(hash)
+        .bind(now)
         .fetch_optional(&self.pool)
         .await?;
-        Ok(row.map(|r| r.try_get("tenant")).transpose()?)
+        let Some(row) = row else {
+            return Ok(None);
+        };
+        let last: Option<i64> = row.try_get("last_used_at")?;
+        if last.is_none_or(|t| now - t >= LAST_USE_RESOLUTION_MS) {
+            sqlx::query(&self.sql("UPDATE api_keys SET last_used_at = ? WHERE hash = ?"))
+                .bind(now)
+                .bind(hash)
+                .execute(&self.pool)
+                .await?;
+        }
+        Ok(Some(row.try_get("tenant")?))
     }
 }
