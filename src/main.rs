@@ -1,6 +1,7 @@
 //! The `gage` command: train locally, list tasks, benchmark.
 
 use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -45,6 +46,12 @@ enum Command {
         /// Embedded worker tasks (0: the API alone).
         #[arg(long, default_value_t = 1)]
         workers: usize,
+        /// Serve HTTPS (HTTP/2 and 1.1) with this certificate chain (PEM); with --tls-key.
+        #[arg(long, requires = "tls_key")]
+        tls_cert: Option<PathBuf>,
+        /// The certificate's private key (PEM: PKCS#8, PKCS#1 or SEC1).
+        #[arg(long, requires = "tls_cert")]
+        tls_key: Option<PathBuf>,
         #[command(flatten)]
         limits: LimitsArgs,
         #[command(flatten)]
@@ -83,7 +90,7 @@ enum Command {
         #[arg(long, default_value = "sqlite://gage.db")]
         database: String,
         /// Where to write the copy; must not exist.
-        file: std::path::PathBuf,
+        file: PathBuf,
     },
     /// Summarize a set of runs: a table and learning-curve plots (experiments/).
     Report(report::ReportArgs),
@@ -317,12 +324,15 @@ fn main() -> ExitCode {
             listen,
             database,
             workers,
+            tls_cert,
+            tls_key,
             limits,
             runner,
         } => block_on(service::serve(service::ServeArgs {
             listen,
             database,
             workers,
+            tls: tls_cert.zip(tls_key),
             limits: limits.limits(),
             runner: runner.config(),
         })),

@@ -1,8 +1,10 @@
 //! `gage serve` and `gage worker`: the API with embedded workers, and worker processes.
 
 use std::net::SocketAddr;
+use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
+use axum_server::tls_rustls::RustlsConfig;
 use jobs::limits::Limits;
 use jobs::store::Store;
 use tokio::sync::watch;
@@ -12,6 +14,8 @@ pub struct ServeArgs {
     pub listen: SocketAddr,
     pub database: String,
     pub workers: usize,
+    /// A certificate chain and its key (PEM files): HTTPS instead of HTTP.
+    pub tls: Option<(PathBuf, PathBuf)>,
     pub limits: Limits,
     pub runner: RunnerConfig,
 }
@@ -75,6 +79,28 @@ pub async fn serve(args: ServeArgs) -> Result<()> {
             args.listen
         );
     }
+    // Read before binding: a bad certificate fails the start, not the first request.
+    let tls = match &args.tls {
+        Some((cert, key)) => {
+            // One crypto provider for the process: ring. rustls now prefers aws-lc-rs (ring
+            // offers no post-quantum key exchange), whose C build needs CMake and adds
+            // minutes to a cold build; the classical suites serve a training service.
+            #[allow(deprecated)]
+            let provider = rustls::crypto::ring::default_provider();
+            let _ = provider.install_default();
+            let config = RustlsConfig::from_pem_file(cert, key)
+                .await
+                .with_context(|| {
+                    format!(
+                        "reading the TLS certificate {} and key {}",
+                        cert.display(),
+                        key.display()
+                    )
+                })?;
+            Some(config)
+        }
+        None => None,
+    };
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| format!("binding {}", args.listen))?;
@@ -82,18 +108,36 @@ pub async fn serve(args: ServeArgs) -> Result<()> {
     if !keys {
         tracing::warn!("no API keys: serving one open tenant on loopback {addr}");
     }
+    let scheme = if tls.is_some() { "https" } else { "http" };
     // Tests and scripts read the bound port from this line.
-    println!("listening on http://{addr}");
-    tracing::info!("the web UI is at http://{addr}/");
+    println!("listening on {scheme}://{addr}");
+    tracing::info!("the web UI is at {scheme}://{addr}/");
     let stop = shutdown_signal();
     let workers = spawn_workers(&store, &args.runner, args.workers, &stop);
     let app = server::router(server::AppState::new(store, args.limits)?);
     let mut stop_http = stop.clone();
-    axum::serve(listener, app)
-        .with_graceful_shutdown(async move {
-            let _ = stop_http.wait_for(|s| *s).await;
-        })
-        .await?;
+    match tls {
+        None => {
+            axum::serve(listener, app)
+                .with_graceful_shutdown(async move {
+                    let _ = stop_http.wait_for(|s| *s).await;
+                })
+                .await?
+        }
+        Some(config) => {
+            let handle = axum_server::Handle::new();
+            let on_stop = handle.clone();
+            tokio::spawn(async move {
+                let _ = stop_http.wait_for(|s| *s).await;
+                // As axum::serve does: no new connections, the open ones finish.
+                on_stop.graceful_shutdown(None);
+            });
+            axum_server::from_tcp_rustls(listener.into_std()?, config)?
+                .handle(handle)
+                .serve(app.into_make_service())
+                .await?
+        }
+    }
     for w in workers {
         let _ = w.await;
     }

@@ -482,6 +482,105 @@ fn serve_process(database: &str, listen: &str) -> (Proc, String) {
     (server, host)
 }
 
+/// `gage serve --tls-cert --tls-key` with a certificate signed by a CA the test makes
+/// (rcgen): a client that trusts the CA and checks the name (curl) gets `/healthz` over
+/// HTTP/2; a client that does not trust it refuses the server; plain HTTP to the port
+/// gets no answer.
+#[test]
+fn the_server_speaks_https_and_http2_with_the_certificate_it_is_given() {
+    common::require("curl");
+    let dir = tempfile::tempdir().unwrap();
+    // Distinct names: a certificate whose subject is its issuer's reads as self-signed.
+    let named = |sans: Vec<String>, name: &str| {
+        let mut p = rcgen::CertificateParams::new(sans).unwrap();
+        p.distinguished_name = rcgen::DistinguishedName::new();
+        p.distinguished_name.push(rcgen::DnType::CommonName, name);
+        p
+    };
+    let mut ca_params = named(Vec::new(), "gage test CA");
+    ca_params.is_ca = rcgen::IsCa::Ca(rcgen::BasicConstraints::Unconstrained);
+    let ca_key = rcgen::KeyPair::generate().unwrap();
+    let ca = ca_params.self_signed(&ca_key).unwrap();
+    let key = rcgen::KeyPair::generate().unwrap();
+    let cert = named(vec!["localhost".to_string()], "localhost")
+        .signed_by(&key, &ca, &ca_key)
+        .unwrap();
+    let path = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    std::fs::write(path("ca.pem"), ca.pem()).unwrap();
+    std::fs::write(path("cert.pem"), cert.pem()).unwrap();
+    std::fs::write(path("key.pem"), key.serialize_pem()).unwrap();
+    let mut server = Proc(
+        Command::new(env!("CARGO_BIN_EXE_gage"))
+            .args(["serve", "--listen", "127.0.0.1:0", "--workers", "0"])
+            .args([
+                "--tls-cert",
+                &path("cert.pem"),
+                "--tls-key",
+                &path("key.pem"),
+            ])
+            .args(["--database", &format!("sqlite://{}", path("gage.db"))])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let mut line = String::new();
+    BufReader::new(server.0.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let host = line
+        .trim()
+        .strip_prefix("listening on https://")
+        .unwrap_or_else(|| panic!("{line:?}"))
+        .to_string();
+    let port = host.rsplit(':').next().unwrap().to_string();
+    // The certificate names localhost: curl is sent there, resolved to the server.
+    let resolve = format!("localhost:{port}:127.0.0.1");
+    let curl = |args: &[&str]| {
+        Command::new("curl")
+            .args(["-sS", "--max-time", "10", "--resolve", &resolve])
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let url = format!("https://localhost:{port}/healthz");
+    let trusted = curl(&[
+        "--cacert",
+        &path("ca.pem"),
+        "--http2",
+        "-w",
+        "\n%{http_version}",
+        &url,
+    ]);
+    let out = String::from_utf8_lossy(&trusted.stdout);
+    assert!(
+        trusted.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&trusted.stderr)
+    );
+    assert_eq!(
+        out.lines().collect::<Vec<_>>(),
+        [r#"{"status":"ok"}"#, "2"],
+        "{out}"
+    );
+    let untrusted = curl(&[&url]);
+    assert_eq!(
+        untrusted.status.code(),
+        Some(60),
+        "curl must refuse a certificate it cannot verify: {}",
+        String::from_utf8_lossy(&untrusted.stderr)
+    );
+    let plain = curl(&[
+        "-w",
+        "%{http_code}",
+        &format!("http://localhost:{port}/healthz"),
+    ]);
+    assert!(
+        !String::from_utf8_lossy(&plain.stdout).contains("200"),
+        "plain HTTP is not served"
+    );
+}
+
 /// The API server stops (SIGTERM) and starts again while a worker process trains: the
 /// worker goes on with the same attempt, and an SSE client that reconnects with
 /// `Last-Event-ID` gets every state change once, in order, across the two connections.
