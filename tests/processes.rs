@@ -461,10 +461,21 @@ fn read_stream(
 /// `gage serve --workers 0` on `database` at `listen`; returns it and the address it
 /// says it listens on.
 fn serve_process(database: &str, listen: &str) -> (Proc, String) {
+    serve_process_with(database, listen, &[], "http")
+}
+
+/// The same with further flags, announcing itself under `scheme`.
+fn serve_process_with(
+    database: &str,
+    listen: &str,
+    flags: &[&str],
+    scheme: &str,
+) -> (Proc, String) {
     let mut server = Proc(
         Command::new(env!("CARGO_BIN_EXE_gage"))
             .args(["serve", "--listen", listen, "--workers", "0"])
             .args(["--database", database])
+            .args(flags)
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
@@ -476,7 +487,7 @@ fn serve_process(database: &str, listen: &str) -> (Proc, String) {
         .unwrap();
     let host = line
         .trim()
-        .strip_prefix("listening on http://")
+        .strip_prefix(&format!("listening on {scheme}://"))
         .unwrap_or_else(|| panic!("{line:?}"))
         .to_string();
     (server, host)
@@ -509,30 +520,14 @@ fn the_server_speaks_https_and_http2_with_the_certificate_it_is_given() {
     std::fs::write(path("ca.pem"), ca.pem()).unwrap();
     std::fs::write(path("cert.pem"), cert.pem()).unwrap();
     std::fs::write(path("key.pem"), key.serialize_pem()).unwrap();
-    let mut server = Proc(
-        Command::new(env!("CARGO_BIN_EXE_gage"))
-            .args(["serve", "--listen", "127.0.0.1:0", "--workers", "0"])
-            .args([
-                "--tls-cert",
-                &path("cert.pem"),
-                "--tls-key",
-                &path("key.pem"),
-            ])
-            .args(["--database", &format!("sqlite://{}", path("gage.db"))])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let mut line = String::new();
-    BufReader::new(server.0.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let host = line
-        .trim()
-        .strip_prefix("listening on https://")
-        .unwrap_or_else(|| panic!("{line:?}"))
-        .to_string();
+    let database = format!("sqlite://{}", path("gage.db"));
+    let tls = [
+        "--tls-cert",
+        &path("cert.pem"),
+        "--tls-key",
+        &path("key.pem"),
+    ];
+    let (_server, host) = serve_process_with(&database, "127.0.0.1:0", &tls, "https");
     let port = host.rsplit(':').next().unwrap().to_string();
     // The certificate names localhost: curl is sent there, resolved to the server.
     let resolve = format!("localhost:{port}:127.0.0.1");
