@@ -57,10 +57,6 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         .iter()
         .map(|file| Ok((crate::model::load(file)?, file.clone())))
         .collect::<Result<Vec<_>>>()?;
-    let model_files: Vec<(String, PathBuf)> = models
-        .iter()
-        .map(|(m, file)| (m.id().to_string(), file.clone()))
-        .collect();
     // Every file is checked before the first child trains.
     let mut sweeps = Vec::with_capacity(args.sweeps.len());
     for path in &args.sweeps {
@@ -72,7 +68,7 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
             .with_context(|| format!("in {}", path.display()))?;
         for c in &expansion.children {
             if let Some(m) = &c.spec.model {
-                if !model_files.iter().any(|(id, _)| *id == m.id) {
+                if model_file(&models, &m.id).is_none() {
                     bail!(
                         "in {}: the specs name the model `{}`: give its file with --model \
                          (`gage model inspect FILE` prints a file's id)",
@@ -94,7 +90,7 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
     for (path, text, spec, expansion, out) in sweeps {
         fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
         fs::write(out.join("sweep.json"), &text)?;
-        run_children(path, &out, args.parallel, &expansion, &model_files)?;
+        run_children(path, &out, args.parallel, &expansion, &models)?;
         let tables = expansion
             .children
             .iter()
@@ -121,6 +117,17 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
     Ok(())
 }
 
+/// A model given with --model, held loaded for the sweep, and its file.
+type LoadedModel = (std::sync::Arc<engine::model::Model>, PathBuf);
+
+/// The file of the loaded model whose id is `id`.
+fn model_file<'a>(models: &'a [LoadedModel], id: &str) -> Option<&'a Path> {
+    models
+        .iter()
+        .find(|(m, _)| m.id() == id)
+        .map(|(_, file)| file.as_path())
+}
+
 fn child_dir(out: &Path, c: &Child) -> PathBuf {
     out.join("runs")
         .join(&c.spec.task)
@@ -129,14 +136,14 @@ fn child_dir(out: &Path, c: &Child) -> PathBuf {
 }
 
 /// Trains every child not done yet, `parallel` at a time, each a `gage train` process
-/// with its share of the cores (and the model file its spec names among `models`, as
-/// (id, file)). A failed child is reported and the others go on.
+/// with its share of the cores (and the model file its spec names among `models`). A
+/// failed child is reported and the others go on.
 fn run_children(
     path: &Path,
     out: &Path,
     parallel: usize,
     e: &Expansion,
-    models: &[(String, PathBuf)],
+    models: &[LoadedModel],
 ) -> Result<()> {
     let parallel = parallel.max(1);
     // The threads `gage --threads` gave this process (all cores by default), shared out.
@@ -165,7 +172,7 @@ fn run_children(
             cmd.args(["--threads", &threads, "train", "--quiet"]);
             if let Some(m) = &c.spec.model {
                 // Expansion validated the spec, so its model is among those loaded.
-                if let Some((_, file)) = models.iter().find(|(id, _)| *id == m.id) {
+                if let Some(file) = model_file(models, &m.id) {
                     cmd.arg("--model").arg(file);
                 }
             }

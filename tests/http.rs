@@ -299,18 +299,8 @@ async fn tenants_see_only_their_own_jobs() {
     let key_b = app.store.create_key("b").await.unwrap();
     assert!(key_a.starts_with("gage_") && key_a != key_b);
     let (a, b) = (format!("Bearer {key_a}"), format!("Bearer {key_b}"));
-    let spec = small_job(1000).to_string();
-    let created = app
-        .send(request(
-            "POST",
-            "/v1/jobs",
-            &[("authorization", &a)],
-            Some(&spec),
-        ))
-        .await;
-    assert_eq!(created.status, 201, "{}", created.text());
-    let job = created.json();
-    let id = job["id"].as_str().unwrap();
+    let id = app.submit_as(&small_job(1000), &key_a).await;
+    let id = id.as_str();
     let as_tenant = |method: &str, path: &str, auth: &str| {
         app.send(request(method, path, &[("authorization", auth)], None))
     };

@@ -166,14 +166,7 @@ async fn a_sweep_summarizes_its_children_as_gage_sweep_does_locally() {
     let file = dir.path().join("sweep.json");
     std::fs::write(&file, &body).unwrap();
     let out = dir.path().join("out");
-    let local = common::gage(&[
-        "sweep",
-        file.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--parallel",
-        "1",
-    ]);
+    let local = common::gage_sweep(&file, &out, &[]);
     assert!(
         local.status.success(),
         "{}",

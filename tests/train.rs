@@ -767,18 +767,7 @@ fn a_sweep_over_a_model_trains_every_child_on_the_file_its_id_names() {
     let file = dir.path().join("sled.json");
     std::fs::write(&file, sweep.to_string()).unwrap();
     let out = dir.path().join("out");
-    let run = |extra: &[&str]| {
-        let mut args = vec![
-            "sweep",
-            file.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--parallel",
-            "1",
-        ];
-        args.extend_from_slice(extra);
-        gage(&args)
-    };
+    let run = |extra: &[&str]| common::gage_sweep(&file, &out, extra);
     let refused = run(&[]);
     assert!(!refused.status.success());
     assert!(

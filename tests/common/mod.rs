@@ -15,6 +15,14 @@ pub fn gage(args: &[&str]) -> Output {
         .expect("the gage binary runs")
 }
 
+/// `gage sweep FILE --out OUT --parallel 1` and `extra` arguments.
+pub fn gage_sweep(file: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> Output {
+    let (file, out) = (file.to_str().unwrap(), out.to_str().unwrap());
+    let mut args = vec!["sweep", file, "--out", out, "--parallel", "1"];
+    args.extend_from_slice(extra);
+    gage(&args)
+}
+
 /// Fails the test when a tool that `scripts/test` provisions is missing: a test that
 /// passed without running would hide that nothing was checked.
 pub fn require(program: &str) {
