@@ -11,6 +11,10 @@ info:
     Errors are application/problem+json (RFC 9457) with a stable `type`.
     With API keys configured, send `Authorization: Bearer <key>` (401 without a valid one);
     another tenant's job or sweep is a 404. Without keys the server runs one open tenant.
+    Request bodies are read as sent: one with a Content-Encoding other than identity is a
+    415. A request whose headers and body take longer than request_timeout_seconds
+    (GET /v1/limits) is cut off. A tenant's quotas (GET /v1/usage) refuse work past them
+    with /problems/quota-exceeded.
 servers:
   - url: http://127.0.0.1:8080
 # Once the server has API keys every request needs one; without keys (one open tenant,
@@ -34,6 +38,7 @@ paths:
           application/json:
             schema: { $ref: "#/components/schemas/JobSpec" }
       responses:
+        "403": { $ref: "#/components/responses/Problem" }
         "401": { $ref: "#/components/responses/Problem" }
         "201":
           description: Created
@@ -261,7 +266,7 @@ paths:
         Every child spec is expanded and validated, and held to this server's limits,
         before anything is stored; the sweep and all its children are created in one
         transaction. At most 500 children (configurations x seeds) and 100 seeds. The
-        children count towards the tenant's active-job cap.
+        children count towards the tenant's queued-jobs quota (GET /v1/usage).
       parameters:
         - name: Idempotency-Key
           in: header
@@ -273,6 +278,7 @@ paths:
           application/json:
             schema: { $ref: "#/components/schemas/SweepSpec" }
       responses:
+        "403": { $ref: "#/components/responses/Problem" }
         "401": { $ref: "#/components/responses/Problem" }
         "201":
           description: Created
@@ -378,7 +384,7 @@ paths:
   /v1/limits:
     get:
       operationId: getLimits
-      summary: What this server admits, and the tenant's active jobs
+      summary: What this server admits of one request
       responses:
         "401": { $ref: "#/components/responses/Problem" }
         "429": { $ref: "#/components/responses/Problem" }
@@ -387,6 +393,21 @@ paths:
           content:
             application/json:
               schema: { $ref: "#/components/schemas/Limits" }
+  /v1/usage:
+    get:
+      operationId: getUsage
+      summary: The tenant's quotas in force and what it uses of each
+      description: |
+        Quotas are set per deployment and per tenant with `gage tenants set`; a tenant's
+        own override the deployment's, which override the built-in defaults.
+      responses:
+        "401": { $ref: "#/components/responses/Problem" }
+        "429": { $ref: "#/components/responses/Problem" }
+        "200":
+          description: Quotas and usage
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/Usage" }
   /v1/tasks:
     get:
       operationId: listTasks
@@ -454,6 +475,7 @@ paths:
           application/wasm:
             schema: { type: string, format: binary }
       responses:
+        "403": { $ref: "#/components/responses/Problem" }
         "401": { $ref: "#/components/responses/Problem" }
         "201":
           description: The evaluation, queued
@@ -1022,18 +1044,16 @@ components:
         memory_per_env_bytes: { type: integer, description: "An upper estimate of one environment copy's memory, used by admission control" }
     Limits:
       type: object
-      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, max_active_jobs_per_tenant, default_max_attempts, max_evaluation_episodes, max_recorded_episodes, max_module_bytes, evaluation_wall_seconds, max_active_evaluations_per_tenant, max_recorded_steps, model, max_models_per_tenant, rate_limit, active_jobs]
+      required: [max_job_memory_bytes, max_job_env_steps, max_job_update_flops, default_max_attempts, max_evaluation_episodes, max_recorded_episodes, max_module_bytes, evaluation_wall_seconds, max_recorded_steps, model, request_timeout_seconds, rate_limit]
       properties:
         max_job_memory_bytes: { type: integer, description: "A job's estimated peak memory" }
         max_job_env_steps: { type: integer, description: "A job's environment steps (PPO counts whole rollouts)" }
         max_job_update_flops: { type: number, description: "A job's floating-point operations in network updates" }
-        max_active_jobs_per_tenant: { type: integer, description: "Queued plus running jobs per tenant; more is a 429" }
         default_max_attempts: { type: integer, description: "Attempts in a row that may die before storing a checkpoint, unless the spec sets max_attempts" }
         max_evaluation_episodes: { type: integer, description: Episodes one evaluation may run }
         max_recorded_episodes: { type: integer, description: Episodes one evaluation may record }
         max_module_bytes: { type: integer, description: Largest module an evaluation may upload }
         evaluation_wall_seconds: { type: integer, description: Wall-time limit of one evaluation attempt }
-        max_active_evaluations_per_tenant: { type: integer, description: "Queued plus running evaluations per tenant; more is a 429" }
         max_recorded_steps: { type: integer, description: "Steps one evaluation may record (recorded episodes times their length)" }
         model:
           type: object
@@ -1044,7 +1064,7 @@ components:
             max_bodies: { type: integer }
             max_dof: { type: integer, description: "Degrees of freedom (MuJoCo's nv)" }
             max_triangles: { type: integer, description: "Triangles over every mesh file" }
-        max_models_per_tenant: { type: integer, description: "Models one tenant may store; more is a 403" }
+        request_timeout_seconds: { type: integer, description: "Wall time of one request, headers and body included (the event stream exempt once open); past it a 408, or the connection closed while the headers are still coming" }
         rate_limit:
           type: object
           nullable: true
@@ -1053,7 +1073,22 @@ components:
           properties:
             requests_per_second: { type: integer, minimum: 1 }
             burst: { type: integer, minimum: 1 }
-        active_jobs: { type: integer, description: "The calling tenant's queued and running jobs" }
+    QuotaValues:
+      type: object
+      required: [queued_jobs, running_jobs, evaluations, models, stored_bytes]
+      properties:
+        queued_jobs: { type: integer, description: "Jobs waiting for a worker; past it a submission is a 429" }
+        running_jobs: { type: integer, description: "Jobs training at once; workers leave the tenant's further jobs queued" }
+        evaluations: { type: integer, description: "Evaluations queued or running; past it a submission is a 429" }
+        models: { type: integer, description: "Models stored; past it an upload is a 403" }
+        stored_bytes: { type: integer, description: "Bytes of checkpoints, policy modules, evaluations' modules and recordings, and models' files; past it an upload is a 403, and so is a job or evaluation submitted at it" }
+    Usage:
+      type: object
+      required: [tenant, quotas, usage]
+      properties:
+        tenant: { type: string }
+        quotas: { $ref: '#/components/schemas/QuotaValues' }
+        usage: { $ref: '#/components/schemas/QuotaValues' }
     PolicyInfo:
       type: object
       required: [job_id, sha256, size_bytes, created_at, metadata]
@@ -1319,6 +1354,10 @@ components:
         title: { type: string }
         status: { type: integer }
         detail: { type: string }
+        quota: { type: string, enum: [queued_jobs, running_jobs, evaluations, models, stored_bytes], description: "A refusal by a quota (type /problems/quota-exceeded): which one; a 429 with Retry-After for one that frees itself as work finishes, a 403 for models and stored bytes" }
+        limit: { type: integer, description: "With `quota`: the tenant's quota" }
+        usage: { type: integer, description: "With `quota`: what the tenant has" }
+        requested: { type: integer, description: "With `quota`: what the request would have added (0 for a job at its stored-bytes quota: what a job will store is not known before it trains)" }
         errors:
           type: array
           items:

@@ -10,3 +10,4 @@ pub mod report;
 pub mod service;
 pub mod store_bench;
 pub mod sweep;
+pub mod tenants;

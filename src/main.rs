@@ -83,6 +83,11 @@ enum Command {
         #[command(subcommand)]
         command: KeysCommand,
     },
+    /// Set and list the quotas of the deployment and its tenants.
+    Tenants {
+        #[command(subcommand)]
+        command: gage::tenants::TenantsCommand,
+    },
     /// Write a consistent copy of a live SQLite store to FILE (workers may go on
     /// training meanwhile); `sqlite://FILE` opens the copy. PostgreSQL: use pg_dump.
     Backup {
@@ -185,9 +190,6 @@ struct LimitsArgs {
     /// A job's floating-point operations in network updates.
     #[arg(long, default_value_t = Limits::default().max_job_update_flops)]
     max_job_update_flops: f64,
-    /// Queued plus running jobs per tenant; more is a 429.
-    #[arg(long, default_value_t = Limits::default().max_active_jobs_per_tenant)]
-    max_active_jobs_per_tenant: i64,
     /// Episodes one evaluation may run.
     #[arg(long, default_value_t = Limits::default().max_evaluation_episodes)]
     max_evaluation_episodes: usize,
@@ -200,9 +202,6 @@ struct LimitsArgs {
     /// Wall-time limit of one evaluation attempt, in seconds.
     #[arg(long, default_value_t = Limits::default().evaluation_wall_seconds)]
     evaluation_wall_seconds: u64,
-    /// Queued plus running evaluations per tenant; more is a 429.
-    #[arg(long, default_value_t = Limits::default().max_active_evaluations_per_tenant)]
-    max_active_evaluations_per_tenant: i64,
     /// Steps one evaluation may record (recorded episodes times their length).
     #[arg(long, default_value_t = Limits::default().max_recorded_steps)]
     max_recorded_steps: usize,
@@ -218,9 +217,11 @@ struct LimitsArgs {
     /// An uploaded model's mesh triangles, over all its meshes.
     #[arg(long, default_value_t = Limits::default().model.max_triangles)]
     max_model_triangles: u64,
-    /// Models one tenant may store; more is a 403.
-    #[arg(long, default_value_t = Limits::default().max_models_per_tenant)]
-    max_models_per_tenant: i64,
+    /// Seconds one request may take, headers and body included (the event stream is
+    /// exempt once open): a client trickling its bytes is cut off past it.
+    #[arg(long, default_value_t = Limits::default().request_timeout_seconds,
+          value_parser = clap::value_parser!(u64).range(1..=3600))]
+    request_timeout_seconds: u64,
     /// Requests per second each API key may make (a key-less server's requests share
     /// one allowance); more is a 429 with Retry-After. 0: no limit.
     #[arg(long, default_value_t = 0)]
@@ -236,13 +237,11 @@ impl LimitsArgs {
             max_job_memory_bytes: self.max_job_memory_mb << 20,
             max_job_env_steps: self.max_job_env_steps,
             max_job_update_flops: self.max_job_update_flops,
-            max_active_jobs_per_tenant: self.max_active_jobs_per_tenant,
             default_max_attempts: self.max_attempts,
             max_evaluation_episodes: self.max_evaluation_episodes,
             max_recorded_episodes: self.max_recorded_episodes,
             max_module_bytes: self.max_module_mb << 20,
             evaluation_wall_seconds: self.evaluation_wall_seconds,
-            max_active_evaluations_per_tenant: self.max_active_evaluations_per_tenant,
             max_recorded_steps: self.max_recorded_steps,
             model: ModelLimits {
                 max_bytes: self.max_model_mb << 20,
@@ -250,7 +249,7 @@ impl LimitsArgs {
                 max_dof: self.max_model_dof,
                 max_triangles: self.max_model_triangles,
             },
-            max_models_per_tenant: self.max_models_per_tenant,
+            request_timeout_seconds: self.request_timeout_seconds,
             rate_limit: (self.rate_limit > 0).then(|| RateLimit {
                 requests_per_second: self.rate_limit,
                 burst: self.rate_burst.unwrap_or(self.rate_limit).max(1),
@@ -355,6 +354,7 @@ fn main() -> ExitCode {
             KeysCommand::List { database } => block_on(service::list_keys(&database)),
             KeysCommand::Revoke { id, database } => block_on(service::revoke_key(&database, &id)),
         },
+        Command::Tenants { command } => block_on(gage::tenants::run(command)),
         Command::Backup { database, file } => block_on(service::backup(&database, &file)),
         Command::Policy { command } => policy::run(command),
         Command::Bench {

@@ -2,6 +2,7 @@
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use axum_server::tls_rustls::RustlsConfig;
@@ -114,25 +115,26 @@ pub async fn serve(args: ServeArgs) -> Result<()> {
     tracing::info!("the web UI is at {scheme}://{addr}/");
     let stop = shutdown_signal();
     let workers = spawn_workers(&store, &args.runner, args.workers, &stop);
+    let timeout = Duration::from_secs(args.limits.request_timeout_seconds);
     let app = server::router(server::AppState::new(store, args.limits)?);
+    let handle = axum_server::Handle::new();
+    let on_stop = handle.clone();
     let mut stop_http = stop.clone();
+    tokio::spawn(async move {
+        let _ = stop_http.wait_for(|s| *s).await;
+        // No new connections; the open ones finish.
+        on_stop.graceful_shutdown(None);
+    });
+    let listener = listener.into_std()?;
     match tls {
         None => {
-            axum::serve(listener, app)
-                .with_graceful_shutdown(async move {
-                    let _ = stop_http.wait_for(|s| *s).await;
-                })
+            with_header_deadline(axum_server::from_tcp(listener)?, timeout)
+                .handle(handle)
+                .serve(app.into_make_service())
                 .await?
         }
         Some(config) => {
-            let handle = axum_server::Handle::new();
-            let on_stop = handle.clone();
-            tokio::spawn(async move {
-                let _ = stop_http.wait_for(|s| *s).await;
-                // As axum::serve does: no new connections, the open ones finish.
-                on_stop.graceful_shutdown(None);
-            });
-            axum_server::from_tcp_rustls(listener.into_std()?, config)?
+            with_header_deadline(axum_server::from_tcp_rustls(listener, config)?, timeout)
                 .handle(handle)
                 .serve(app.into_make_service())
                 .await?
@@ -142,6 +144,22 @@ pub async fn serve(args: ServeArgs) -> Result<()> {
         let _ = w.await;
     }
     Ok(())
+}
+
+/// A deadline on each request's headers. hyper keeps one (30 s by default) only when it
+/// has a timer, which axum-server does not give it: without one, a client trickling its
+/// headers holds its connection open forever. Once the headers are in, the router's
+/// timeout bounds the body and the handler.
+fn with_header_deadline<A>(
+    mut server: axum_server::Server<SocketAddr, A>,
+    timeout: Duration,
+) -> axum_server::Server<SocketAddr, A> {
+    server
+        .http_builder()
+        .http1()
+        .timer(hyper_util::rt::TokioTimer::new())
+        .header_read_timeout(timeout);
+    server
 }
 
 pub async fn worker(database: &str, concurrency: usize, runner: RunnerConfig) -> Result<()> {

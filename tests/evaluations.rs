@@ -340,10 +340,15 @@ async fn an_evaluation_past_its_wall_time_fails_with_the_reason() {
     let limits = Limits {
         evaluation_wall_seconds: 0,
         max_module_bytes: 1000,
-        max_active_evaluations_per_tenant: 1,
         ..Limits::default()
     };
     let app = App::start_with(1, limits).await;
+    let one = jobs::quota::Overrides {
+        evaluations: Some(1),
+        ..Default::default()
+    };
+    let deployment = jobs::store::QuotaScope::Deployment;
+    app.store.set_quotas(deployment, &one).await.unwrap();
     let job = trained_job(&app).await;
     let e = finished(
         &app,
@@ -361,12 +366,27 @@ async fn an_evaluation_past_its_wall_time_fails_with_the_reason() {
     // Once they have stopped, none is left to take the next evaluation.
     app.stop_workers().await;
     let asked = json!({"job_id": job, "source": "checkpoint"});
+    let stored = || async { app.get("/v1/usage").await.json()["usage"]["stored_bytes"].clone() };
+    let before = stored().await.as_i64().unwrap();
     let first = app.post("/v1/evaluations", &asked).await;
     assert_eq!(first.status, 201, "{}", first.text());
     assert_eq!(first.json()["source"], "checkpoint");
+    let module = app
+        .get(&format!(
+            "/v1/evaluations/{}/module.wasm",
+            first.json()["id"].as_str().unwrap()
+        ))
+        .await;
+    let after = stored().await.as_i64().unwrap();
+    assert_eq!(
+        after - before,
+        module.body.len() as i64,
+        "its copy of the module"
+    );
     let second = app.post("/v1/evaluations", &asked).await;
     assert_eq!(second.status, 429, "{}", second.text());
     assert_eq!(second.header("retry-after"), "5");
+    assert_eq!(second.json()["quota"], "evaluations");
 }
 
 #[tokio::test(flavor = "multi_thread")]

@@ -495,17 +495,30 @@ fn tiny_sweep() -> Value {
                            "configuration": 1, "against": 0}]})
 }
 
-/// A tenant at its cap on queued plus running jobs gets a 429 with Retry-After, and the
-/// limits it is held to; another tenant is not held back by it.
+/// Past its queued-jobs quota (the deployment's, or its own) a tenant gets a 429 with
+/// Retry-After naming the quota, its limit and its usage; at its stored-bytes quota a
+/// 403; another tenant is not held back; `GET /v1/usage` shows the quotas in force and
+/// what the tenant uses.
 #[tokio::test(flavor = "multi_thread")]
-async fn a_tenant_over_its_active_job_cap_is_told_to_retry() {
-    let limits = Limits {
-        max_active_jobs_per_tenant: 2,
-        ..Limits::default()
-    };
-    let app = App::start_with(0, limits.clone()).await;
+async fn a_tenant_past_its_quotas_is_refused_naming_the_quota() {
+    use jobs::quota::Overrides;
+    use jobs::store::QuotaScope;
+    let app = App::start(0).await;
     let a = app.store.create_key("a").await.unwrap();
     let b = app.store.create_key("b").await.unwrap();
+    let queued = |n: i64| Overrides {
+        queued_jobs: Some(n),
+        ..Default::default()
+    };
+    let store = &app.store;
+    store
+        .set_quotas(QuotaScope::Deployment, &queued(2))
+        .await
+        .unwrap();
+    store
+        .set_quotas(QuotaScope::Tenant("b"), &queued(3))
+        .await
+        .unwrap();
     let post = |key: &str| {
         let auth = format!("Bearer {key}");
         let body = small_job(1000).to_string();
@@ -517,21 +530,50 @@ async fn a_tenant_over_its_active_job_cap_is_told_to_retry() {
     let refused = app.send(post(&a)).await;
     assert_eq!(refused.status, 429, "{}", refused.text());
     assert_eq!(refused.header("retry-after"), "30");
-    assert_eq!(refused.json()["type"], "/problems/too-many-jobs");
-    assert_eq!(app.send(post(&b)).await.status, 201, "another tenant's cap");
-    let auth = format!("Bearer {a}");
-    let shown = app
-        .send(request(
+    let problem = refused.json();
+    assert_eq!(problem["type"], "/problems/quota-exceeded");
+    assert_eq!(
+        (&problem["quota"], &problem["limit"], &problem["usage"]),
+        (&json!("queued_jobs"), &json!(2), &json!(2))
+    );
+    for _ in 0..3 {
+        assert_eq!(app.send(post(&b)).await.status, 201, "b's own quota");
+    }
+    assert_eq!(app.send(post(&b)).await.status, 429);
+
+    let usage = |key: &str| {
+        let auth = format!("Bearer {key}");
+        app.send(request(
             "GET",
-            "/v1/limits",
+            "/v1/usage",
             &[("authorization", &auth)],
             None,
         ))
+    };
+    let shown = usage(&a).await.json();
+    assert_eq!(shown["tenant"], "a");
+    assert_eq!(shown["quotas"]["queued_jobs"], 2);
+    assert_eq!(shown["usage"]["queued_jobs"], 2);
+    assert_eq!(shown["usage"]["stored_bytes"], 0);
+    assert_eq!(usage(&b).await.json()["quotas"]["queued_jobs"], 3);
+
+    let full = Overrides {
+        queued_jobs: Some(10),
+        stored_bytes: Some(0),
+        ..Default::default()
+    };
+    store
+        .set_quotas(QuotaScope::Tenant("a"), &full)
         .await
-        .json();
-    assert_eq!(shown["max_active_jobs_per_tenant"], 2);
-    assert_eq!(shown["active_jobs"], 2);
-    assert_eq!(shown["max_job_memory_bytes"], limits.max_job_memory_bytes);
+        .unwrap();
+    let refused = app.send(post(&a)).await;
+    assert_eq!(refused.status, 403, "{}", refused.text());
+    assert_eq!(refused.json()["quota"], "stored_bytes");
+    assert_eq!(
+        refused.header("retry-after"),
+        "",
+        "deleting frees it, not waiting"
+    );
 }
 
 /// With a rate limit each key has its own bucket: past its burst a 429 with Retry-After

@@ -6,6 +6,7 @@
 use serde_json::{json, Value};
 
 mod app;
+mod common;
 
 use app::{sled_parts, upload_model, App, Reply, SLED};
 
@@ -445,4 +446,108 @@ async fn an_unused_model_is_deleted() {
             .status,
         404
     );
+}
+
+/// Past the models quota an upload of new files is a 403 naming it (the same files again
+/// add nothing and pass); a deletion frees it; past the stored-bytes quota an upload is a
+/// 403 too, and usage counts the model's bytes.
+#[tokio::test]
+async fn uploads_past_a_quota_are_refused_until_a_model_is_deleted() {
+    use jobs::quota::Overrides;
+    use jobs::store::QuotaScope;
+    let app = App::start(0).await;
+    let one = Overrides {
+        models: Some(1),
+        ..Default::default()
+    };
+    let deployment = QuotaScope::Deployment;
+    app.store.set_quotas(deployment, &one).await.unwrap();
+    let made = upload_sled(&app).await;
+    assert_eq!(made.status, 201, "{}", made.text());
+    let id = made.json()["id"].as_str().unwrap().to_string();
+    let bytes = (SLED.len() + app::POLE_OBJ.len()) as i64;
+    let usage = app.get("/v1/usage").await.json()["usage"].clone();
+    assert_eq!(
+        (usage["models"].clone(), usage["stored_bytes"].clone()),
+        (json!(1), json!(bytes))
+    );
+
+    // Another model: the same sled with a comment, so other files.
+    let mut other = app::sled_parts();
+    other[0].2.extend_from_slice(b"<!-- another -->\n");
+    let refused = app.send(upload_model(&other, None)).await;
+    assert_eq!(refused.status, 403, "{}", refused.text());
+    let problem = refused.json();
+    assert_eq!(problem["type"], "/problems/quota-exceeded");
+    assert_eq!(
+        (problem["quota"].clone(), problem["limit"].clone()),
+        (json!("models"), json!(1))
+    );
+    assert_eq!(
+        upload_sled(&app).await.status,
+        200,
+        "the stored files again"
+    );
+
+    let path = format!("/v1/models/{id}");
+    let deleted = app.send(app::request("DELETE", &path, &[], None)).await;
+    assert_eq!(deleted.status, 204);
+    let tight = Overrides {
+        stored_bytes: Some(bytes),
+        ..Default::default()
+    };
+    app.store.set_quotas(deployment, &tight).await.unwrap();
+    let refused = app.send(upload_model(&other, None)).await;
+    assert_eq!(refused.status, 403, "{}", refused.text());
+    assert_eq!(refused.json()["quota"], "stored_bytes");
+    assert_eq!(refused.json()["requested"], bytes + 17);
+    assert_eq!(
+        upload_sled(&app).await.status,
+        201,
+        "exactly the quota fits"
+    );
+}
+
+/// A compression bomb, 256 MiB of a model gzipped to a few hundred KiB and sent with
+/// `Content-Encoding: gzip`, is refused (415) without being inflated, and stores
+/// nothing; the same upload sent as is still works.
+#[tokio::test]
+async fn a_gzipped_upload_is_refused_without_being_inflated() {
+    use std::io::Write;
+    common::require("gzip");
+    let mut parts = sled_parts();
+    parts[0].2.resize(256 << 20, b' ');
+    let plain = upload_model(&parts, None);
+    let (head, body) = plain.into_parts();
+    let body = axum::body::to_bytes(body, usize::MAX).await.unwrap();
+    let mut gzip = std::process::Command::new("gzip")
+        .args(["-9", "-c"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = gzip.stdin.take().unwrap();
+    let writer = std::thread::spawn(move || stdin.write_all(&body).unwrap());
+    let bomb = gzip.wait_with_output().unwrap().stdout;
+    writer.join().unwrap();
+    assert!(bomb.len() < 1 << 20, "{} bytes", bomb.len());
+    let mut request = axum::http::Request::from_parts(head, axum::body::Body::from(bomb));
+    request
+        .headers_mut()
+        .insert("content-encoding", "gzip".parse().unwrap());
+    let app = App::start(0).await;
+    let started = std::time::Instant::now();
+    let refused = app.send(request).await;
+    assert_eq!(refused.status, 415, "{}", refused.text());
+    assert_eq!(
+        refused.json()["type"],
+        "/problems/unsupported-content-encoding"
+    );
+    assert!(started.elapsed().as_secs() < 5, "{:?}", started.elapsed());
+    let usage = app.get("/v1/usage").await.json()["usage"].clone();
+    assert_eq!(
+        (usage["models"].clone(), usage["stored_bytes"].clone()),
+        (json!(0), json!(0))
+    );
+    assert_eq!(upload_sled(&app).await.status, 201);
 }

@@ -948,3 +948,90 @@ async fn a_backup_of_a_live_store_holds_every_finished_job_whole() {
         (1..=60).collect::<Vec<u64>>()
     );
 }
+
+/// What a trickling client gets from `--request-timeout-seconds 2`: headers sent a byte
+/// every 100 ms (a request that would take minutes) lose their connection, and a body
+/// trickled after whole headers gets a 408, each within a few seconds; meanwhile the
+/// server answers others, and nothing is stored.
+#[test]
+fn a_client_trickling_its_request_is_cut_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let database = format!("sqlite://{}", dir.path().join("gage.db").display());
+    let flags = ["--request-timeout-seconds", "2"];
+    let (_server, host) = serve_process_with(&database, "127.0.0.1:0", &flags, "http");
+    let padding = "a".repeat(2000);
+    let headers = format!(
+        "POST /v1/models HTTP/1.1\r\nhost: {host}\r\nx-padding: {padding}\r\n\
+         content-type: multipart/form-data; boundary=b\r\ncontent-length: 2000\r\n\r\n"
+    );
+    let (took, answer) = trickle(&host, b"P", headers.as_bytes()[1..].to_vec());
+    assert!(
+        took >= Duration::from_millis(1500) && took < Duration::from_secs(8),
+        "headers: {took:?} {answer:?}"
+    );
+    assert!(
+        answer.is_empty() || answer.starts_with("HTTP/1.1 408"),
+        "{answer:?}"
+    );
+
+    let busy = std::thread::spawn({
+        let (host, headers) = (host.clone(), headers.clone());
+        move || trickle(&host, headers.as_bytes(), b"--b\r\n".repeat(400))
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    let health = http_get(&host, "/healthz");
+    assert!(health.starts_with("HTTP/1.1 200"), "{health}");
+    let (took, answer) = busy.join().unwrap();
+    assert!(
+        took >= Duration::from_millis(1500) && took < Duration::from_secs(8),
+        "body: {took:?} {answer:?}"
+    );
+    assert!(answer.starts_with("HTTP/1.1 408"), "{answer:?}");
+    let models = http_get(&host, "/v1/models");
+    assert!(models.contains(r#""models":[]"#), "{models}");
+}
+
+/// Sends `whole` to `host` at once, then trickles `trickled` a byte every 100 ms;
+/// returns how long the server took to answer or close, and what it sent.
+fn trickle(host: &str, whole: &[u8], trickled: Vec<u8>) -> (Duration, String) {
+    use std::io::Read;
+    let mut stream = std::net::TcpStream::connect(host).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    stream.write_all(whole).unwrap();
+    let started = Instant::now();
+    let mut writer = stream.try_clone().unwrap();
+    let slow = std::thread::spawn(move || {
+        for byte in trickled {
+            std::thread::sleep(Duration::from_millis(100));
+            if writer.write_all(&[byte]).is_err() {
+                return;
+            }
+        }
+    });
+    let mut answer = Vec::new();
+    let mut buf = [0u8; 4096];
+    // Until the server closes, or its answer's head is in.
+    while let Ok(n @ 1..) = stream.read(&mut buf) {
+        answer.extend_from_slice(&buf[..n]);
+        if answer.windows(4).any(|w| w == b"\r\n\r\n") {
+            break;
+        }
+    }
+    let took = started.elapsed();
+    let _ = stream.shutdown(std::net::Shutdown::Both);
+    let _ = slow.join();
+    (took, String::from_utf8_lossy(&answer).to_string())
+}
+
+/// A plain GET over a fresh connection: the whole reply as text.
+fn http_get(host: &str, path: &str) -> String {
+    use std::io::Read;
+    let mut stream = std::net::TcpStream::connect(host).unwrap();
+    let request = format!("GET {path} HTTP/1.1\r\nhost: {host}\r\nconnection: close\r\n\r\n");
+    stream.write_all(request.as_bytes()).unwrap();
+    let mut reply = String::new();
+    stream.read_to_string(&mut reply).unwrap();
+    reply
+}

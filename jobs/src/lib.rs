@@ -5,5 +5,6 @@ pub mod evaluation;
 pub mod limits;
 pub mod model;
 pub mod policy;
+pub mod quota;
 pub mod scratch;
 pub mod store;

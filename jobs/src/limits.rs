@@ -1,6 +1,7 @@
-//! What this service admits: ceilings on a job's estimated memory and work (refused at
-//! submission, naming the field that sizes the excess), a cap on each tenant's active
-//! jobs, and the default retry budget.
+//! What this service admits of one request: ceilings on a job's estimated memory and work
+//! (refused at submission, naming the field that sizes the excess), on evaluations and
+//! uploads, and the default retry budget. What a tenant may hold in all is its quotas
+//! ([`crate::quota`]).
 
 use engine::cost::{self, Cost};
 use engine::model::ModelLimits;
@@ -17,8 +18,6 @@ pub struct Limits {
     /// Floating-point operations of one job's network updates: 1e16 is about two days of
     /// this 2-core machine's updates at ~50 GFLOP/s.
     pub max_job_update_flops: f64,
-    /// Queued plus running jobs one tenant may have; more is a 429.
-    pub max_active_jobs_per_tenant: i64,
     /// Attempts in a row that may die before storing a checkpoint, unless a spec says.
     pub default_max_attempts: i64,
     /// Episodes one evaluation may run (each in its own module instance).
@@ -31,17 +30,16 @@ pub struct Limits {
     pub max_module_bytes: usize,
     /// Wall-time limit of one evaluation attempt on a worker.
     pub evaluation_wall_seconds: u64,
-    /// Queued plus running evaluations one tenant may have; more is a 429. Workers take
-    /// evaluations before jobs, so without a cap one tenant's could hold off training.
-    pub max_active_evaluations_per_tenant: i64,
     /// Steps one evaluation may record (recorded episodes times their length): a worker
     /// holds the recording in memory, about 1.5 KB of JSON per locomotion step.
     pub max_recorded_steps: usize,
     /// What one uploaded model may hold (files' bytes, bodies, degrees of freedom, mesh
     /// triangles).
     pub model: ModelLimits,
-    /// Models one tenant may store; more is a 403.
-    pub max_models_per_tenant: i64,
+    /// Wall time of one request, its headers and body included (the event stream is
+    /// exempt once its headers are read): a client that trickles its bytes is cut off
+    /// past it, with a 408 once its headers are in.
+    pub request_timeout_seconds: u64,
     /// Requests each API key may make (a key-less server's requests share one
     /// allowance); more is a 429 with `Retry-After`. `None`: no limit, what a server of
     /// one user's wants.
@@ -61,16 +59,14 @@ impl Default for Limits {
             max_job_memory_bytes: 8 << 30,
             max_job_env_steps: 1_000_000_000,
             max_job_update_flops: 1e16,
-            max_active_jobs_per_tenant: 500,
             default_max_attempts: crate::store::DEFAULT_MAX_ATTEMPTS,
             max_evaluation_episodes: 100,
             max_recorded_episodes: 5,
             max_module_bytes: 16 << 20,
             evaluation_wall_seconds: 120,
-            max_active_evaluations_per_tenant: 20,
             max_recorded_steps: 20_000,
             model: ModelLimits::default(),
-            max_models_per_tenant: 100,
+            request_timeout_seconds: 30,
             rate_limit: None,
         }
     }

@@ -19,14 +19,11 @@ use serde::Deserialize;
 use crate::auth::Tenant;
 use crate::policy::stored_policy;
 use crate::{bad_query, query, AppState, Page, PageQuery, PageRequest, Problem, BODY_LIMIT};
+use jobs::quota::Quota;
 
 /// The largest seed: the largest integer a JSON number carries exactly into JavaScript,
 /// where a replay seeds the module again.
 const MAX_SEED: u64 = (1 << 53) - 1;
-
-/// Seconds a client over its active-evaluation cap is told to wait: evaluations last
-/// seconds.
-const EVALUATIONS_RETRY_SECONDS: u64 = 5;
 
 /// What a request may say, beside the module; every field optional but `job_id` (in a
 /// JSON body) and `task` (for an uploaded module without metadata).
@@ -275,20 +272,9 @@ pub async fn create(
     raw: Result<Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
     // Before any module is compiled.
-    let active = s.store.active_evaluations(&tenant).await?;
-    let cap = s.limits.max_active_evaluations_per_tenant;
-    if active >= cap {
-        return Err(Problem::new(
-            StatusCode::TOO_MANY_REQUESTS,
-            "too-many-evaluations",
-            "Too many active evaluations",
-            format!(
-                "this tenant has {active} queued or running evaluations; the limit is {cap}; \
-                 retry when some have finished"
-            ),
-        )
-        .retry_after(EVALUATIONS_RETRY_SECONDS));
-    }
+    let quotas = s.store.quotas(&tenant).await?;
+    let usage = s.store.usage(&tenant).await?;
+    quotas.admit(&usage, Quota::Evaluations, 1)?;
     let (asked, wasm, job) = match body(&s, &headers, &raw)? {
         Body::Module(wasm) => {
             let mut asked = query(q)?;
@@ -342,6 +328,9 @@ pub async fn create(
             (asked, p.wasm, Some(from))
         }
     };
+    // The evaluation keeps its own copy of the module (and later its recording).
+    let module_bytes = i64::try_from(wasm.len()).unwrap_or(i64::MAX);
+    quotas.admit(&usage, Quota::StoredBytes, module_bytes)?;
     let (request, spec) = admit(&s, &tenant, asked, &wasm, job).await?;
     let id = uuid::Uuid::new_v4().to_string();
     let made = s

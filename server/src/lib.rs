@@ -3,6 +3,7 @@
 
 mod auth;
 mod curves;
+mod encoding;
 mod evaluations;
 mod models;
 mod nul;
@@ -26,6 +27,7 @@ use axum::{Json, Router};
 use engine::spec::JobSpec;
 use engine::train::MetricsRow;
 use jobs::limits::Limits;
+use jobs::quota::Quota;
 use jobs::store::{sha256_hex, Job, Reservation, Status, Store};
 use serde::Deserialize;
 use serde_json::json;
@@ -82,6 +84,7 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/sweeps/{id}/summary.csv", get(sweeps::summary_csv))
         .route("/v1/sweeps/{id}/curves.svg", get(curves::sweep))
         .route("/v1/limits", get(limits))
+        .route("/v1/usage", get(usage))
         .route("/v1/tasks", get(list_tasks))
         .route("/v1/tasks/{name}", get(get_task))
         .route("/v1/tasks/{name}/scene", get(task_scene))
@@ -122,7 +125,7 @@ pub fn router(state: AppState) -> Router {
         })
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
-            Duration::from_secs(30),
+            Duration::from_secs(state.limits.request_timeout_seconds),
         ))
         // The event stream is long-lived: it is added after the timeout layer.
         .route(
@@ -130,6 +133,7 @@ pub fn router(state: AppState) -> Router {
             get(stream::job_events_stream),
         )
         .layer(from_fn(nul::refuse_nul))
+        .layer(from_fn(encoding::refuse_encoded_bodies))
         .layer(map_response(problem::bare_errors_as_problems))
         .layer(from_fn_with_state(
             state.clone(),
@@ -225,32 +229,28 @@ async fn reserve_key(
     }
 }
 
-/// Refuses `more` new active jobs when the tenant would go over its cap, freeing the
-/// reserved key so that the client's retry is not refused as in flight.
-async fn admit_active(
+/// Refuses `more` new jobs past the tenant's `queued_jobs` quota, or while it is at its
+/// `stored_bytes` quota, freeing the reserved key so that the client's retry is not
+/// refused as in flight.
+async fn admit_jobs(
     s: &AppState,
     tenant: &str,
     more: usize,
     key: Option<&str>,
 ) -> Result<(), Problem> {
-    let active = s.store.active_jobs(tenant).await?;
-    let cap = s.limits.max_active_jobs_per_tenant;
-    if active + more as i64 <= cap {
-        return Ok(());
+    let quotas = s.store.quotas(tenant).await?;
+    let usage = s.store.usage(tenant).await?;
+    let more = i64::try_from(more).unwrap_or(i64::MAX);
+    let admitted = quotas
+        .admit(&usage, Quota::QueuedJobs, more)
+        .and_then(|()| quotas.admit(&usage, Quota::StoredBytes, 0));
+    if let Err(exceeded) = admitted {
+        if let Some(key) = key {
+            s.store.abandon_idempotency(tenant, key).await?;
+        }
+        return Err(exceeded.into());
     }
-    if let Some(key) = key {
-        s.store.abandon_idempotency(tenant, key).await?;
-    }
-    Err(Problem::new(
-        StatusCode::TOO_MANY_REQUESTS,
-        "too-many-jobs",
-        "Too many active jobs",
-        format!(
-            "this tenant has {active} queued or running jobs and the request adds {more}; \
-             the limit is {cap}; retry when some have finished"
-        ),
-    )
-    .retry_after(ACTIVE_JOBS_RETRY_SECONDS))
+    Ok(())
 }
 
 /// Frees the reserved key of a creation that failed, then passes its error on.
@@ -283,7 +283,7 @@ async fn create_job(
         Idempotent::Create(key) => key,
         Idempotent::Replay(id) => return Ok(created(&tenant_job(&s.store, &tenant, &id).await?)),
     };
-    admit_active(&s, &tenant, 1, key.as_deref()).await?;
+    admit_jobs(&s, &tenant, 1, key.as_deref()).await?;
     let id = uuid::Uuid::new_v4().to_string();
     let max_attempts = spec
         .max_attempts
@@ -344,17 +344,21 @@ async fn load_named_models(
     Ok(loaded)
 }
 
-/// Seconds a client over its active-job cap is told to wait.
-const ACTIVE_JOBS_RETRY_SECONDS: u64 = 30;
+/// `GET /v1/limits`: what this server admits of one request.
+async fn limits(State(s): State<AppState>, Tenant(_): Tenant) -> Json<Limits> {
+    Json(s.limits.clone())
+}
 
-/// `GET /v1/limits`: what this server admits, and how many active jobs the tenant has.
-async fn limits(
+/// `GET /v1/usage`: the tenant's quotas in force and what it uses of each.
+async fn usage(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
 ) -> Result<Json<serde_json::Value>, Problem> {
-    let mut body = json!(s.limits);
-    body["active_jobs"] = json!(s.store.active_jobs(&tenant).await?);
-    Ok(Json(body))
+    let quotas = s.store.quotas(&tenant).await?;
+    let usage = s.store.usage(&tenant).await?;
+    Ok(Json(
+        json!({"tenant": tenant, "quotas": quotas, "usage": usage}),
+    ))
 }
 
 fn created(job: &Job) -> Response {

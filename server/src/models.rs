@@ -17,6 +17,7 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use engine::model::{Model, ModelError, ModelFiles, ModelLimits};
 use engine::spec::Problem as FieldProblem;
+use jobs::quota::Quota;
 use jobs::store::{Deleted, ModelRecord, Store};
 
 use crate::auth::Tenant;
@@ -152,18 +153,13 @@ pub async fn create(
         )]));
     };
     let files = ModelFiles::new(&main, files).map_err(refused)?;
-    let stored = s.store.count_models(&tenant).await?;
-    let known = s.store.get_model(&tenant, &files.id()).await?;
-    if known.is_none() && stored >= s.limits.max_models_per_tenant {
-        return Err(Problem::new(
-            StatusCode::FORBIDDEN,
-            "too-many-models",
-            "Too many models",
-            format!(
-                "this tenant stores {stored} models; the limit is {}: delete one first",
-                s.limits.max_models_per_tenant
-            ),
-        ));
+    // A model the tenant already stores (the same files) adds nothing.
+    if s.store.get_model(&tenant, &files.id()).await?.is_none() {
+        let quotas = s.store.quotas(&tenant).await?;
+        let usage = s.store.usage(&tenant).await?;
+        quotas.admit(&usage, Quota::Models, 1)?;
+        let bytes = i64::try_from(files.total_bytes()).unwrap_or(i64::MAX);
+        quotas.admit(&usage, Quota::StoredBytes, bytes)?;
     }
     let model = load(files.clone(), s.limits.model.clone()).await?;
     let (record, new) = s

@@ -3,6 +3,7 @@
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use engine::spec::Problem as FieldProblem;
+use jobs::quota::Exceeded;
 use jobs::store::StoreError;
 use serde_json::json;
 
@@ -16,6 +17,9 @@ pub struct Problem {
     pub errors: Vec<FieldProblem>,
     /// Seconds for a `Retry-After` header.
     pub retry_after: Option<u64>,
+    /// The tenant's quota that refused the request, shown in the body (boxed: most
+    /// problems have none, and every handler's `Result` carries the size).
+    pub quota: Option<Box<Exceeded>>,
 }
 
 impl Problem {
@@ -32,6 +36,7 @@ impl Problem {
             detail: detail.into(),
             errors: Vec::new(),
             retry_after: None,
+            quota: None,
         }
     }
 
@@ -107,6 +112,35 @@ impl From<StoreError> for Problem {
     }
 }
 
+/// A quota that frees itself as work finishes is a 429 with `Retry-After`; one that only
+/// deleting frees (models, stored bytes) a 403. The body names the quota, its limit, the
+/// tenant's usage and what the request would have added.
+impl From<Exceeded> for Problem {
+    fn from(e: Exceeded) -> Self {
+        let retry_after = e.quota.retry_after_seconds();
+        let (status, next) = match retry_after {
+            Some(_) => (
+                StatusCode::TOO_MANY_REQUESTS,
+                "retry when some have finished",
+            ),
+            None => (
+                StatusCode::FORBIDDEN,
+                "delete something first, or ask for a larger quota",
+            ),
+        };
+        Self {
+            retry_after,
+            quota: Some(Box::new(e)),
+            ..Self::new(
+                status,
+                "quota-exceeded",
+                "A quota is exceeded",
+                format!("{e}; {next}"),
+            )
+        }
+    }
+}
+
 impl IntoResponse for Problem {
     fn into_response(self) -> Response {
         let mut body = json!({
@@ -117,6 +151,12 @@ impl IntoResponse for Problem {
         });
         if !self.errors.is_empty() {
             body["errors"] = json!(self.errors);
+        }
+        if let Some(e) = self.quota {
+            body["quota"] = json!(e.quota.name());
+            body["limit"] = json!(e.limit);
+            body["usage"] = json!(e.usage);
+            body["requested"] = json!(e.adding);
         }
         let mut resp = (
             self.status,
@@ -152,7 +192,8 @@ pub async fn bare_errors_as_problems(resp: Response) -> Response {
         StatusCode::REQUEST_TIMEOUT => (
             "request-timeout",
             "The request took too long",
-            "the request did not complete within 30 s",
+            "the request did not complete within this server's time limit \
+             (request_timeout_seconds in GET /v1/limits)",
         ),
         StatusCode::METHOD_NOT_ALLOWED => (
             "method-not-allowed",

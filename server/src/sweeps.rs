@@ -17,7 +17,7 @@ use serde::Serialize;
 
 use crate::auth::Tenant;
 use crate::{
-    abandon_on_error, admit_active, json_text, query, reserve_key, AppState, Idempotent, Page,
+    abandon_on_error, admit_jobs, json_text, query, reserve_key, AppState, Idempotent, Page,
     PageQuery, PageRequest, Problem,
 };
 
@@ -79,7 +79,7 @@ pub async fn create(
             return Ok(created(view(&s.store, sweep).await?));
         }
     };
-    admit_active(&s, &tenant, e.children.len(), key.as_deref()).await?;
+    admit_jobs(&s, &tenant, e.children.len(), key.as_deref()).await?;
     let children: Vec<NewChild> = e
         .children
         .iter()

@@ -284,3 +284,11 @@ def test_server_sent_events_parse_as_the_standard_says():
         (None, "progress", "{}"),
         (None, "message", "x"),
     ]
+
+
+def test_usage_shows_the_quotas_and_what_the_tenant_holds(client, job):
+    shown = client.usage()
+    assert set(shown["quotas"]) == {"queued_jobs", "running_jobs", "evaluations", "models", "stored_bytes"}
+    # The trained job's checkpoint and policy module are stored.
+    assert shown["usage"]["stored_bytes"] > job.policy_info()["size_bytes"]
+    assert "request_timeout_seconds" in client.limits()

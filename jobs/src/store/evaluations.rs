@@ -178,18 +178,6 @@ impl Store {
         Ok(row.map(|r| r.try_get("recording")).transpose()?)
     }
 
-    /// The tenant's queued and running evaluations.
-    pub async fn active_evaluations(&self, tenant: &str) -> Result<i64> {
-        let row = sqlx::query(&self.sql(
-            "SELECT COUNT(*) AS n FROM evaluations WHERE tenant = ? \
-             AND status IN ('queued', 'running')",
-        ))
-        .bind(tenant)
-        .fetch_one(&self.pool)
-        .await?;
-        Ok(row.try_get("n")?)
-    }
-
     /// The module the tenant's evaluation runs.
     pub async fn evaluation_module(&self, tenant: &str, id: &str) -> Result<Option<Vec<u8>>> {
         let row =

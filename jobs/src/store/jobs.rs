@@ -215,18 +215,6 @@ impl Store {
         rows.iter().map(job_from_row).collect()
     }
 
-    /// The tenant's queued and running jobs.
-    pub async fn active_jobs(&self, tenant: &str) -> Result<i64> {
-        let row = sqlx::query(&self.sql(
-            "SELECT COUNT(*) AS n FROM jobs WHERE tenant = ? \
-             AND status IN ('queued', 'running', 'cancelling')",
-        ))
-        .bind(tenant)
-        .fetch_one(&self.pool)
-        .await?;
-        Ok(row.try_get("n")?)
-    }
-
     /// Requests cancellation. A queued job is cancelled at once; a running one is marked
     /// `cancelling` for its worker to honour. Returns the job as it now is, or `None`.
     ///
@@ -285,6 +273,9 @@ impl Store {
     /// planner, 3.46, otherwise ran the grouping once per queued job: 190 ms a claim with
     /// 500 queued); PostgreSQL plans it as any join.
     ///
+    /// A tenant at its `running_jobs` quota (its own, else the deployment's, else the
+    /// built-in one: the empty tenant's row holds the deployment's) is passed over.
+    ///
     /// On PostgreSQL concurrent claims skip each other's rows (`FOR UPDATE SKIP LOCKED`;
     /// the job's status is checked again once its row is locked, and once more by the
     /// update) and number themselves from a sequence; SQLite runs one write at a time.
@@ -310,12 +301,16 @@ impl Store {
                        WHERE r.tenant = q.tenant AND r.sweep_id IS NULL) \
                      ELSE (SELECT COALESCE(MAX(r.claimed_seq), 0) FROM jobs r \
                        WHERE r.tenant = q.tenant AND r.sweep_id = q.sweep_id) END \
-                     AS stream_served \
+                     AS stream_served, \
+                 COALESCE( \
+                   (SELECT t.running_jobs FROM tenant_quotas t WHERE t.tenant = q.tenant), \
+                   (SELECT t.running_jobs FROM tenant_quotas t WHERE t.tenant = ''), \
+                   ?) AS running_quota \
                  FROM jobs q WHERE q.status = 'queued' AND q.not_before <= ? \
                  GROUP BY q.tenant, q.sweep_id) \
                SELECT j.seq FROM streams s CROSS JOIN jobs j \
                WHERE j.tenant = s.tenant AND COALESCE(j.sweep_id, '') = COALESCE(s.sweep_id, '') \
-                 AND j.status = 'queued' AND j.not_before <= ? \
+                 AND j.status = 'queued' AND j.not_before <= ? AND s.running < s.running_quota \
                ORDER BY s.running, s.tenant_served, s.stream_served, j.seq \
                LIMIT 1{skip_locked}) \
              RETURNING id, attempt, spec",
@@ -323,6 +318,7 @@ impl Store {
         .bind(worker)
         .bind(now + lease_ms)
         .bind(now)
+        .bind(crate::quota::BUILT_IN.running_jobs)
         .bind(now)
         .bind(now)
         .fetch_optional(&self.pool)

@@ -1,6 +1,6 @@
 //! The job store, on SQLite or PostgreSQL (chosen by the database URL's scheme): it owns
 //! every table and every fenced write. One file per concern: jobs and their queue, sweeps,
-//! leases, metrics and events, artifacts (checkpoints and policies), evaluations, models, keys,
+//! leases, metrics and events, artifacts (checkpoints and policies), evaluations, models, quotas, keys,
 //! idempotency, the queue figures for monitoring, and the wake-ups of listeners.
 //!
 //! Many processes share one database: every write a worker makes is fenced by its attempt
@@ -23,6 +23,7 @@ mod jobs;
 mod keys;
 mod leases;
 mod models;
+mod quotas;
 mod stats;
 mod sweeps;
 mod wake;
@@ -44,6 +45,7 @@ pub use jobs::{Claim, Job, JobError, JobProgress, Status};
 pub use keys::{KeyInfo, KEY_ID_DIGITS};
 pub use leases::Beat;
 pub use models::{Deleted, ModelRecord};
+pub use quotas::QuotaScope;
 pub use stats::QueueStats;
 pub use sweeps::{ChildCounts, NewChild, Sweep};
 pub use wake::{Subscription, NOTIFIED_POLL};
@@ -372,9 +374,19 @@ mod tests {
         assert_eq!(sqlite_indexes, pg_indexes, "indexes");
     }
 
-    async fn temp_store(dir: &std::path::Path) -> Store {
+    pub(super) async fn temp_store(dir: &std::path::Path) -> Store {
         let url = crate::scratch::database(dir).await.unwrap();
         Store::open(&url).await.unwrap()
+    }
+
+    /// Queues a job of `spec` for `tenant` under each id, in order.
+    pub(super) async fn queue(store: &Store, tenant: &str, ids: &[&str], spec: &JobSpec) {
+        for id in ids {
+            store
+                .create_job(tenant, id, spec, DEFAULT_MAX_ATTEMPTS)
+                .await
+                .unwrap();
+        }
     }
 
     #[tokio::test]
@@ -406,19 +418,8 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let store = temp_store(dir.path()).await;
         let spec = JobSpec::from_json(r#"{"task": "pendulum", "total_steps": 10}"#).unwrap();
-        for i in 0..5 {
-            let id = format!("a{i}");
-            store
-                .create_job("a", &id, &spec, DEFAULT_MAX_ATTEMPTS)
-                .await
-                .unwrap();
-        }
-        for id in ["b0", "b1"] {
-            store
-                .create_job("b", id, &spec, DEFAULT_MAX_ATTEMPTS)
-                .await
-                .unwrap();
-        }
+        queue(&store, "a", &["a0", "a1", "a2", "a3", "a4"], &spec).await;
+        queue(&store, "b", &["b0", "b1"], &spec).await;
         let mut order = Vec::new();
         for _ in 0..4 {
             let c = store
@@ -456,12 +457,7 @@ mod tests {
             .create_sweep("a", "big", "big", "{}", &children("big", 5), None)
             .await
             .unwrap();
-        for id in ["lone0", "lone1"] {
-            store
-                .create_job("a", id, &spec, DEFAULT_MAX_ATTEMPTS)
-                .await
-                .unwrap();
-        }
+        queue(&store, "a", &["lone0", "lone1"], &spec).await;
         store
             .create_sweep("a", "small", "small", "{}", &children("small", 2), None)
             .await
@@ -594,7 +590,7 @@ mod tests {
         }
     }
 
-    fn tiny_checkpoint() -> (JobSpec, Checkpoint) {
+    pub(super) fn tiny_checkpoint() -> (JobSpec, Checkpoint) {
         let spec = JobSpec::from_json(
             r#"{"task": "pendulum", "total_steps": 10, "num_envs": 2,
                 "ppo": {"actor_hidden": [4], "critic_hidden": [4]}}"#,

@@ -220,13 +220,4 @@ impl Store {
         tx.commit().await?;
         Ok(Deleted::Deleted)
     }
-
-    /// The tenant's models, for the per-tenant limit.
-    pub async fn count_models(&self, tenant: &str) -> Result<i64> {
-        let row = sqlx::query(&self.sql("SELECT COUNT(*) AS n FROM models WHERE tenant = ?"))
-            .bind(tenant)
-            .fetch_one(&self.pool)
-            .await?;
-        Ok(row.try_get("n")?)
-    }
 }

@@ -39,8 +39,12 @@ class Client:
         self.models = ModelsApi(self._http)
 
     def limits(self) -> dict[str, Any]:
-        """What this server admits (`GET /v1/limits`), and the tenant's active jobs."""
+        """What this server admits of one request (`GET /v1/limits`)."""
         return self._http.get_json("/v1/limits")
+
+    def usage(self) -> dict[str, Any]:
+        """The tenant's quotas in force and what it uses of each (`GET /v1/usage`)."""
+        return self._http.get_json("/v1/usage")
 
     def tasks(self) -> list[dict[str, Any]]:
         """The task catalog: each task's observations, actions and reward terms."""
