@@ -100,15 +100,36 @@ impl From<engine::spec::SpecError> for Problem {
     }
 }
 
+/// Seconds a client is told to wait when the database is out of reach or busy.
+const STORE_RETRY_SECONDS: u64 = 1;
+
+/// A store failure that may pass (the database out of reach or busy) is a 503 with
+/// `Retry-After`; any other would fail the same way again, so it is a 500 that says what
+/// failed, without the database's own words (they may quote the statement).
 impl From<StoreError> for Problem {
     fn from(e: StoreError) -> Self {
-        tracing::error!(error = %e, "store failure");
-        Problem::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "store-unavailable",
-            "The job store failed",
-            "the database could not complete the request; retry later",
-        )
+        if e.is_transient() {
+            tracing::warn!(error = %e, "store unavailable");
+            return Problem::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "store-unavailable",
+                "The job store is unavailable",
+                "the database could not complete the request; retry later",
+            )
+            .retry_after(STORE_RETRY_SECONDS);
+        }
+        match e {
+            StoreError::Db(_) | StoreError::Url(_) | StoreError::Migrate(_) => {
+                tracing::error!(error = %e, "store failure");
+                Problem::new(
+                    StatusCode::INTERNAL_SERVER_ERROR,
+                    "internal",
+                    "The server failed",
+                    "the database refused the request",
+                )
+            }
+            e => Problem::internal(e.to_string()),
+        }
     }
 }
 
@@ -203,4 +224,27 @@ pub async fn bare_errors_as_problems(resp: Response) -> Response {
         _ => ("http-error", "The request failed", "see the status code"),
     };
     Problem::new(status, kind, title, detail).into_response()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_a_store_failure_that_may_pass_is_a_retry_later() {
+        let lost = Problem::from(StoreError::Db(sqlx::Error::PoolTimedOut));
+        assert_eq!(lost.status, StatusCode::SERVICE_UNAVAILABLE);
+        assert_eq!(lost.retry_after, Some(STORE_RETRY_SECONDS));
+        let corrupt = Problem::from(StoreError::BadModel("mesh.stl is gone".into()));
+        assert_eq!(corrupt.status, StatusCode::INTERNAL_SERVER_ERROR);
+        assert!(
+            corrupt.detail.contains("mesh.stl is gone"),
+            "{}",
+            corrupt.detail
+        );
+        assert_eq!(corrupt.retry_after, None);
+        let refused = Problem::from(StoreError::Db(sqlx::Error::RowNotFound));
+        assert_eq!(refused.status, StatusCode::INTERNAL_SERVER_ERROR);
+        assert_eq!(refused.detail, "the database refused the request");
+    }
 }

@@ -108,6 +108,30 @@ impl StoreError {
             _ => false,
         }
     }
+
+    /// Whether the same call may succeed if it is made again: the database out of reach,
+    /// busy (SQLite's lock held past the busy timeout, PostgreSQL's serialization
+    /// failures and deadlocks) or out of resources (a full disk, too many connections).
+    /// Anything else (a stored checkpoint that does not decode, a statement the database
+    /// refuses) fails the same way every time.
+    pub fn is_transient(&self) -> bool {
+        if self.is_connection() {
+            return true;
+        }
+        let StoreError::Db(sqlx::Error::Database(e)) = self else {
+            return false;
+        };
+        e.code().is_some_and(|code| {
+            // SQLite's codes are numbers (the primary code in the low byte: SQLITE_BUSY 5,
+            // SQLITE_LOCKED 6, SQLITE_FULL 13, with their extended codes); PostgreSQL's
+            // are five-character SQLSTATEs (class 53: insufficient resources).
+            let sqlite = code.len() < 5
+                && code
+                    .parse::<u32>()
+                    .is_ok_and(|n| matches!(n & 0xff, 5 | 6 | 13));
+            sqlite || code.starts_with("53") || matches!(code.as_ref(), "40001" | "40P01")
+        })
+    }
 }
 
 pub type Result<T> = std::result::Result<T, StoreError>;
@@ -598,6 +622,27 @@ mod tests {
         .unwrap();
         let ck = Trainer::new(&spec).unwrap().checkpoint().unwrap();
         (spec, ck)
+    }
+
+    /// SQLite's lock held past a writer's busy timeout is transient (the call may pass if
+    /// made again); a constraint the statement breaks is not.
+    #[tokio::test]
+    async fn a_busy_database_is_transient_and_a_broken_constraint_is_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let url = format!("sqlite://{}", dir.path().join("gage.db").display());
+        let store = Store::open(&url).await.unwrap();
+        let mut holder = store.pool.acquire().await.unwrap();
+        holder.execute("BEGIN IMMEDIATE").await.unwrap();
+        let mut writer = store.pool.acquire().await.unwrap();
+        writer.execute("PRAGMA busy_timeout = 0").await.unwrap();
+        let insert = "INSERT INTO api_keys (hash, tenant, created_at) VALUES ('h', 't', 0)";
+        let busy = StoreError::from(writer.execute(insert).await.unwrap_err());
+        assert!(busy.is_transient(), "{busy}");
+        holder.execute("COMMIT").await.unwrap();
+        writer.execute(insert).await.unwrap();
+        let duplicate = StoreError::from(writer.execute(insert).await.unwrap_err());
+        assert!(!duplicate.is_transient(), "{duplicate}");
+        assert!(!StoreError::BadModel("x".into()).is_transient());
     }
 
     #[tokio::test]
