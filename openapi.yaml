@@ -837,7 +837,10 @@ components:
           nullable: true
           required: [code, message]
           properties:
-            code: { type: string }
+            code:
+              type: string
+              enum: [invalid_spec, invalid_model, model_missing, resource_limit, bad_checkpoint, non_finite, train_error, checkpoint_failed, export_failed, lease_expired, panicked]
+              description: "Why the job failed: the spec does not build a trainer; its model no longer loads, or is no longer stored; its memory estimate is above the worker's budget; its checkpoint does not decode; a loss or output became NaN or infinite; training failed otherwise; the checkpoint or the policy module could not be made; max_attempts attempts in a row ended without a checkpoint; the worker's code panicked"
             message: { type: string }
     Progress:
       type: object
@@ -1200,7 +1203,10 @@ components:
           nullable: true
           required: [code, message]
           properties:
-            code: { type: string, description: "sandbox, wall_time_limit, worker_lost, evaluation_failed or panicked" }
+            code:
+              type: string
+              enum: [sandbox, wall_time_limit, non_finite_result, evaluation_failed, worker_lost, panicked]
+              description: "Why the evaluation failed: the sandbox refused or stopped the module; it ran past its wall-time limit; an episode's result was not finite; it failed otherwise; its worker stopped answering too many times; the worker's code panicked"
             message: { type: string }
     ModelPage:
       type: object

@@ -465,6 +465,17 @@ async fn the_served_openapi_document_matches_the_code() {
     assert_eq!(doc.property_enum("JobSpec", "task"), tasks);
     let job = app.get(&format!("/v1/jobs/{id}")).await.json();
     assert_eq!(doc.properties("Job"), sorted_keys(&job));
+    // The codes a failed job or evaluation may carry are the schemas' enums.
+    let names = |codes: &[jobs::store::ErrorCode]| -> Vec<String> {
+        codes.iter().map(|c| c.as_str().to_string()).collect()
+    };
+    let job_codes = doc.nested_enum("Job", &["error", "code"]);
+    assert_eq!(job_codes, names(&jobs::store::ErrorCode::JOBS));
+    let evaluation_codes = doc.nested_enum("Evaluation", &["error", "code"]);
+    assert_eq!(
+        evaluation_codes,
+        names(&jobs::store::ErrorCode::EVALUATIONS)
+    );
     let limits = app.get("/v1/limits").await.json();
     assert_eq!(doc.properties("Limits"), sorted_keys(&limits));
     let sweep = app.post("/v1/sweeps", &tiny_sweep()).await.json();

@@ -751,7 +751,7 @@ async fn a_job_killed_before_every_checkpoint_fails_after_max_attempts() {
         (Status::Failed, 2, 2)
     );
     let error = job.error.unwrap();
-    assert_eq!(error.code, "lease_expired");
+    assert_eq!(error.code, jobs::store::ErrorCode::LeaseExpired);
     assert!(
         error
             .message

@@ -9,7 +9,7 @@ use engine::spec::{JobSpec, Problem};
 use engine::tasks::TaskParams;
 use wasm_policy::{Host, HostConfig, Metadata};
 
-use crate::store::{EvaluationClaim, EvaluationResult, JobError};
+use crate::store::{ErrorCode, EvaluationClaim, EvaluationResult, JobError};
 
 fn problem(field: &str, message: String) -> Vec<Problem> {
     vec![Problem {
@@ -74,18 +74,11 @@ pub fn spec_for(
     Ok(spec)
 }
 
-fn failed(code: &str, e: impl ToString) -> JobError {
-    JobError {
-        code: code.into(),
-        message: e.to_string(),
-    }
-}
-
 /// Runs a claimed evaluation in the sandbox within its wall-time limit. CPU work: call
 /// it off the async threads.
 pub fn run(claim: &EvaluationClaim) -> Result<(EvaluationResult, Option<Recording>), JobError> {
     let r = &claim.request;
-    let sandbox = |e| failed("sandbox", e);
+    let sandbox = |e| JobError::new(ErrorCode::Sandbox, e);
     let policy = Host::new(HostConfig::default())
         .and_then(|h| h.load(&claim.wasm))
         .map_err(sandbox)?;
@@ -101,12 +94,12 @@ pub fn run(claim: &EvaluationClaim) -> Result<(EvaluationResult, Option<Recordin
         &budget,
     )
     .map_err(|e| match e {
-        ExportError::OutOfTime => failed(
-            "wall_time_limit",
+        ExportError::OutOfTime => JobError::new(
+            ErrorCode::WallTimeLimit,
             format!("the evaluation ran past its limit of {} s", r.wall_seconds),
         ),
         ExportError::Host(e) => sandbox(e),
-        e => failed("evaluation_failed", e),
+        e => JobError::new(ErrorCode::EvaluationFailed, e),
     })?;
     // JSON has no infinities or NaN: a result with one would be stored as null and fail
     // every later read. Huge reward weights or a module's huge actions get there.
@@ -116,8 +109,8 @@ pub fn run(claim: &EvaluationClaim) -> Result<(EvaluationResult, Option<Recordin
             && e.metrics.values().all(|m| m.is_finite())
     };
     if let Some(i) = run.episodes.iter().position(|e| !finite(e)) {
-        return Err(failed(
-            "non_finite_result",
+        return Err(JobError::new(
+            ErrorCode::NonFiniteResult,
             format!("episode {i}'s return, goal achievement or a metric is not finite"),
         ));
     }

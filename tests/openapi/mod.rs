@@ -54,6 +54,9 @@ struct Schema {
 struct Property {
     #[serde(default, rename = "enum")]
     values: Vec<String>,
+    /// An inline object's own properties.
+    #[serde(default)]
+    properties: BTreeMap<String, Property>,
 }
 
 impl Document {
@@ -86,6 +89,21 @@ impl Document {
             .get(schema)
             .unwrap_or_else(|| panic!("no schema {schema}"));
         schema.properties.keys().cloned().collect()
+    }
+
+    /// The `enum` of a property nested in a schema's inline objects, by its path of
+    /// property names (empty when it has none).
+    pub fn nested_enum(&self, schema: &str, path: &[&str]) -> Vec<String> {
+        let mut properties = &self.components.schemas[schema].properties;
+        let mut values = Vec::new();
+        for name in path {
+            let Some(p) = properties.get(*name) else {
+                return Vec::new();
+            };
+            values = p.values.clone();
+            properties = &p.properties;
+        }
+        values
     }
 
     /// The `enum` of one property of a schema (empty when it has none).

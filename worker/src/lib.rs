@@ -10,7 +10,7 @@ use engine::model::ModelLimits;
 use engine::train::{
     self, Checkpoint, Metrics, Next, Outcome, RunError, Sink, TrainError, Trainer,
 };
-use jobs::store::{Beat, Claim, JobError, JobProgress, Status, Store, StoreError};
+use jobs::store::{Beat, Claim, ErrorCode, JobError, JobProgress, Status, Store, StoreError};
 use tokio::runtime::Handle;
 use tokio::sync::watch;
 
@@ -107,7 +107,7 @@ async fn next_job(
             let _loaded = match model {
                 Some(files) => Some(
                     jobs::model::load(&files, &ModelLimits::unlimited())
-                        .map_err(|e| error("invalid_model", e))?,
+                        .map_err(|e| JobError::new(ErrorCode::InvalidModel, e))?,
                 ),
                 None => None,
             };
@@ -115,7 +115,7 @@ async fn next_job(
         })
         .await
         // A panic would come back on every attempt: fail the evaluation with it.
-        .unwrap_or_else(|e| Err(error("panicked", e)));
+        .unwrap_or_else(|e| Err(JobError::new(ErrorCode::Panicked, e)));
         store.finish_evaluation(&id, attempt, outcome).await?;
         return Ok(true);
     }
@@ -128,7 +128,7 @@ async fn next_job(
         Ok(trained) => trained.map(|()| true),
         // A panic would come back on every attempt: fail the job with it.
         Err(e) => {
-            let e = error("panicked", e);
+            let e = JobError::new(ErrorCode::Panicked, e);
             store
                 .finish(&claim.id, claim.attempt, Status::Failed, Some(&e))
                 .await?;
@@ -166,13 +166,6 @@ impl Keepalive {
 impl Drop for Keepalive {
     fn drop(&mut self) {
         self.0.abort();
-    }
-}
-
-fn error(code: &str, message: impl ToString) -> JobError {
-    JobError {
-        code: code.into(),
-        message: message.to_string(),
     }
 }
 
@@ -279,22 +272,22 @@ fn train_job(
         Some(_) => match handle.block_on(store.job_model_files(id)) {
             Ok(Some(files)) => match jobs::model::load(&files, &ModelLimits::unlimited()) {
                 Ok(m) => Some(m),
-                Err(e) => return fail(error("invalid_model", e)),
+                Err(e) => return fail(JobError::new(ErrorCode::InvalidModel, e)),
             },
             Ok(None) => {
-                return fail(error(
-                    "model_missing",
+                return fail(JobError::new(
+                    ErrorCode::ModelMissing,
                     "the job's model is no longer stored",
                 ))
             }
-            Err(StoreError::BadModel(e)) => return fail(error("invalid_model", e)),
+            Err(StoreError::BadModel(e)) => return fail(JobError::new(ErrorCode::InvalidModel, e)),
             Err(e) => return Err(e),
         },
     };
     match engine::cost::estimate(&claim.spec) {
         Some(cost) if cost.memory_bytes > cfg.memory_budget_bytes => {
-            return fail(error(
-                "resource_limit",
+            return fail(JobError::new(
+                ErrorCode::ResourceLimit,
                 format!(
                     "the job needs about {} MiB, above this worker's budget of {} MiB",
                     cost.memory_bytes >> 20,
@@ -305,10 +298,11 @@ fn train_job(
         _ => {}
     }
     let trainer = match handle.block_on(store.resume_point(id, attempt)) {
-        Ok(Some(ck)) => Trainer::resume(&claim.spec, &ck).map_err(|e| error("bad_checkpoint", e)),
+        Ok(Some(ck)) => Trainer::resume(&claim.spec, &ck)
+            .map_err(|e| JobError::new(ErrorCode::BadCheckpoint, e)),
         // Retrying cannot fix a spec the engine refuses: fail at once with the reason.
-        Ok(None) => Trainer::new(&claim.spec).map_err(|e| error("invalid_spec", e)),
-        Err(StoreError::BadCheckpoint(e)) => Err(error("bad_checkpoint", e)),
+        Ok(None) => Trainer::new(&claim.spec).map_err(|e| JobError::new(ErrorCode::InvalidSpec, e)),
+        Err(StoreError::BadCheckpoint(e)) => Err(JobError::new(ErrorCode::BadCheckpoint, e)),
         Err(e) => return Err(e),
     };
     let mut trainer = match trainer {
@@ -326,17 +320,19 @@ fn train_job(
         Ok(Outcome::Finished(ck)) => ck,
         Ok(Outcome::Paused(_)) => return handle.block_on(store.release(id, attempt)).map(|_| ()),
         Ok(Outcome::Stopped) => return Ok(()),
-        Err(RunError::Train(e @ TrainError::NonFinite(_))) => return fail(error("non_finite", e)),
-        Err(RunError::Train(e)) => return fail(error("train_error", e)),
+        Err(RunError::Train(e @ TrainError::NonFinite(_))) => {
+            return fail(JobError::new(ErrorCode::NonFinite, e))
+        }
+        Err(RunError::Train(e)) => return fail(JobError::new(ErrorCode::TrainError, e)),
         // Resuming would lose the run: fail rather than carry on without checkpoints.
-        Err(RunError::Checkpoint(e)) => return fail(error("checkpoint_failed", e)),
+        Err(RunError::Checkpoint(e)) => return fail(JobError::new(ErrorCode::CheckpointFailed, e)),
         Err(RunError::Sink(e)) => return Err(e),
     };
     // The trained policy as a sandboxed module with its deterministic evaluation, stored
     // before the job is marked done.
     let mut policy = match jobs::policy::compile(&claim.spec, &last, id) {
         Ok(p) => p,
-        Err(e) => return fail(error("export_failed", e)),
+        Err(e) => return fail(JobError::new(ErrorCode::ExportFailed, e)),
     };
     // The evaluation is a summary's extra: a module that traps or runs out of fuel in it
     // still leaves a trained job (its sweep summary then lacks the policy's figures).

@@ -12,7 +12,7 @@ use engine::tasks::TaskParams;
 use serde::{Deserialize, Serialize};
 use sqlx::Row;
 
-use super::{now_ms, JobError, Result, Status, Store};
+use super::{now_ms, ErrorCode, JobError, Result, Status, Store};
 
 /// Claims an evaluation may take before it fails as having lost its worker every time.
 pub const MAX_EVALUATION_ATTEMPTS: i64 = 3;
@@ -109,10 +109,15 @@ fn from_row(r: &sqlx::any::AnyRow) -> Result<EvaluationRecord> {
         result: result.map(|t| serde_json::from_str(&t)).transpose()?,
         // An integer on both backends (a comparison would be a bool on PostgreSQL only).
         recorded: r.try_get::<i64, _>("recorded")? != 0,
-        error: code.map(|code| JobError {
-            code,
-            message: r.try_get("error_message").unwrap_or_default(),
-        }),
+        error: code
+            .map(|code| -> Result<JobError> {
+                let message: Option<String> = r.try_get("error_message")?;
+                Ok(JobError::new(
+                    ErrorCode::from_stored(&code)?,
+                    message.unwrap_or_default(),
+                ))
+            })
+            .transpose()?,
     })
 }
 
@@ -199,10 +204,11 @@ impl Store {
         let now = now_ms();
         sqlx::query(&self.sql(
             "UPDATE evaluations SET status = 'failed', finished_at = ?, \
-             error_code = 'worker_lost', error_message = ? \
+             error_code = ?, error_message = ? \
              WHERE status = 'running' AND lease_until < ? AND attempt >= ?",
         ))
         .bind(now)
+        .bind(ErrorCode::WorkerLost.as_str())
         .bind(format!(
             "the evaluation's worker stopped answering {MAX_EVALUATION_ATTEMPTS} times"
         ))
@@ -263,7 +269,7 @@ impl Store {
         .bind(now_ms())
         .bind(result)
         .bind(recording)
-        .bind(error.as_ref().map(|e| e.code.clone()))
+        .bind(error.as_ref().map(|e| e.code.as_str()))
         .bind(error.map(|e| e.message))
         .bind(id)
         .bind(attempt)

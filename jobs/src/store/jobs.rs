@@ -62,10 +62,113 @@ pub struct JobProgress {
     pub eta_seconds: Option<f64>,
 }
 
+/// Why a job or an evaluation failed, as its `error.code`; stored by name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ErrorCode {
+    /// The spec does not build a trainer (checked at submission, so rare).
+    InvalidSpec,
+    /// The job's uploaded model no longer loads.
+    InvalidModel,
+    /// The job's uploaded model is no longer stored.
+    ModelMissing,
+    /// The job's estimated memory is above the worker's budget.
+    ResourceLimit,
+    /// The stored checkpoint does not decode.
+    BadCheckpoint,
+    /// A loss or a network output became NaN or infinite.
+    NonFinite,
+    /// Training failed otherwise.
+    TrainError,
+    /// The checkpoint could not be made or stored.
+    CheckpointFailed,
+    /// The trained policy could not be compiled to its module.
+    ExportFailed,
+    /// `max_attempts` attempts in a row ended without storing a checkpoint.
+    LeaseExpired,
+    /// The job's or evaluation's code panicked on the worker.
+    Panicked,
+    /// The sandbox refused the module or stopped it (fuel, memory, a trap).
+    Sandbox,
+    /// The evaluation ran past its wall-time limit.
+    WallTimeLimit,
+    /// An episode's return, goal achievement or metric was not finite.
+    NonFiniteResult,
+    /// The evaluation failed otherwise.
+    EvaluationFailed,
+    /// The evaluation's worker stopped answering too many times.
+    WorkerLost,
+}
+
+impl ErrorCode {
+    /// The codes a job may end with.
+    pub const JOBS: [ErrorCode; 11] = [
+        ErrorCode::InvalidSpec,
+        ErrorCode::InvalidModel,
+        ErrorCode::ModelMissing,
+        ErrorCode::ResourceLimit,
+        ErrorCode::BadCheckpoint,
+        ErrorCode::NonFinite,
+        ErrorCode::TrainError,
+        ErrorCode::CheckpointFailed,
+        ErrorCode::ExportFailed,
+        ErrorCode::LeaseExpired,
+        ErrorCode::Panicked,
+    ];
+    /// The codes an evaluation may end with.
+    pub const EVALUATIONS: [ErrorCode; 6] = [
+        ErrorCode::Sandbox,
+        ErrorCode::WallTimeLimit,
+        ErrorCode::NonFiniteResult,
+        ErrorCode::EvaluationFailed,
+        ErrorCode::WorkerLost,
+        ErrorCode::Panicked,
+    ];
+
+    /// The name clients see and the store keeps.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ErrorCode::InvalidSpec => "invalid_spec",
+            ErrorCode::InvalidModel => "invalid_model",
+            ErrorCode::ModelMissing => "model_missing",
+            ErrorCode::ResourceLimit => "resource_limit",
+            ErrorCode::BadCheckpoint => "bad_checkpoint",
+            ErrorCode::NonFinite => "non_finite",
+            ErrorCode::TrainError => "train_error",
+            ErrorCode::CheckpointFailed => "checkpoint_failed",
+            ErrorCode::ExportFailed => "export_failed",
+            ErrorCode::LeaseExpired => "lease_expired",
+            ErrorCode::Panicked => "panicked",
+            ErrorCode::Sandbox => "sandbox",
+            ErrorCode::WallTimeLimit => "wall_time_limit",
+            ErrorCode::NonFiniteResult => "non_finite_result",
+            ErrorCode::EvaluationFailed => "evaluation_failed",
+            ErrorCode::WorkerLost => "worker_lost",
+        }
+    }
+
+    /// A stored name back to its code: a name this code does not know is a row it did not
+    /// write, reported as unusable JSON.
+    pub(super) fn from_stored(name: &str) -> Result<ErrorCode> {
+        Ok(serde_json::from_value(serde_json::Value::String(
+            name.to_string(),
+        ))?)
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct JobError {
-    pub code: String,
+    pub code: ErrorCode,
     pub message: String,
+}
+
+impl JobError {
+    pub fn new(code: ErrorCode, message: impl ToString) -> Self {
+        Self {
+            code,
+            message: message.to_string(),
+        }
+    }
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -133,10 +236,14 @@ pub(super) fn job_from_row(r: &sqlx::any::AnyRow) -> Result<Job> {
         started_at: r.try_get("started_at")?,
         finished_at: r.try_get("finished_at")?,
         progress: progress.map(|p| serde_json::from_str(&p)).transpose()?,
-        error: code.map(|code| JobError {
-            code,
-            message: message.unwrap_or_default(),
-        }),
+        error: code
+            .map(|code| -> Result<JobError> {
+                Ok(JobError::new(
+                    ErrorCode::from_stored(&code)?,
+                    message.unwrap_or_default(),
+                ))
+            })
+            .transpose()?,
         sweep_id: r.try_get("sweep_id")?,
         configuration: r.try_get("configuration")?,
     })

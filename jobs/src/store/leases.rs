@@ -3,7 +3,7 @@
 
 use sqlx::Row;
 
-use super::{now_ms, JobError, JobProgress, Result, Status, Store, LIVE_ATTEMPT};
+use super::{now_ms, ErrorCode, JobError, JobProgress, Result, Status, Store, LIVE_ATTEMPT};
 
 /// What a heartbeat tells the worker to do.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -123,7 +123,7 @@ impl Store {
             let (next, code) = if status == "cancelling" {
                 ("cancelled", None)
             } else if stalled >= max {
-                ("failed", Some("lease_expired"))
+                ("failed", Some(ErrorCode::LeaseExpired.as_str()))
             } else {
                 ("queued", None)
             };

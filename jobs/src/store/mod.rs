@@ -41,7 +41,7 @@ pub use evaluations::{
 };
 pub use history::Event;
 pub use idempotency::Reservation;
-pub use jobs::{Claim, Job, JobError, JobProgress, Status};
+pub use jobs::{Claim, ErrorCode, Job, JobError, JobProgress, Status};
 pub use keys::{KeyInfo, KEY_ID_DIGITS};
 pub use leases::Beat;
 pub use models::{Deleted, ModelRecord};
@@ -624,6 +624,16 @@ mod tests {
         (spec, ck)
     }
 
+    /// An error code is stored and shown under one name, and read back as itself.
+    #[test]
+    fn error_codes_keep_their_names() {
+        for code in ErrorCode::JOBS.iter().chain(&ErrorCode::EVALUATIONS) {
+            assert_eq!(serde_json::to_value(code).unwrap(), code.as_str());
+            assert_eq!(ErrorCode::from_stored(code.as_str()).unwrap(), *code);
+        }
+        assert!(ErrorCode::from_stored("no_such_code").is_err());
+    }
+
     /// SQLite's lock held past a writer's busy timeout is transient (the call may pass if
     /// made again); a constraint the statement breaks is not.
     #[tokio::test]
@@ -701,7 +711,7 @@ mod tests {
         let job = store.get_job("t", "j").await.unwrap().unwrap();
         assert_eq!(job.status, Status::Failed);
         let error = job.error.unwrap();
-        assert_eq!(error.code, "lease_expired");
+        assert_eq!(error.code, ErrorCode::LeaseExpired);
         assert!(
             error
                 .message
@@ -787,11 +797,8 @@ mod tests {
         assert!(store.claim_evaluation("w", -1).await.unwrap().is_none());
         let e = store.evaluation("t", "e").await.unwrap().unwrap();
         assert_eq!(e.status, Status::Failed);
-        assert_eq!(e.error.unwrap().code, "worker_lost");
-        let late = Err(JobError {
-            code: "sandbox".into(),
-            message: "late".into(),
-        });
+        assert_eq!(e.error.unwrap().code, ErrorCode::WorkerLost);
+        let late = Err(JobError::new(ErrorCode::Sandbox, "late"));
         assert!(!store.finish_evaluation("e", 3, late).await.unwrap());
 
         store
