@@ -1,16 +1,17 @@
 //! Learning curves as SVG: a sweep's metric per configuration (the mean over its
 //! children with a one-sd band, as the paper's figures) and a job's own curves.
 
-use axum::extract::rejection::QueryRejection;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use engine::train::MetricsRow;
 use serde::Deserialize;
 
 use crate::auth::Tenant;
+use crate::job_routes::tenant_job;
+use crate::params::Params;
 use crate::sweeps::{column, expansion, rows_of, tenant_sweep, MAX_ROWS};
-use crate::{bad_query, query, tenant_job, AppState, Problem};
+use crate::{bad_query, AppState, Problem};
 
 /// `(env steps, value)` per logged row of one column.
 fn curve(rows: &[MetricsRow], name: &str) -> Vec<(f64, f64)> {
@@ -41,9 +42,8 @@ pub async fn sweep(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
     Path(id): Path<String>,
-    q: Result<Query<CurvesQuery>, QueryRejection>,
+    Params(q): Params<CurvesQuery>,
 ) -> Result<Response, Problem> {
-    let q = query(q)?;
     let metric = q.metric.as_deref().unwrap_or("goal_achievement");
     let sweep = tenant_sweep(&s.store, &tenant, &id).await?;
     let (_, e) = expansion(&sweep)?;

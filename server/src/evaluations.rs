@@ -5,8 +5,8 @@
 //! reason, and never reaches a worker.
 
 use axum::body::Bytes;
-use axum::extract::rejection::{BytesRejection, QueryRejection};
-use axum::extract::{Path, Query, State};
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{Path, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -17,8 +17,10 @@ use jobs::store::{EvaluationRecord, EvaluationRequest, ModuleSource, Status};
 use serde::Deserialize;
 
 use crate::auth::Tenant;
+use crate::page::{Page, PageQuery, PageRequest};
+use crate::params::Params;
 use crate::policy::stored_policy;
-use crate::{bad_query, query, AppState, Page, PageQuery, PageRequest, Problem, BODY_LIMIT};
+use crate::{bad_query, AppState, Problem, BODY_LIMIT};
 use jobs::quota::Quota;
 
 /// The largest seed: the largest integer a JSON number carries exactly into JavaScript,
@@ -268,7 +270,7 @@ pub async fn create(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
     headers: HeaderMap,
-    q: Result<Query<Asked>, QueryRejection>,
+    Params(q): Params<Asked>,
     raw: Result<Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
     // Before any module is compiled.
@@ -277,7 +279,7 @@ pub async fn create(
     quotas.admit(&usage, Quota::Evaluations, 1)?;
     let (asked, wasm, job) = match body(&s, &headers, &raw)? {
         Body::Module(wasm) => {
-            let mut asked = query(q)?;
+            let mut asked = q;
             if asked.job_id.is_some() || asked.source.is_some() {
                 return Err(bad_query(
                     "job_id",
@@ -294,7 +296,7 @@ pub async fn create(
             (asked, wasm.to_vec(), None)
         }
         Body::Json(text) => {
-            if !query(q)?.is_empty() {
+            if !q.is_empty() {
                 return Err(bad_query(
                     "query",
                     "with a JSON body, every parameter goes in the body",
@@ -318,7 +320,7 @@ pub async fn create(
                     )]))
                 }
             };
-            let job = crate::tenant_job(&s.store, &tenant, &id).await?;
+            let job = crate::job_routes::tenant_job(&s.store, &tenant, &id).await?;
             let p = stored_policy(&s, &tenant, &id, Some(source_name)).await?;
             let from = FromJob {
                 id,
@@ -383,9 +385,8 @@ pub async fn get(
 pub async fn list(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
-    q: Result<Query<PageQuery>, QueryRejection>,
+    Params(q): Params<PageQuery>,
 ) -> Result<Json<Page<EvaluationRecord>>, Problem> {
-    let q = query(q)?;
     let page = PageRequest::new(q.after.as_deref(), q.limit)?;
     let rows = s
         .store

@@ -10,8 +10,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use axum::extract::multipart::{Multipart, MultipartRejection};
-use axum::extract::rejection::QueryRejection;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -21,7 +20,9 @@ use jobs::quota::Quota;
 use jobs::store::{Deleted, ModelRecord, Store};
 
 use crate::auth::Tenant;
-use crate::{query, AppState, Page, PageQuery, PageRequest, Problem};
+use crate::page::{Page, PageQuery, PageRequest};
+use crate::params::Params;
+use crate::{AppState, Problem};
 
 fn field(field: &str, message: impl Into<String>) -> FieldProblem {
     FieldProblem {
@@ -183,9 +184,8 @@ pub async fn create(
 pub async fn list(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
-    q: Result<Query<PageQuery>, QueryRejection>,
+    Params(q): Params<PageQuery>,
 ) -> Result<Json<Page<ModelRecord>>, Problem> {
-    let q = query(q)?;
     let page = PageRequest::new(q.after.as_deref(), q.limit)?;
     let models = s
         .store

@@ -4,8 +4,8 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use axum::extract::rejection::{JsonRejection, QueryRejection};
-use axum::extract::{Path, Query, State};
+use axum::extract::rejection::JsonRejection;
+use axum::extract::{Path, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -15,7 +15,9 @@ use serde_json::json;
 use wasm_policy::{Host, HostConfig, Mode, Policy};
 
 use crate::auth::Tenant;
-use crate::{bad_query, query, tenant_job, AppState, Problem};
+use crate::job_routes::tenant_job;
+use crate::params::Params;
+use crate::{bad_query, AppState, Problem};
 
 /// Observations per `act` request.
 pub const MAX_ACT_BATCH: usize = 4096;
@@ -124,9 +126,8 @@ pub async fn download(
     Tenant(tenant): Tenant,
     Path(id): Path<String>,
     headers: HeaderMap,
-    q: Result<Query<PolicyQuery>, QueryRejection>,
+    Params(q): Params<PolicyQuery>,
 ) -> Result<Response, Problem> {
-    let q = query(q)?;
     let p = stored_policy(&s, &tenant, &id, q.source.as_deref()).await?;
     let etag = format!("\"{}\"", p.sha256);
     let matches = headers
@@ -155,9 +156,8 @@ pub async fn describe(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
     Path(id): Path<String>,
-    q: Result<Query<PolicyQuery>, QueryRejection>,
+    Params(q): Params<PolicyQuery>,
 ) -> Result<Json<serde_json::Value>, Problem> {
-    let q = query(q)?;
     let p = stored_policy(&s, &tenant, &id, q.source.as_deref()).await?;
     let metadata: serde_json::Value = serde_json::from_str(&p.metadata)
         .map_err(|e| Problem::internal(format!("stored metadata: {e}")))?;

@@ -116,7 +116,7 @@ pub async fn job_events_stream(
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, Problem> {
-    crate::tenant_job(&s.store, &tenant, &id).await?;
+    crate::job_routes::tenant_job(&s.store, &tenant, &id).await?;
     // A key-less server ignores any key sent, so there is none to check again.
     let key = match s.keys.any(&s.store).await? {
         true => crate::auth::key_hash(&headers).map(|h| (h, Instant::now())),

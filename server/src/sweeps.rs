@@ -4,8 +4,8 @@
 
 use std::collections::HashMap;
 
-use axum::extract::rejection::{BytesRejection, QueryRejection};
-use axum::extract::{Path, Query, State};
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{Path, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -16,10 +16,11 @@ use jobs::store::{sha256_hex, ChildCounts, Job, JobProgress, NewChild, Status, S
 use serde::Serialize;
 
 use crate::auth::Tenant;
-use crate::{
-    abandon_on_error, admit_jobs, json_text, query, reserve_key, AppState, Idempotent, Page,
-    PageQuery, PageRequest, Problem,
-};
+use crate::idempotency::{abandon_on_error, reserve_key, Idempotent};
+use crate::job_routes::admit_jobs;
+use crate::page::{Page, PageQuery, PageRequest};
+use crate::params::Params;
+use crate::{json_text, AppState, Problem};
 
 /// Metric rows read per child: more than any job logs (a row per iteration).
 pub(crate) const MAX_ROWS: i64 = 1_000_000;
@@ -50,7 +51,7 @@ pub async fn create(
     body: Result<axum::body::Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
     let text = json_text(&headers, &body)?;
-    let _models = crate::load_named_models(&s, &tenant, text).await?;
+    let _models = crate::job_routes::load_named_models(&s, &tenant, text).await?;
     let spec = SweepSpec::from_json(text)?;
     let e = spec.expand()?;
     // Every child within this server's limits, each problem under the grid entry (or the
@@ -248,9 +249,8 @@ pub(crate) struct SweepItem {
 pub async fn list(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
-    q: Result<Query<PageQuery>, QueryRejection>,
+    Params(q): Params<PageQuery>,
 ) -> Result<Json<Page<SweepItem>>, Problem> {
-    let q = query(q)?;
     let page = PageRequest::new(q.after.as_deref(), q.limit)?;
     let sweeps = s
         .store
