@@ -252,20 +252,42 @@ pub trait Task: Send {
     }
 }
 
-/// The task catalog.
+/// What makes a fresh instance of a catalog task.
+type Constructor = fn() -> Box<dyn Task>;
+
+/// The task catalog, in the order it is listed: each name with its constructor, so that
+/// a task is added in one place.
+const CATALOG: [(&str, Constructor); 10] = [
+    ("cartpole", || Box::new(CartPole::new())),
+    ("cartpole_swingup", || Box::new(CartPoleSwingup::new())),
+    ("pendulum", || Box::new(Pendulum::new())),
+    ("mountain_car", || Box::new(MountainCar::new())),
+    ("decoy", || Box::new(Decoy::new())),
+    ("ant_beam", || Box::new(Legged::new(AntBeam))),
+    ("ant_ball_pole", || {
+        Box::new(Legged::new(AntBallPole::default()))
+    }),
+    ("biped_tightrope", || Box::new(Legged::new(BipedTightrope))),
+    ("ant_dribble", || {
+        Box::new(Legged::new(AntDribble::default()))
+    }),
+    ("cheetah_flip", || Box::new(Legged::new(CheetahFlip))),
+];
+
+/// The catalog's names, in its order.
+const NAMES: [&str; CATALOG.len()] = {
+    let mut names = [""; CATALOG.len()];
+    let mut i = 0;
+    while i < CATALOG.len() {
+        names[i] = CATALOG[i].0;
+        i += 1;
+    }
+    names
+};
+
+/// The task catalog's names.
 pub fn names() -> &'static [&'static str] {
-    &[
-        "cartpole",
-        "cartpole_swingup",
-        "pendulum",
-        "mountain_car",
-        "decoy",
-        "ant_beam",
-        "ant_ball_pole",
-        "biped_tightrope",
-        "ant_dribble",
-        "cheetah_flip",
-    ]
+    &NAMES
 }
 
 /// The catalog entry of a task, or `None` for an unknown name.
@@ -280,19 +302,10 @@ pub fn scene(name: &str) -> Option<scene::Scene> {
 
 /// A fresh instance of the named task, or `None` for an unknown name.
 pub fn make(name: &str) -> Option<Box<dyn Task>> {
-    Some(match name {
-        "cartpole" => Box::new(CartPole::new()),
-        "cartpole_swingup" => Box::new(CartPoleSwingup::new()),
-        "pendulum" => Box::new(Pendulum::new()),
-        "mountain_car" => Box::new(MountainCar::new()),
-        "decoy" => Box::new(Decoy::new()),
-        "ant_beam" => Box::new(Legged::new(AntBeam)),
-        "ant_ball_pole" => Box::new(Legged::new(AntBallPole::default())),
-        "biped_tightrope" => Box::new(Legged::new(BipedTightrope)),
-        "ant_dribble" => Box::new(Legged::new(AntDribble::default())),
-        "cheetah_flip" => Box::new(Legged::new(CheetahFlip)),
-        _ => return None,
-    })
+    CATALOG
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, construct)| construct())
 }
 
 /// The templates a job may put over a model (`model` in a job spec).
