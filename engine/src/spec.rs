@@ -112,6 +112,22 @@ impl Default for ActionSpace {
     }
 }
 
+impl ActionSpace {
+    /// Problems with the section, by field within it.
+    fn problems(&self) -> Vec<(String, String)> {
+        let mut p = Vec::new();
+        if let ActionSpace::Discrete { bins } = *self {
+            if bins < 2 {
+                p.push(("bins".into(), "must be >= 2".into()));
+            }
+            if bins > 255 {
+                p.push(("bins".into(), "must be <= 255".into()));
+            }
+        }
+        p
+    }
+}
+
 fn default_bins() -> usize {
     11
 }
@@ -147,6 +163,52 @@ impl Default for Exploration {
 }
 
 impl Exploration {
+    /// Problems with the section for `algorithm`, by field within it; `obs_dim` sizes
+    /// RND's networks when the task is known.
+    fn problems(&self, algorithm: Algorithm, obs_dim: Option<usize>) -> Vec<(String, String)> {
+        let only =
+            |name: &str, message: &str| vec![("type".to_string(), format!("{name} {message}"))];
+        match self {
+            Exploration::Gage(g) => g.problems(),
+            Exploration::Entropy { coef } => match coef {
+                Some(c) if !(*c >= 0.0 && c.is_finite()) => {
+                    vec![("coef".into(), "must be >= 0".into())]
+                }
+                None if algorithm == Algorithm::Ppo => {
+                    vec![("coef".into(), "required for ppo".into())]
+                }
+                _ => Vec::new(),
+            },
+            Exploration::Rnd(r) => {
+                let mut p = r.problems(obs_dim);
+                if algorithm != Algorithm::Ppo {
+                    p.splice(
+                        0..0,
+                        only(
+                            "rnd",
+                            "is PPO's novelty baseline; for sac use gage, entropy, maxinfo or none",
+                        ),
+                    );
+                }
+                p
+            }
+            Exploration::Maxinfo(m) => {
+                let mut p = m.problems();
+                if algorithm != Algorithm::Sac {
+                    p.splice(
+                        0..0,
+                        only(
+                            "maxinfo",
+                            "is SAC's information-gain baseline; for ppo use gage, entropy, rnd or none",
+                        ),
+                    );
+                }
+                p
+            }
+            Exploration::None {} => Vec::new(),
+        }
+    }
+
     /// The goal-achievement averaging factor (GAGE's `lambda`; 0.9 for the baselines,
     /// whose g is logged but not used).
     pub fn lambda(&self) -> f64 {
@@ -189,6 +251,33 @@ pub struct GageParams {
 }
 
 impl GageParams {
+    /// Problems with the parameters, by field.
+    fn problems(&self) -> Vec<(String, String)> {
+        let mut p = Vec::new();
+        let mut bad = |field: &str, message: &str| p.push((field.to_string(), message.to_string()));
+        if let Some(s0) = self.sigma0 {
+            if !(s0 > 0.0 && s0.is_finite()) {
+                bad("sigma0", "must be > 0");
+            }
+        }
+        if !(0.0..1.0).contains(&self.lambda) {
+            bad("lambda", "must be in [0, 1)");
+        }
+        if self.delta_z0.is_nan() || self.delta_z0 >= 0.0 {
+            bad("delta_z0", "must be < 0");
+        }
+        if self.delta_z1.is_nan() || self.delta_z1 >= self.delta_z0 {
+            bad("delta_z1", "must be < delta_z0");
+        }
+        if !(self.logit_l2 >= 0.0 && self.logit_l2.is_finite()) {
+            bad("logit_l2", "must be >= 0");
+        }
+        if !(self.alpha_mean >= 0.0 && self.alpha_mean.is_finite()) {
+            bad("alpha_mean", "must be >= 0");
+        }
+        p
+    }
+
     pub fn sigma0(&self, algorithm: Algorithm) -> f64 {
         self.sigma0.unwrap_or(match algorithm {
             Algorithm::Ppo => 0.5,
@@ -236,6 +325,18 @@ pub enum GoalSource {
     GoalTerms {},
     /// The episode's total return over an estimated best return (paper 4.1).
     TargetReturn { g_hat: f64 },
+}
+
+impl GoalSource {
+    /// Problems with the section, by field within it.
+    fn problems(&self) -> Vec<(String, String)> {
+        match self {
+            GoalSource::TargetReturn { g_hat } if !(*g_hat > 0.0 && g_hat.is_finite()) => {
+                vec![("g_hat".into(), "must be > 0".into())]
+            }
+            _ => Vec::new(),
+        }
+    }
 }
 
 impl std::fmt::Display for Problem {
@@ -363,8 +464,9 @@ impl JobSpec {
         self.goal.clone().unwrap_or(GoalSource::GoalTerms {})
     }
 
-    /// Checks everything serde cannot, and returns all problems found.
-    pub fn validate(&self) -> Result<(), SpecError> {
+    /// Problems with `model`: its template's section (the other one, given, would be
+    /// ignored), and whether the model suits the template.
+    fn model_problems(&self) -> Vec<Problem> {
         let mut p = Vec::new();
         let mut bad = |field: &str, message: String| {
             p.push(Problem {
@@ -406,6 +508,18 @@ impl JobSpec {
                 }
             }
         }
+        p
+    }
+
+    /// Checks everything serde cannot, and returns all problems found.
+    pub fn validate(&self) -> Result<(), SpecError> {
+        let mut p = self.model_problems();
+        let mut bad = |field: &str, message: String| {
+            p.push(Problem {
+                field: field.into(),
+                message,
+            })
+        };
         // A model's reward terms are known where it is loaded: the server loads the
         // tenant's model before it validates a submission, and a spec read back later
         // (a claim, a stored sweep) was validated so then.
@@ -440,87 +554,25 @@ impl JobSpec {
                 }
             }
         }
-        for (name, w) in &self.task_params.weights {
-            if !w.is_finite() {
-                bad(
-                    &format!("task_params.weights.{name}"),
-                    "must be a finite number".into(),
-                );
-            }
-        }
-        if self.task_params.episode_length == Some(0) {
-            bad("task_params.episode_length", "must be >= 1".into());
-        }
-        if let ActionSpace::Discrete { bins } = self.action_space {
-            if bins < 2 {
-                bad("action_space.bins", "must be >= 2".into());
-            }
-            if bins > 255 {
-                bad("action_space.bins", "must be <= 255".into());
-            }
-        }
-        match &self.exploration {
-            Exploration::Gage(g) => {
-                if let Some(s0) = g.sigma0 {
-                    if !(s0 > 0.0 && s0.is_finite()) {
-                        bad("exploration.sigma0", "must be > 0".into());
-                    }
-                }
-                if !(0.0..1.0).contains(&g.lambda) {
-                    bad("exploration.lambda", "must be in [0, 1)".into());
-                }
-                if g.delta_z0.is_nan() || g.delta_z0 >= 0.0 {
-                    bad("exploration.delta_z0", "must be < 0".into());
-                }
-                if g.delta_z1.is_nan() || g.delta_z1 >= g.delta_z0 {
-                    bad("exploration.delta_z1", "must be < delta_z0".into());
-                }
-                if !(g.logit_l2 >= 0.0 && g.logit_l2.is_finite()) {
-                    bad("exploration.logit_l2", "must be >= 0".into());
-                }
-                if !(g.alpha_mean >= 0.0 && g.alpha_mean.is_finite()) {
-                    bad("exploration.alpha_mean", "must be >= 0".into());
-                }
-            }
-            Exploration::Entropy { coef } => match coef {
-                Some(c) if !(*c >= 0.0 && c.is_finite()) => {
-                    bad("exploration.coef", "must be >= 0".into())
-                }
-                None if self.algorithm == Algorithm::Ppo => {
-                    bad("exploration.coef", "required for ppo".into())
-                }
-                _ => {}
-            },
-            Exploration::Rnd(r) => {
-                if self.algorithm != Algorithm::Ppo {
-                    bad(
-                        "exploration.type",
-                        "rnd is PPO's novelty baseline; for sac use gage, entropy, maxinfo or none"
-                            .into(),
-                    );
-                }
-                let obs_dim = info.as_ref().map(|i| i.obs_dim());
-                for (field, message) in r.problems(obs_dim) {
-                    bad(&format!("exploration.{field}"), message);
-                }
-            }
-            Exploration::Maxinfo(m) => {
-                if self.algorithm != Algorithm::Sac {
-                    bad(
-                        "exploration.type",
-                        "maxinfo is SAC's information-gain baseline; for ppo use gage, entropy, rnd or none"
-                            .into(),
-                    );
-                }
-                for (field, message) in m.problems() {
-                    bad(&format!("exploration.{field}"), message);
-                }
-            }
-            Exploration::None {} => {}
-        }
-        if let Some(GoalSource::TargetReturn { g_hat }) = &self.goal {
-            if !(*g_hat > 0.0 && g_hat.is_finite()) {
-                bad("goal.g_hat", "must be > 0".into());
+        let obs_dim = info.as_ref().map(|i| i.obs_dim());
+        let sections = [
+            ("task_params", self.task_params.problems()),
+            ("action_space", self.action_space.problems()),
+            (
+                "exploration",
+                self.exploration.problems(self.algorithm, obs_dim),
+            ),
+            (
+                "goal",
+                self.goal
+                    .as_ref()
+                    .map(GoalSource::problems)
+                    .unwrap_or_default(),
+            ),
+        ];
+        for (section, problems) in sections {
+            for (field, message) in problems {
+                bad(&format!("{section}.{field}"), message);
             }
         }
         if self.total_steps == 0 {

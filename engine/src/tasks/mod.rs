@@ -201,6 +201,23 @@ pub struct TaskParams {
     pub action_costs: ActionCosts,
 }
 
+impl TaskParams {
+    /// Problems with the parameters, by field; whether each weight names a reward term
+    /// is checked where the task is known.
+    pub fn problems(&self) -> Vec<(String, String)> {
+        let mut p: Vec<(String, String)> = self
+            .weights
+            .iter()
+            .filter(|(_, w)| !w.is_finite())
+            .map(|(name, _)| (format!("weights.{name}"), "must be a finite number".into()))
+            .collect();
+        if self.episode_length == Some(0) {
+            p.push(("episode_length".into(), "must be >= 1".into()));
+        }
+        p
+    }
+}
+
 /// What the action penalties see (the control, torque and energy terms of every task).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
