@@ -76,129 +76,148 @@ fn activations(hidden: &[usize], outputs: usize) -> u64 {
 /// The cost of `spec`, or `None` for a task the catalog does not have.
 pub fn estimate(spec: &JobSpec) -> Option<Cost> {
     let info = spec.task_info()?;
-    let (od, ad) = (info.obs_dim() as u64, info.action_dim() as u64);
-    let envs = spec.num_envs as u64 * info.memory_per_env_bytes;
-    let f32s = |n: u64| n.saturating_mul(4);
+    let sizes = Sizes {
+        od: info.obs_dim() as u64,
+        ad: info.action_dim() as u64,
+        envs: spec.num_envs as u64 * info.memory_per_env_bytes,
+    };
     Some(match spec.algorithm {
-        Algorithm::Ppo => {
-            let cfg = &spec.ppo;
-            let dist = match spec.action_space {
-                ActionSpace::Continuous {} => ad,
-                ActionSpace::Discrete { bins } => ad * bins as u64,
-            };
-            // RND's predictor and target, trained and run like the actor.
-            let rnd = match &spec.exploration {
-                Exploration::Rnd(r) => {
-                    let (predictor, target) = r.sizes(od as usize);
-                    let count = |s: &[usize]| parameters(s[0], &s[1..s.len() - 1], s[s.len() - 1]);
-                    count(&predictor) + count(&target)
-                }
-                _ => 0,
-            };
-            let p = parameters(od as usize, &cfg.actor_hidden, dist as usize)
-                + parameters(od as usize, &cfg.critic_hidden, 1)
-                + rnd;
-            let rows = cfg.num_steps_per_env as u64 * spec.num_envs as u64;
-            let iterations = spec.total_steps.div_ceil(rows.max(1));
-            // Per row: observation, action, distribution (twice for Gaussian: mean and
-            // sigma), log-probability, value, reward, done, advantage, return; under RND
-            // the raw observation too.
-            let raw = if rnd > 0 { od } else { 0 };
-            let row = od + ad + 2 * dist + 6 + raw;
-            let minibatch = rows / cfg.num_mini_batches.max(1) as u64;
-            let act =
-                activations(&cfg.actor_hidden, dist as usize) + activations(&cfg.critic_hidden, 1);
-            // A rollout's rows are num_envs x num_steps_per_env: name the larger factor.
-            let rows_field = if spec.num_envs >= cfg.num_steps_per_env {
-                "num_envs"
-            } else {
-                "ppo.num_steps_per_env"
-            };
-            let (memory_bytes, memory) = parts(vec![
-                ("num_envs", "environments", envs),
-                (
-                    rows_field,
-                    "rollout storage",
-                    f32s(rows.saturating_mul(row)).saturating_mul(TENSOR_COPIES),
-                ),
-                (
-                    "ppo.actor_hidden",
-                    "networks and optimizer state",
-                    f32s(p) * PARAMETER_COPIES,
-                ),
-                (
-                    rows_field,
-                    "activations of a minibatch",
-                    f32s(minibatch.saturating_mul(act)).saturating_mul(ACTIVATION_COPIES),
-                ),
-            ]);
-            // The rollout's forward passes, then the epochs' forward and backward passes.
-            let samples = iterations as f64 * rows as f64;
-            let flops =
-                samples * p as f64 * (2.0 + FLOPS_PER_PARAMETER * cfg.num_learning_epochs as f64);
-            Cost {
-                memory_bytes,
-                memory,
-                env_steps: iterations.saturating_mul(rows),
-                update_flops: flops,
-            }
-        }
-        Algorithm::Sac => {
-            let cfg = &spec.sac;
-            let actor = parameters(od as usize, &cfg.actor_hidden, 2 * ad as usize);
-            let critic = parameters((od + ad) as usize, &cfg.critic_hidden, 1);
-            // MaxInfoSAC's ensemble, trained like the critics, and its target policy.
-            let ensemble = match &spec.exploration {
-                Exploration::Maxinfo(m) => m.parameter_count(od as usize, ad as usize) as u64,
-                _ => 0,
-            };
-            let target_actor = if ensemble > 0 { actor } else { 0 };
-            // The actor, two critics and their two targets (targets keep no moments).
-            let p = actor + 2 * critic + ensemble;
-            let stored = (cfg.replay_size as u64).min(spec.total_steps);
-            let transition = 2 * od + ad + 2;
-            let batch = cfg.batch_size as u64;
-            let act = activations(&cfg.actor_hidden, 2 * ad as usize)
-                + 2 * activations(&cfg.critic_hidden, 1);
-            let (memory_bytes, memory) = parts(vec![
-                ("num_envs", "environments", envs),
-                (
-                    "sac.replay_size",
-                    "replay buffer",
-                    f32s(stored.saturating_mul(transition)),
-                ),
-                (
-                    "sac.critic_hidden",
-                    "networks, targets and optimizer state",
-                    f32s(p) * PARAMETER_COPIES + f32s(2 * critic + target_actor),
-                ),
-                (
-                    "sac.batch_size",
-                    "activations of a batch",
-                    f32s(batch.saturating_mul(act))
-                        .saturating_mul(ACTIVATION_COPIES * TENSOR_COPIES),
-                ),
-            ]);
-            let updates =
-                spec.total_steps.saturating_sub(cfg.learning_starts) as f64 * cfg.updates_per_step;
-            // Per update and sample: the critics' step (forward and backward of both, the
-            // targets' forward), then the actor's through both critics. MaxInfoSAC adds the
-            // ensemble's passes: forward on the next states, forward and backward with the
-            // actor, forward on the target policy's actions (and that policy's forward),
-            // and its own regression step.
-            let per_sample = FLOPS_PER_PARAMETER * (2 * critic) as f64
-                + 2.0 * (2 * critic) as f64
-                + FLOPS_PER_PARAMETER * (actor + 2 * critic) as f64
-                + 2.0 * FLOPS_PER_PARAMETER * ensemble as f64
-                + 2.0 * (2 * ensemble + target_actor) as f64;
-            Cost {
-                memory_bytes,
-                memory,
-                env_steps: spec.total_steps,
-                update_flops: updates * batch as f64 * per_sample,
-            }
-        }
+        Algorithm::Ppo => ppo(spec, &sizes),
+        Algorithm::Sac => sac(spec, &sizes),
     })
+}
+
+/// What both estimates start from: the task's observation and action sizes, and the
+/// environments' memory.
+struct Sizes {
+    od: u64,
+    ad: u64,
+    envs: u64,
+}
+
+fn f32s(n: u64) -> u64 {
+    n.saturating_mul(4)
+}
+
+/// PPO: the rollout storage, the actor and critic (and RND's networks), a minibatch's
+/// activations; the rollout's forward passes and the epochs' passes.
+fn ppo(spec: &JobSpec, &Sizes { od, ad, envs }: &Sizes) -> Cost {
+    let cfg = &spec.ppo;
+    let dist = match spec.action_space {
+        ActionSpace::Continuous {} => ad,
+        ActionSpace::Discrete { bins } => ad * bins as u64,
+    };
+    // RND's predictor and target, trained and run like the actor.
+    let rnd = match &spec.exploration {
+        Exploration::Rnd(r) => {
+            let (predictor, target) = r.sizes(od as usize);
+            let count = |s: &[usize]| parameters(s[0], &s[1..s.len() - 1], s[s.len() - 1]);
+            count(&predictor) + count(&target)
+        }
+        _ => 0,
+    };
+    let p = parameters(od as usize, &cfg.actor_hidden, dist as usize)
+        + parameters(od as usize, &cfg.critic_hidden, 1)
+        + rnd;
+    let rows = cfg.num_steps_per_env as u64 * spec.num_envs as u64;
+    let iterations = spec.total_steps.div_ceil(rows.max(1));
+    // Per row: observation, action, distribution (twice for Gaussian: mean and
+    // sigma), log-probability, value, reward, done, advantage, return; under RND
+    // the raw observation too.
+    let raw = if rnd > 0 { od } else { 0 };
+    let row = od + ad + 2 * dist + 6 + raw;
+    let minibatch = rows / cfg.num_mini_batches.max(1) as u64;
+    let act = activations(&cfg.actor_hidden, dist as usize) + activations(&cfg.critic_hidden, 1);
+    // A rollout's rows are num_envs x num_steps_per_env: name the larger factor.
+    let rows_field = if spec.num_envs >= cfg.num_steps_per_env {
+        "num_envs"
+    } else {
+        "ppo.num_steps_per_env"
+    };
+    let (memory_bytes, memory) = parts(vec![
+        ("num_envs", "environments", envs),
+        (
+            rows_field,
+            "rollout storage",
+            f32s(rows.saturating_mul(row)).saturating_mul(TENSOR_COPIES),
+        ),
+        (
+            "ppo.actor_hidden",
+            "networks and optimizer state",
+            f32s(p) * PARAMETER_COPIES,
+        ),
+        (
+            rows_field,
+            "activations of a minibatch",
+            f32s(minibatch.saturating_mul(act)).saturating_mul(ACTIVATION_COPIES),
+        ),
+    ]);
+    // The rollout's forward passes, then the epochs' forward and backward passes.
+    let samples = iterations as f64 * rows as f64;
+    let flops = samples * p as f64 * (2.0 + FLOPS_PER_PARAMETER * cfg.num_learning_epochs as f64);
+    Cost {
+        memory_bytes,
+        memory,
+        env_steps: iterations.saturating_mul(rows),
+        update_flops: flops,
+    }
+}
+
+/// SAC: the replay buffer, the actor, critics and targets (and MaxInfoSAC's ensemble), a
+/// batch's activations; the updates' passes.
+fn sac(spec: &JobSpec, &Sizes { od, ad, envs }: &Sizes) -> Cost {
+    let cfg = &spec.sac;
+    let actor = parameters(od as usize, &cfg.actor_hidden, 2 * ad as usize);
+    let critic = parameters((od + ad) as usize, &cfg.critic_hidden, 1);
+    // MaxInfoSAC's ensemble, trained like the critics, and its target policy.
+    let ensemble = match &spec.exploration {
+        Exploration::Maxinfo(m) => m.parameter_count(od as usize, ad as usize) as u64,
+        _ => 0,
+    };
+    let target_actor = if ensemble > 0 { actor } else { 0 };
+    // The actor, two critics and their two targets (targets keep no moments).
+    let p = actor + 2 * critic + ensemble;
+    let stored = (cfg.replay_size as u64).min(spec.total_steps);
+    let transition = 2 * od + ad + 2;
+    let batch = cfg.batch_size as u64;
+    let act =
+        activations(&cfg.actor_hidden, 2 * ad as usize) + 2 * activations(&cfg.critic_hidden, 1);
+    let (memory_bytes, memory) = parts(vec![
+        ("num_envs", "environments", envs),
+        (
+            "sac.replay_size",
+            "replay buffer",
+            f32s(stored.saturating_mul(transition)),
+        ),
+        (
+            "sac.critic_hidden",
+            "networks, targets and optimizer state",
+            f32s(p) * PARAMETER_COPIES + f32s(2 * critic + target_actor),
+        ),
+        (
+            "sac.batch_size",
+            "activations of a batch",
+            f32s(batch.saturating_mul(act)).saturating_mul(ACTIVATION_COPIES * TENSOR_COPIES),
+        ),
+    ]);
+    let updates =
+        spec.total_steps.saturating_sub(cfg.learning_starts) as f64 * cfg.updates_per_step;
+    // Per update and sample: the critics' step (forward and backward of both, the
+    // targets' forward), then the actor's through both critics. MaxInfoSAC adds the
+    // ensemble's passes: forward on the next states, forward and backward with the
+    // actor, forward on the target policy's actions (and that policy's forward),
+    // and its own regression step.
+    let per_sample = FLOPS_PER_PARAMETER * (2 * critic) as f64
+        + 2.0 * (2 * critic) as f64
+        + FLOPS_PER_PARAMETER * (actor + 2 * critic) as f64
+        + 2.0 * FLOPS_PER_PARAMETER * ensemble as f64
+        + 2.0 * (2 * ensemble + target_actor) as f64;
+    Cost {
+        memory_bytes,
+        memory,
+        env_steps: spec.total_steps,
+        update_flops: updates * batch as f64 * per_sample,
+    }
 }
 
 #[cfg(test)]
