@@ -274,8 +274,7 @@ pub async fn create(
     raw: Result<Bytes, BytesRejection>,
 ) -> Result<Response, Problem> {
     // Before any module is compiled.
-    let quotas = s.store.quotas(&tenant).await?;
-    let usage = s.store.usage(&tenant).await?;
+    let (quotas, usage) = s.store.quota_standing(&tenant).await?;
     quotas.admit(&usage, Quota::Evaluations, 1)?;
     let (asked, wasm, job) = match body(&s, &headers, &raw)? {
         Body::Module(wasm) => {

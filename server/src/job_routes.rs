@@ -36,8 +36,7 @@ pub(crate) async fn admit_jobs(
     more: usize,
     key: Option<&str>,
 ) -> Result<(), Problem> {
-    let quotas = s.store.quotas(tenant).await?;
-    let usage = s.store.usage(tenant).await?;
+    let (quotas, usage) = s.store.quota_standing(tenant).await?;
     let more = i64::try_from(more).unwrap_or(i64::MAX);
     let admitted = quotas
         .admit(&usage, Quota::QueuedJobs, more)

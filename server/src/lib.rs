@@ -196,8 +196,7 @@ async fn usage(
     State(s): State<AppState>,
     Tenant(tenant): Tenant,
 ) -> Result<Json<serde_json::Value>, Problem> {
-    let quotas = s.store.quotas(&tenant).await?;
-    let usage = s.store.usage(&tenant).await?;
+    let (quotas, usage) = s.store.quota_standing(&tenant).await?;
     Ok(Json(
         json!({"tenant": tenant, "quotas": quotas, "usage": usage}),
     ))

@@ -156,8 +156,7 @@ pub async fn create(
     let files = ModelFiles::new(&main, files).map_err(refused)?;
     // A model the tenant already stores (the same files) adds nothing.
     if s.store.get_model(&tenant, &files.id()).await?.is_none() {
-        let quotas = s.store.quotas(&tenant).await?;
-        let usage = s.store.usage(&tenant).await?;
+        let (quotas, usage) = s.store.quota_standing(&tenant).await?;
         quotas.admit(&usage, Quota::Models, 1)?;
         let bytes = i64::try_from(files.total_bytes()).unwrap_or(i64::MAX);
         quotas.admit(&usage, Quota::StoredBytes, bytes)?;

@@ -127,6 +127,12 @@ impl Store {
         Ok(own.over(&deployment.over(&BUILT_IN)))
     }
 
+    /// The quotas in force for `tenant` and what it uses of each: what every admission
+    /// compares.
+    pub async fn quota_standing(&self, tenant: &str) -> Result<(Quotas, Usage)> {
+        Ok((self.quotas(tenant).await?, self.usage(tenant).await?))
+    }
+
     /// What `tenant` uses of each quota. Stored bytes count checkpoints (weights and
     /// state), policy modules, evaluations' modules and recordings, and models' files;
     /// metrics and events are not counted.
