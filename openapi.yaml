@@ -87,6 +87,28 @@ paths:
             application/json:
               schema: { $ref: "#/components/schemas/JobPage" }
         "422": { $ref: "#/components/responses/Problem" }
+  /v1/jobs/defaults:
+    get:
+      operationId: getJobDefaults
+      summary: The spec a new job starts from
+      description: >-
+        The job spec for a task (or a template over a model) and an algorithm, every field
+        at its default; the sections it never reads (the other algorithm's, the other
+        template's) are left out. total_steps has no
+        default: the template carries a placeholder of 1000000 to edit. Submitting it
+        unchanged is a valid job (within the server's limits).
+      security: []
+      parameters:
+        - { name: task, in: query, required: true, schema: { type: string, enum: [cartpole, cartpole_swingup, pendulum, mountain_car, decoy, ant_beam, ant_ball_pole, biped_tightrope, ant_dribble, cheetah_flip, forward, velocity_tracking] }, description: "A catalog task, or with model a template (forward, velocity_tracking)" }
+        - { name: algorithm, in: query, required: false, schema: { type: string, enum: [ppo, sac], default: ppo } }
+        - { name: model, in: query, required: false, schema: { type: string, pattern: "^[0-9a-f]{64}$" }, description: "A model's id, for a template over it (the model is not read)" }
+      responses:
+        "200":
+          description: The spec
+          content:
+            application/json:
+              schema: { $ref: "#/components/schemas/JobSpec" }
+        "422": { $ref: "#/components/responses/Problem" }
   /v1/jobs/{id}:
     get:
       operationId: getJob

@@ -73,6 +73,38 @@ async fn a_job_runs_to_success_with_complete_metrics_and_events() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
+async fn the_job_defaults_are_a_spec_that_submits_as_it_is() {
+    let app = App::start(0).await;
+    let sac = app
+        .get("/v1/jobs/defaults?task=pendulum&algorithm=sac")
+        .await;
+    assert_eq!(sac.status, 200, "{}", sac.text());
+    let spec = sac.json();
+    assert_eq!(spec["algorithm"], "sac");
+    assert_eq!(spec["task"], "pendulum");
+    assert!(spec["sac"]["batch_size"].is_u64(), "{spec}");
+    assert!(
+        spec.get("ppo").is_none(),
+        "the unused section is left out: {spec}"
+    );
+    let id = app.submit(&spec).await;
+    let job = app.get(&format!("/v1/jobs/{id}")).await.json();
+    assert_eq!(job["spec"]["sac"], spec["sac"]);
+
+    let ppo = app.get("/v1/jobs/defaults?task=cartpole").await.json();
+    assert_eq!(ppo["algorithm"], "ppo");
+    assert!(ppo["ppo"]["learning_rate"].is_f64(), "{ppo}");
+    app.submit(&ppo).await;
+
+    let unknown = app.get("/v1/jobs/defaults?task=nope").await;
+    assert_eq!(unknown.status, 422);
+    assert_eq!(unknown.json()["errors"][0]["field"], "task");
+    let no_task = app.get("/v1/jobs/defaults").await;
+    assert_eq!(no_task.status, 422);
+    assert!(no_task.json()["detail"].as_str().unwrap().contains("task"));
+}
+
+#[tokio::test(flavor = "multi_thread")]
 async fn the_service_and_gage_train_give_the_same_metrics() {
     let app = App::start(1).await;
     let spec = small_job(3072);

@@ -80,6 +80,11 @@ fn is_default<T: Default + PartialEq>(v: &T) -> bool {
 /// The most attempts in a row without progress a spec may allow.
 pub const MAX_ATTEMPTS_LIMIT: u32 = 100;
 
+/// The step budget of [`JobSpec::template`], a placeholder for the user to set: the
+/// examples train the classic tasks for 20 000 (SAC) to 1 000 000 steps, locomotion
+/// takes millions.
+pub const TEMPLATE_TOTAL_STEPS: u64 = 1_000_000;
+
 fn default_num_envs() -> usize {
     1024
 }
@@ -399,6 +404,43 @@ impl JobSpec {
         Self::from_json(&serde_json::json!({ "task": task, "total_steps": 1 }).to_string())
     }
 
+    /// The spec a new job starts from: `task` (a template over the model `model`, when
+    /// given) trained by `algorithm`, every field at its default. `total_steps` has no
+    /// default; [`TEMPLATE_TOTAL_STEPS`] stands in for it, to be edited.
+    pub fn template(
+        task: &str,
+        algorithm: Algorithm,
+        model: Option<&str>,
+    ) -> Result<Self, SpecError> {
+        let spec = serde_json::json!({
+            "task": task,
+            "algorithm": algorithm,
+            "model": model.map(|id| serde_json::json!({ "id": id })),
+            "total_steps": TEMPLATE_TOTAL_STEPS,
+        });
+        Self::from_json(&spec.to_string())
+    }
+
+    /// The spec as a user edits it: the sections it reads in full, defaults included, and
+    /// those it never reads (the other algorithm's, the other template's) left out.
+    pub fn editable(&self) -> serde_json::Value {
+        let mut body = serde_json::json!(self);
+        let unused = match self.algorithm {
+            Algorithm::Ppo => "sac",
+            Algorithm::Sac => "ppo",
+        };
+        body.as_object_mut().map(|fields| fields.remove(unused));
+        if let Some(m) = &self.model {
+            let used = if self.task == "velocity_tracking" {
+                serde_json::json!({ "id": m.id, "velocity_tracking": m.velocity_tracking })
+            } else {
+                serde_json::json!({ "id": m.id, "forward": m.forward })
+            };
+            body["model"] = used;
+        }
+        body
+    }
+
     /// What the spec's environments are. A model task needs its model loaded in this
     /// process ([`model::cache`]); its absence is a problem at `model.id`.
     pub fn task_source(&self) -> Result<TaskSource, Problem> {
@@ -639,6 +681,25 @@ mod tests {
         assert_eq!(s.ppo.actor_hidden, vec![400, 200, 400]);
         assert_eq!(s.exploration, Exploration::Gage(GageParams::default()));
         assert_eq!(s.goal_source(), GoalSource::GoalTerms {});
+    }
+
+    #[test]
+    fn a_template_is_a_valid_spec_of_its_task_and_algorithm() {
+        let s = JobSpec::template("pendulum", Algorithm::Sac, None).unwrap();
+        assert_eq!((s.task.as_str(), s.algorithm), ("pendulum", Algorithm::Sac));
+        assert_eq!(s.total_steps, TEMPLATE_TOTAL_STEPS);
+        assert_eq!(s.sac, SacConfig::default());
+        let id = "ab".repeat(32);
+        let on_model = JobSpec::template("forward", Algorithm::Ppo, Some(&id)).unwrap();
+        assert_eq!(on_model.model.map(|m| m.id), Some(id.clone()));
+        let editable = JobSpec::template("velocity_tracking", Algorithm::Sac, Some(&id))
+            .unwrap()
+            .editable();
+        assert!(editable.get("ppo").is_none() && editable["sac"].is_object());
+        assert!(editable["model"].get("forward").is_none());
+        assert!(editable["model"]["velocity_tracking"]["stiffness"].is_number());
+        let e = JobSpec::template("nope", Algorithm::Ppo, None).unwrap_err();
+        assert_eq!(e.problems[0].field, "task");
     }
 
     #[test]

@@ -6,12 +6,12 @@ use axum::extract::{Path, State};
 use axum::http::{header, HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
-use engine::spec::JobSpec;
+use engine::spec::{Algorithm, JobSpec};
 use engine::train::MetricsRow;
 use jobs::quota::Quota;
 use jobs::store::{sha256_hex, Job, Status, Store};
 use serde::Deserialize;
-use serde_json::json;
+use serde_json::{json, Value};
 
 use crate::auth::Tenant;
 use crate::idempotency::{abandon_on_error, reserve_key, Idempotent};
@@ -75,6 +75,23 @@ pub(crate) async fn create_job(
         s.store.complete_idempotency(&tenant, key, &id).await?;
     }
     Ok(created(&job))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct DefaultsQuery {
+    task: String,
+    #[serde(default)]
+    algorithm: Algorithm,
+    model: Option<String>,
+}
+
+/// `GET /v1/jobs/defaults`: the spec a new job starts from, every field at its default,
+/// for the web UI's form and for users who would rather edit than write one. It reads no
+/// tenant's data (a model is named, not loaded), so it needs no key.
+pub(crate) async fn defaults(Params(q): Params<DefaultsQuery>) -> Result<Json<Value>, Problem> {
+    let spec = JobSpec::template(&q.task, q.algorithm, q.model.as_deref())?;
+    Ok(Json(spec.editable()))
 }
 
 /// Loads the tenant's models that a job spec or sweep file names (`model.id`, a sweep's

@@ -73,6 +73,7 @@ pub fn router(state: AppState) -> Router {
             "/v1/jobs",
             post(job_routes::create_job).get(job_routes::list_jobs),
         )
+        .route("/v1/jobs/defaults", get(job_routes::defaults))
         .route("/v1/jobs/{id}", get(job_routes::get_job))
         .route("/v1/jobs/{id}/cancel", post(job_routes::cancel_job))
         .route("/v1/jobs/{id}/metrics", get(job_routes::job_metrics))

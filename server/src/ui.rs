@@ -17,6 +17,11 @@ const ASSETS: &[(&str, &str, &[u8])] = &[
         include_bytes!("../ui/chart.js"),
     ),
     (
+        "form.js",
+        "text/javascript",
+        include_bytes!("../ui/form.js"),
+    ),
+    (
         "replay.js",
         "text/javascript",
         include_bytes!("../ui/replay.js"),

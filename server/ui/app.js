@@ -4,6 +4,7 @@
 // (so the event stream is read with fetch, which can send headers, not EventSource).
 
 import { lineChart } from "/ui/chart.js";
+import { jsonForm } from "/ui/form.js";
 import { replay } from "/ui/replay.js";
 
 const page = document.getElementById("page");
@@ -79,7 +80,7 @@ function showError(e) {
 
 async function jobsPage() {
   const tasks = (await json("/v1/tasks")).tasks.map((t) => t.name);
-  page.innerHTML = html`<h1>Jobs</h1>
+  page.innerHTML = html`<h1>Jobs <a class="new" href="#/jobs/new">New job</a></h1>
     <div class="filters">
       <label>Status <select id="status"><option value="">any</option></select></label>
       <label>Task <select id="task"><option value="">any</option></select></label>
@@ -239,10 +240,109 @@ async function jobPage(id) {
   await followEvents(id, async () => { await summary(); await more(); });
 }
 
+// ---------------------------------------------------------------- new work
+
+/**
+ * POSTs `body` as JSON; on success goes to the page of what was made, on a problem shows
+ * its field errors in `form`.
+ */
+async function submitTo(path, body, form, pageOf) {
+  const r = await fetch(path, {
+    method: "POST", headers: headers({ "Content-Type": "application/json" }), body: JSON.stringify(body),
+  });
+  if (r.ok) {
+    location.hash = pageOf((await r.json()).id);
+    return;
+  }
+  let p;
+  try { p = await r.json(); } catch { p = { detail: `${r.status} ${r.statusText}` }; }
+  form.showErrors(p);
+}
+
+/**
+ * The task and algorithm choosers: the catalog's tasks, then each template over each of
+ * the tenant's models (value `template@model`). Calls `changed({task, algorithm, model})`
+ * with the choice now and on every change.
+ */
+async function taskChooser(box, changed) {
+  const [{ tasks }, models] = await Promise.all([
+    json("/v1/tasks"),
+    json("/v1/models?limit=100").then((m) => m.models).catch(() => []),
+  ]);
+  box.innerHTML = `<label>Task <select id="new-task"></select></label>
+    <label>Algorithm <select id="new-algorithm"><option>ppo</option><option>sac</option></select></label>`;
+  const task = box.querySelector("#new-task");
+  for (const t of tasks) task.append(new Option(t.name, t.name));
+  if (models.length) {
+    const group = document.createElement("optgroup");
+    group.label = "Your models";
+    for (const m of models) {
+      for (const template of ["forward", "velocity_tracking"]) {
+        group.append(new Option(`${template} over ${m.name ?? m.id.slice(0, 8)}`, `${template}@${m.id}`));
+      }
+    }
+    task.append(group);
+  }
+  const algorithm = box.querySelector("#new-algorithm");
+  const choice = () => {
+    const [name, model] = task.value.split("@");
+    return { task: name, algorithm: algorithm.value, model };
+  };
+  task.onchange = algorithm.onchange = () => changed(choice()).catch(showError);
+  await changed(choice());
+}
+
+/** The fields a user sets first, shown first (the server's JSON sorts its keys). */
+const FIRST = ["task", "model", "algorithm", "total_steps", "num_envs", "seed"];
+
+/** The spec a new job of `choice` starts from, every field at its default. */
+async function defaults({ task, algorithm, model }) {
+  const q = new URLSearchParams({ task, algorithm });
+  if (model) q.set("model", model);
+  const spec = await json(`/v1/jobs/defaults?${q}`);
+  const first = FIRST.filter((k) => k in spec);
+  return Object.fromEntries([...first, ...Object.keys(spec).filter((k) => !FIRST.includes(k))]
+    .map((k) => [k, spec[k]]));
+}
+
+async function newJobPage() {
+  page.innerHTML = `<h1>New job</h1><div class="filters" id="choice"></div>
+    <form id="new-job"><div id="spec"></div><button type="submit">Submit</button></form>`;
+  let form;
+  await taskChooser(page.querySelector("#choice"), async (choice) => {
+    form = jsonForm(page.querySelector("#spec"), await defaults(choice));
+  });
+  page.querySelector("#new-job").onsubmit = (ev) => {
+    ev.preventDefault();
+    let spec;
+    try { spec = form.value(); } catch { return; }
+    submitTo("/v1/jobs", spec, form, (id) => `#/jobs/${id}`).catch(showError);
+  };
+}
+
+async function newSweepPage() {
+  page.innerHTML = `<h1>New sweep</h1><p>Every combination of the grid's values, each
+    trained on <code>seeds</code> seeds, over the base spec.</p><div class="filters" id="choice"></div>
+    <form id="new-sweep"><div id="sweep"></div><button type="submit">Submit</button></form>`;
+  let form;
+  await taskChooser(page.querySelector("#choice"), async (choice) => {
+    const base = await defaults(choice);
+    // The template's exploration is GAGE, the default: its sigma0 is the first thing to vary.
+    const grid = { "exploration.sigma0": [0.5, 1.0] };
+    form = jsonForm(page.querySelector("#sweep"), { name: `${choice.task} sweep`, seeds: 3, grid, base });
+  });
+  page.querySelector("#new-sweep").onsubmit = (ev) => {
+    ev.preventDefault();
+    let sweep;
+    try { sweep = form.value(); } catch { return; }
+    submitTo("/v1/sweeps", sweep, form, (id) => `#/sweeps/${id}`).catch(showError);
+  };
+}
+
 // ---------------------------------------------------------------- sweeps
 
 async function sweepsPage() {
-  page.innerHTML = `<h1>Sweeps</h1><table id="sweeps"><thead><tr><th>Sweep</th><th>Name</th>
+  page.innerHTML = `<h1>Sweeps <a class="new" href="#/sweeps/new">New sweep</a></h1><table id="sweeps"><thead><tr><th>Sweep</th><th>Name</th>
     <th>Status</th><th>Children</th></tr></thead><tbody></tbody></table>`;
   every(3000, async () => {
     const { sweeps } = await json("/v1/sweeps?limit=100");
@@ -366,6 +466,8 @@ async function evaluationPage(id) {
 // ---------------------------------------------------------------- routing
 
 const routes = [
+  [/^#\/jobs\/new$/, newJobPage],
+  [/^#\/sweeps\/new$/, newSweepPage],
   [/^#\/jobs\/([\w-]+)$/, jobPage],
   [/^#\/sweeps$/, sweepsPage],
   [/^#\/sweeps\/([\w-]+)$/, sweepPage],

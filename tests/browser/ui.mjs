@@ -1,7 +1,7 @@
 // The web UI in headless Chromium (Debian's, at /usr/bin/chromium), driven by
 // playwright-core: run by tests/ui.rs against a service it started, with an API key, a
 // trained job, a job still training, a sweep of two configurations, a hostile module and a
-// job trained on an uploaded model.
+// job trained on an uploaded model; it also makes a job and a sweep from the UI's forms.
 //
 //   node ui.mjs BASE_URL API_KEY TRAINED_JOB RUNNING_JOB SWEEP HOSTILE_MODULE SCREENSHOT_DIR MODEL_JOB
 //
@@ -115,6 +115,62 @@ try {
   const refusal = await page.textContent("#upload-error");
   check(refusal.includes("module: the module imports `env::spy`"), `the refusal says: ${refusal}`);
   await page.screenshot({ path: join(shots, "upload.png") });
+
+  // A new job from the form, prefilled with the template's defaults: a bad field is
+  // refused with the server's reason beside it; corrected, the job is made.
+  const field = (path) => `[data-field="${path}"]`;
+  await page.goto(`${base}/#/jobs/new`);
+  await page.waitForSelector(`${field("ppo.learning_rate")} input`);
+  const models = await page.$$eval("#new-task option", (os) => os.map((o) => o.value));
+  check(models.some((v) => v.startsWith("forward@")), `no template over the uploaded model: ${models}`);
+  await page.selectOption("#new-task", "pendulum");
+  await page.selectOption("#new-algorithm", "sac");
+  await page.waitForSelector(`${field("sac.gamma")} input`);
+  check(!(await page.$(field("ppo"))), "the SAC form still shows the PPO section");
+  check(await page.inputValue(`${field("sac.gamma")} input`) === "0.99", "sac.gamma is not prefilled");
+  await page.fill(`${field("sac.gamma")} input`, "2");
+  await page.fill(`${field("num_envs")} input`, "2");
+  await page.fill(`${field("total_steps")} input`, "600");
+  await page.click("#new-job button[type=submit]");
+  await page.waitForFunction((f) => document.querySelector(`${f} .field-error`).textContent !== "",
+    field("sac.gamma"));
+  const beside = await page.textContent(`${field("sac.gamma")} .field-error`);
+  check(beside.includes("must be in [0, 1]"), `beside sac.gamma: ${beside}`);
+  await page.screenshot({ path: join(shots, "new-job-refused.png") });
+  await page.fill(`${field("sac.gamma")} input`, "0.98");
+  await page.click("#new-job button[type=submit]");
+  await page.waitForURL(/#\/jobs\/[0-9a-f-]{36}$/);
+  await page.waitForSelector("#job-status");
+  check((await page.textContent("#summary")).includes("pendulum"), "the new job's page is not the pendulum's");
+
+  // A new sweep: an error in the base spec lands beside the base's field, one in the
+  // grid beside the grid; corrected, the sweep is made.
+  await page.goto(`${base}/#/sweeps/new`);
+  await page.waitForSelector(`${field("grid.exploration.sigma0")} input`);
+  await page.fill(`${field("grid.exploration.sigma0")} input`, "[0.5, -1]");
+  await page.fill(`${field("base.ppo.lam")} input`, "3");
+  await page.click("#new-sweep button[type=submit]");
+  await page.waitForFunction((f) => document.querySelector(`${f} .field-error`).textContent !== "",
+    field("base.ppo.lam"));
+  const lam = await page.textContent(`${field("base.ppo.lam")} .field-error`);
+  check(lam.includes("[0, 1]"), `beside base.ppo.lam: ${lam}`);
+  await page.screenshot({ path: join(shots, "new-sweep-refused.png") });
+  await page.fill(`${field("base.ppo.lam")} input`, "0.95");
+  await page.click("#new-sweep button[type=submit]");
+  await page.waitForFunction((f) => document.querySelector(`${f} .field-error`).textContent !== "",
+    field("grid.exploration.sigma0"));
+  const sigma = await page.textContent(`${field("grid.exploration.sigma0")} .field-error`);
+  check(sigma.includes("sigma0"), `beside the grid's sigma0: ${sigma}`);
+  await page.fill(`${field("grid.exploration.sigma0")} input`, "[0.5, 1]");
+  await page.fill(`${field("seeds")} input`, "1");
+  await page.fill(`${field("base.num_envs")} input`, "2");
+  await page.fill(`${field("base.total_steps")} input`, "256");
+  await page.fill(`${field("base.ppo.num_steps_per_env")} input`, "64");
+  await page.click("#new-sweep button[type=submit]");
+  await page.waitForURL(/#\/sweeps\/[0-9a-f-]{36}$/);
+  await page.waitForSelector("#table tbody tr");
+  const made = await page.$$eval("#table tbody tr", (rows) => rows.length);
+  check(made === 2, `the new sweep has ${made} configurations, not 2`);
 
   check(problems.length === 0, problems.join("\n"));
   console.log(JSON.stringify({ ok: true, first_points: first, matching, steps }));

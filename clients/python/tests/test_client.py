@@ -292,3 +292,15 @@ def test_usage_shows_the_quotas_and_what_the_tenant_holds(client, job):
     # The trained job's checkpoint and policy module are stored.
     assert shown["usage"]["stored_bytes"] > job.policy_info()["size_bytes"]
     assert "request_timeout_seconds" in client.limits()
+
+
+def test_job_defaults_are_a_spec_to_edit_and_submit(client):
+    spec = client.jobs.defaults("pendulum", algorithm="sac")
+    assert spec["algorithm"] == "sac" and "ppo" not in spec
+    spec.update(total_steps=200, num_envs=2)
+    job = client.jobs.create(spec)
+    assert job.spec["sac"] == spec["sac"]
+    with pytest.raises(GageError) as refused:
+        client.jobs.defaults("nope")
+    assert refused.value.status == 422
+    assert [e.field for e in refused.value.errors] == ["task"]

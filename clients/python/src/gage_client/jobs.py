@@ -205,6 +205,15 @@ class JobsApi:
         headers = {"Idempotency-Key": idempotency_key} if idempotency_key else None
         return self._job(self._http.request("POST", "/v1/jobs", json=spec, headers=headers).json())
 
+    def defaults(self, task: str, algorithm: str = "ppo", model: str | None = None) -> dict[str, Any]:
+        """The spec a new job of `task` (a template over `model`, given its id) trained by
+        `algorithm` starts from: every field at its default, `total_steps` a placeholder.
+        Edit it and pass it to `create`."""
+        params = {"task": task, "algorithm": algorithm}
+        if model is not None:
+            params["model"] = model
+        return self._http.get_json("/v1/jobs/defaults", params=params)
+
     def get(self, job_id: str) -> Job:
         return self._job(self._http.get_json(f"/v1/jobs/{job_id}"))
 
