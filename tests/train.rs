@@ -65,28 +65,71 @@ fn column(dir: &Path, name: &str) -> Vec<f64> {
         .collect()
 }
 
+/// The seeds each learning test trains: seed 1, or the comma-separated list in
+/// `GAGE_LEARNING_SEEDS`. Each threshold is set below the worst of seeds 1-5 with a
+/// margin (the figures beside each test, from `GAGE_LEARNING_SEEDS=1,2,3,4,5 cargo test
+/// --test train -- --nocapture --test-threads 1`), so that it holds on any CPU kind: the
+/// AVX-512 and AVX2 kernels sum in different orders, so trajectories part after a while.
+/// A run reproduces bit for bit on the same CPU kind and thread count only.
+fn learning_seeds() -> Vec<u64> {
+    match std::env::var("GAGE_LEARNING_SEEDS") {
+        Ok(list) => list
+            .split(',')
+            .map(|s| {
+                s.trim()
+                    .parse()
+                    .expect("GAGE_LEARNING_SEEDS: seeds, comma-separated")
+            })
+            .collect(),
+        Err(_) => vec![1],
+    }
+}
+
+/// Trains `spec` once per learning seed, each in its own directory, handing `check` the
+/// seed, the summary and the directory; prints what `check` returns (the figures its
+/// thresholds are about) before it asserts anything else, so that a calibration run
+/// shows every seed's figures.
+fn for_each_seed(test: &str, spec: &Value, check: impl Fn(u64, &Value, &Path)) {
+    for seed in learning_seeds() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut spec = spec.clone();
+        spec["seed"] = json!(seed);
+        let s = train(&spec, dir.path());
+        eprintln!("{test} seed {seed}: {s}");
+        check(seed, &s, dir.path());
+    }
+}
+
+// Seeds 1-5 on an AMD EPYC (family 25, AVX2): last-100 return 500 and the module's 500
+// on every seed.
 #[test]
 fn ppo_gage_balances_cartpole_continuous() {
-    let dir = tempfile::tempdir().unwrap();
-    // Seed 1 first averages 475 over its last 100 episodes at 176k steps and holds 500
-    // from 186k on; 240k leaves room for rounding-level changes to the trajectory.
-    let s = train(&small("cartpole", 240_000, 16, 128), dir.path());
-    let ret = s["final_episode_return"].as_f64().unwrap();
-    assert!(
-        ret >= 475.0,
-        "mean return of the last 100 episodes {ret} < 475: {s}"
+    for_each_seed(
+        "ppo_gage_cartpole",
+        &small("cartpole", 240_000, 16, 128),
+        |seed, s, dir| {
+            let module = module_return(dir, "cartpole");
+            eprintln!("  seed {seed}: the module's mean return {module}");
+            let ret = s["final_episode_return"].as_f64().unwrap();
+            assert!(
+                ret >= 475.0,
+                "seed {seed}: last-100 mean return {ret} < 475"
+            );
+            let sigma = column(dir, "sigma_mean");
+            let g = column(dir, "g");
+            assert!(g.iter().all(|g| (0.0..=1.0).contains(g)));
+            assert!(
+                sigma.last().unwrap() < &sigma[0],
+                "seed {seed}: sigma falls as the goal is reached"
+            );
+            // Closing the loop: the exported module, run by `gage policy eval` in the sandbox,
+            // balances as well as the engine's policy did.
+            assert!(
+                module >= 475.0,
+                "seed {seed}: the module's mean return {module} < 475"
+            );
+        },
     );
-    let sigma = column(dir.path(), "sigma_mean");
-    let g = column(dir.path(), "g");
-    assert!(g.iter().all(|g| (0.0..=1.0).contains(g)));
-    assert!(
-        sigma.last().unwrap() < &sigma[0],
-        "sigma falls as the goal is reached"
-    );
-    // Closing the loop: the exported module, run by `gage policy eval` in the sandbox,
-    // balances as well as the engine's policy did.
-    let ret = module_return(dir.path(), "cartpole");
-    assert!(ret >= 475.0, "the module's mean return {ret} < 475");
 }
 
 /// The mean return of a run directory's `policy.wasm` over 20 episodes, run by `gage
@@ -123,65 +166,78 @@ fn module_eval(dir: &Path, task: &str) -> Value {
 
 /// PPO with RND (table 4: extrinsic 2, intrinsic 1, normalized) learns cartpole too, and
 /// its novelty bonus fades as the states it visits become familiar.
+///
+/// Seeds 1-5 on an AMD EPYC (family 25, AVX2): last-100 return 500 at 320k steps on every
+/// seed; seed 4 holds 500 at 164k, dips to 450 at 225k and is back at 500 from 287k, so
+/// the budget is 320k rather than the 240k where the other four already hold 500.
 #[test]
 fn ppo_rnd_balances_cartpole() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut spec = small("cartpole", 240_000, 16, 128);
+    let mut spec = small("cartpole", 320_000, 16, 128);
     spec["exploration"] = json!({"type": "rnd"});
-    // Seed 1 first averages 475 over its last 100 episodes at 172k steps.
-    let s = train(&spec, dir.path());
-    let ret = s["final_episode_return"].as_f64().unwrap();
-    assert!(
-        ret >= 475.0,
-        "mean return of the last 100 episodes {ret} < 475: {s}"
-    );
-    let bonus = column(dir.path(), "intrinsic_reward");
-    assert!(
-        bonus.last().unwrap() * 100.0 < bonus[0],
-        "the bonus fades: {} -> {}",
-        bonus[0],
-        bonus.last().unwrap()
-    );
-    let loss = column(dir.path(), "predictor_loss");
-    assert!(loss.last().unwrap() < &loss[0], "{loss:?}");
-    // The module carries the policy alone, and balances as well.
-    let module = module_return(dir.path(), "cartpole");
-    assert!(module >= 475.0, "the module's mean return {module} < 475");
+    for_each_seed("ppo_rnd_cartpole", &spec, |seed, s, dir| {
+        let module = module_return(dir, "cartpole");
+        eprintln!("  seed {seed}: the module's mean return {module}");
+        let ret = s["final_episode_return"].as_f64().unwrap();
+        assert!(
+            ret >= 475.0,
+            "seed {seed}: last-100 mean return {ret} < 475"
+        );
+        let bonus = column(dir, "intrinsic_reward");
+        assert!(
+            bonus.last().unwrap() * 100.0 < bonus[0],
+            "seed {seed}: the bonus fades: {} -> {}",
+            bonus[0],
+            bonus.last().unwrap()
+        );
+        let loss = column(dir, "predictor_loss");
+        assert!(loss.last().unwrap() < &loss[0], "seed {seed}: {loss:?}");
+        // The module carries the policy alone, and balances as well.
+        assert!(
+            module >= 475.0,
+            "seed {seed}: the module's mean return {module} < 475"
+        );
+    });
 }
 
+// Seeds 1-5 on an AMD EPYC (family 25, AVX2): last-100 return 500 on every seed.
 #[test]
 fn ppo_gage_balances_cartpole_discrete() {
-    let dir = tempfile::tempdir().unwrap();
-    // Seed 1 dips to 394 around 310k steps and holds 499-500 from 360k on.
     let mut spec = small("cartpole", 480_000, 16, 128);
     spec["action_space"] = json!({"type": "discrete", "bins": 11});
-    let s = train(&spec, dir.path());
-    let ret = s["final_episode_return"].as_f64().unwrap();
-    assert!(
-        ret >= 475.0,
-        "mean return of the last 100 episodes {ret} < 475: {s}"
-    );
-    // The floor of paper 3.3 held for every action the rollouts took.
-    let min_p = column(dir.path(), "min_action_prob");
-    let floor = column(dir.path(), "min_action_prob_floor");
-    for (p, f) in min_p.iter().zip(&floor) {
+    for_each_seed("ppo_gage_cartpole_discrete", &spec, |seed, s, dir| {
+        let ret = s["final_episode_return"].as_f64().unwrap();
         assert!(
-            p >= &(f * 0.999),
-            "min action probability {p} under the floor {f}"
+            ret >= 475.0,
+            "seed {seed}: last-100 mean return {ret} < 475"
         );
-    }
+        // The floor of paper 3.3 held for every action the rollouts took.
+        let min_p = column(dir, "min_action_prob");
+        let floor = column(dir, "min_action_prob_floor");
+        for (p, f) in min_p.iter().zip(&floor) {
+            assert!(
+                p >= &(f * 0.999),
+                "seed {seed}: min action probability {p} under the floor {f}"
+            );
+        }
+    });
 }
 
+// Seeds 1-5 on an AMD EPYC (family 25, AVX2): goal achievement 0.855-0.906 in training,
+// 0.865-0.929 deterministically.
 #[test]
 fn ppo_gage_swings_up_pendulum() {
-    let dir = tempfile::tempdir().unwrap();
-    let s = train(&small("pendulum", 200_000, 32, 64), dir.path());
-    let ge = s["final_goal_achievement"].as_f64().unwrap();
-    assert!(ge >= 0.8, "goal achievement {ge} < 0.8: {s}");
-    let det = s["deterministic_goal_achievement"].as_f64().unwrap();
-    assert!(
-        det >= 0.8,
-        "deterministic goal achievement {det} < 0.8: {s}"
+    for_each_seed(
+        "ppo_gage_pendulum",
+        &small("pendulum", 200_000, 32, 64),
+        |seed, s, _| {
+            let ge = s["final_goal_achievement"].as_f64().unwrap();
+            assert!(ge >= 0.8, "seed {seed}: goal achievement {ge} < 0.8");
+            let det = s["deterministic_goal_achievement"].as_f64().unwrap();
+            assert!(
+                det >= 0.8,
+                "seed {seed}: deterministic goal achievement {det} < 0.8"
+            );
+        },
     );
 }
 
@@ -201,46 +257,70 @@ fn small_sac(task: &str, total_steps: u64) -> Value {
     })
 }
 
+// Seeds 1-5 on an AMD EPYC (family 25, AVX2): goal achievement 0.864-0.917 over the last
+// 10 episodes, 0.883-0.919 deterministically.
 #[test]
 fn sac_gage_swings_up_pendulum() {
-    let dir = tempfile::tempdir().unwrap();
-    let s = train(&small_sac("pendulum", 12_000), dir.path());
-    let ge = s["final_goal_achievement"].as_f64().unwrap();
-    assert!(
-        ge >= 0.8,
-        "goal achievement of the last 10 episodes {ge} < 0.8: {s}"
+    for_each_seed(
+        "sac_gage_pendulum",
+        &small_sac("pendulum", 12_000),
+        |seed, s, dir| {
+            let ge = s["final_goal_achievement"].as_f64().unwrap();
+            assert!(
+                ge >= 0.8,
+                "seed {seed}: goal achievement of the last 10 episodes {ge} < 0.8"
+            );
+            // GAGE ran: no temperature, and sigma_LB fell as g rose (the first row comes
+            // 1000 steps in, by when g has risen on some seeds: 0.81 on seed 2).
+            assert!(column(dir, "temperature").iter().all(|&t| t == 0.0));
+            let lb = column(dir, "sigma_lb");
+            let (first, last) = (lb[0], lb[lb.len() - 1]);
+            assert!(last < 0.3 && first - last > 0.5, "seed {seed}: {lb:?}");
+        },
     );
-    // GAGE ran: no temperature, and sigma_LB fell as g rose.
-    assert!(column(dir.path(), "temperature").iter().all(|&t| t == 0.0));
-    let lb = column(dir.path(), "sigma_lb");
-    assert!(lb.last().unwrap() < &0.3 && lb[0] > 0.9, "{lb:?}");
 }
 
 /// MaxInfoSAC (5 members, the code's defaults but for the members' width, small for a
 /// small task) swings pendulum up: its information-gain bonus is traded off and its
 /// ensemble learns the dynamics, and the exported module, which carries the actor alone,
 /// swings up as well.
+///
+/// Seeds 1-5 on an AMD EPYC (family 25, AVX2), at 24k steps: goal achievement 0.909-0.946
+/// over the last 10 episodes, 0.900-0.928 deterministically. The last 10 episodes are
+/// noisy on the way (0.69-0.70 at 16k steps on seeds 2 and 3, 0.70 at 20k on seed 4),
+/// hence 24k steps and the looser training threshold.
 #[test]
 fn maxinfo_sac_swings_up_pendulum() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut spec = small_sac("pendulum", 16_000);
+    let mut spec = small_sac("pendulum", 24_000);
     spec["exploration"] = json!({"type": "maxinfo", "ensemble_hidden": [32, 32]});
-    // Seed 1 first passes 0.8 at 13k steps and holds 0.86-0.90 from there to 16k.
-    let s = train(&spec, dir.path());
-    let ge = s["final_goal_achievement"].as_f64().unwrap();
-    assert!(
-        ge >= 0.85,
-        "goal achievement of the last 10 episodes {ge} < 0.85: {s}"
-    );
-    let beta = column(dir.path(), "intrinsic_weight");
-    assert!(beta.last().unwrap() < &0.8, "beta was traded off: {beta:?}");
-    let loss = column(dir.path(), "ensemble_loss");
-    assert!(loss.last().unwrap() * 10.0 < loss[0], "{loss:?}");
-    let module = module_goal_achievement(dir.path(), "pendulum");
-    assert!(
-        module >= 0.85,
-        "the module's goal achievement {module} < 0.85"
-    );
+    for_each_seed("maxinfo_sac_pendulum", &spec, |seed, s, dir| {
+        let module = module_goal_achievement(dir, "pendulum");
+        eprintln!("  seed {seed}: the module's goal achievement {module}");
+        let ge = s["final_goal_achievement"].as_f64().unwrap();
+        assert!(
+            ge >= 0.8,
+            "seed {seed}: goal achievement of the last 10 episodes {ge} < 0.8"
+        );
+        let det = s["deterministic_goal_achievement"].as_f64().unwrap();
+        assert!(
+            det >= 0.85,
+            "seed {seed}: deterministic goal achievement {det} < 0.85"
+        );
+        let beta = column(dir, "intrinsic_weight");
+        assert!(
+            beta.last().unwrap() < &0.8,
+            "seed {seed}: beta was traded off: {beta:?}"
+        );
+        let loss = column(dir, "ensemble_loss");
+        assert!(
+            loss.last().unwrap() * 10.0 < loss[0],
+            "seed {seed}: {loss:?}"
+        );
+        assert!(
+            module >= 0.85,
+            "seed {seed}: the module's goal achievement {module} < 0.85"
+        );
+    });
 }
 
 #[test]
