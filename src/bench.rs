@@ -1,13 +1,17 @@
 //! `gage bench`: throughput of the simulation, of PPO end to end, and of one network
 //! training step. Each figure is the median of repeated timed runs in this process; ratios
-//! are against a reference measured in the same run, or against the figures the project's
-//! issue quotes for Stable-Baselines3 on this machine kind (labelled so).
+//! are against a reference measured in the same run: our own (the simulation alone, the
+//! matrix products alone) or a peer's (PyTorch, Stable-Baselines3, MuJoCo) run by its
+//! script under `bench/` from its venv, when that is installed; a peer that is not
+//! installed gives no ratio.
 //!
 //! With `--json`, each figure is also printed as one JSON object on its own line (the
 //! table's lines never start with `{`): a stable `name`, `value` and `unit`, and where
 //! the figure has one, `reference` (the name of the figure it is compared with) and
 //! `ratio` (value / the reference's value).
 
+use std::cell::RefCell;
+use std::collections::HashSet;
 use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
@@ -28,20 +32,24 @@ use serde_json::{json, Value};
 /// Where the figures go besides the table.
 pub struct Figures {
     json: bool,
+    /// The figures printed so far, so that a ratio's reference is always among them.
+    listed: RefCell<HashSet<String>>,
 }
 
 impl Figures {
     /// A figure without a reference.
     fn plain(&self, name: &str, value: f64, unit: &str) {
-        if self.json {
+        if self.json && self.listed.borrow_mut().insert(name.to_string()) {
             println!("{}", json!({"name": name, "value": value, "unit": unit}));
         }
     }
 
-    /// A figure compared with `reference`, another figure's name and value.
+    /// A figure compared with `reference`, another figure's name and value in the same
+    /// unit, which is listed first unless it already was.
     fn compared(&self, name: &str, value: f64, unit: &str, reference: (&str, f64)) {
-        if self.json {
-            let (reference, of) = reference;
+        let (reference, of) = reference;
+        self.plain(reference, of, unit);
+        if self.json && self.listed.borrow_mut().insert(name.to_string()) {
             let line = json!({"name": name, "value": value, "unit": unit,
                               "reference": reference, "ratio": value / of});
             println!("{line}");
@@ -69,9 +77,14 @@ fn median_rate(seconds: f64, rounds: usize, mut f: impl FnMut() -> u64) -> f64 {
 pub const GROUPS: &[&str] = &["simulation", "ppo", "sac", "step", "policy", "models"];
 
 pub fn run(seconds: f64, only: Option<&str>, json: bool) -> Result<()> {
-    let out = Figures { json };
+    let out = Figures {
+        json,
+        listed: RefCell::default(),
+    };
     let threads = rayon::current_num_threads();
-    println!("gage bench: {threads} threads, {seconds} s per figure, medians of 5 rounds\n");
+    println!("gage bench: {threads} threads, {seconds} s per figure, medians of 5 rounds");
+    // The kernels, and so the figures, differ by CPU kind: every table names its CPU.
+    println!("CPU: {}\n", cpu_kind());
     let wanted = |g: &str| only.is_none_or(|o| o == g);
     if let Some(o) = only.filter(|o| !GROUPS.contains(o)) {
         anyhow::bail!("unknown group `{o}`; the groups are {}", GROUPS.join(", "));
@@ -99,6 +112,34 @@ pub fn run(seconds: f64, only: Option<&str>, json: bool) -> Result<()> {
         models_against_mujoco(seconds, &out)?;
     }
     Ok(())
+}
+
+/// The CPU's model name (Linux's /proc/cpuinfo) and its widest vector extension.
+fn cpu_kind() -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|info| {
+            let line = info.lines().find(|l| l.starts_with("model name"))?;
+            Some(line.split_once(':')?.1.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown model".to_string());
+    format!("{model}, {}", vector_extension())
+}
+
+#[cfg(target_arch = "x86_64")]
+fn vector_extension() -> &'static str {
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        "AVX-512"
+    } else if std::arch::is_x86_feature_detected!("avx2") {
+        "AVX2, no AVX-512"
+    } else {
+        "neither AVX2 nor AVX-512"
+    }
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn vector_extension() -> &'static str {
+    "no x86-64 vector extensions"
 }
 
 /// This process's CPU time in seconds (all threads).
@@ -252,12 +293,25 @@ fn ppo_end_to_end(seconds: f64, out: &Figures) -> Result<()> {
         100.0 * sim / wall,
         100.0 * upd / wall
     );
-    println!(
-        "  vs Stable-Baselines3 PPO on Pendulum-v1, ~1,400 steps/s here (quoted): {:.1}x\n",
-        rate / 1400.0
-    );
     let name = "ppo.pendulum.env_steps_per_s";
-    out.compared(name, rate, "steps/s", ("quoted.sb3_ppo.pendulum", 1400.0));
+    match sb3_figures("ppo", seconds)? {
+        Some(sb3) => {
+            let peer = "sb3.ppo.pendulum.env_steps_per_s";
+            let theirs = sb3.value(peer)?;
+            println!(
+                "  Stable-Baselines3 {} PPO on gymnasium's Pendulum-v1, the same sizes: {:.0} env \
+                 steps/s; ours {:.1}x\n",
+                sb3.version("stable_baselines3"),
+                theirs,
+                rate / theirs
+            );
+            out.compared(name, rate, "steps/s", (peer, theirs));
+        }
+        None => {
+            println!("  {SB3_MISSING}\n");
+            out.plain(name, rate, "steps/s");
+        }
+    }
     out.plain("ppo.pendulum.rollout_share", 100.0 * sim / wall, "%");
     out.plain("ppo.pendulum.update_share", 100.0 * upd / wall, "%");
     Ok(())
@@ -460,9 +514,10 @@ fn ppo_locomotion(seconds: f64, out: &Figures) -> Result<()> {
     Ok(())
 }
 
-/// SAC with one environment and one update per step after a short warm-up, the setting of
-/// the Stable-Baselines3 reference (190 steps/s on Pendulum-v1 here, [64, 64], batch 256).
+/// SAC with one environment and one update per step after a short warm-up, beside
+/// Stable-Baselines3 in the same setting on gymnasium's Pendulum-v1 when it is installed.
 fn sac_end_to_end(seconds: f64, out: &Figures) -> Result<()> {
+    let sb3 = sac_peer(seconds, out)?;
     println!("SAC-GAGE end to end, 1 env, batch 256, 1 update per env step");
     println!(
         "  {:<18} {:>10} {:>14} {:>14} {:>10}",
@@ -492,21 +547,93 @@ fn sac_end_to_end(seconds: f64, out: &Figures) -> Result<()> {
         }
         let rate = steps as f64 / start.elapsed().as_secs_f64();
         let updates_per_s = updates / update_seconds.max(1e-9);
+        let name = format!("sac.{task}.{hidden}x{hidden}");
+        let steps_name = format!("{name}.env_steps_per_s");
+        // SB3 ran the pendulum only: the swing-up has no gymnasium twin.
+        let peer = sb3
+            .iter()
+            .flatten()
+            .find(|p| p.task == task && p.hidden == hidden);
+        let ratio = match peer {
+            Some(p) => {
+                out.compared(&steps_name, rate, "steps/s", (&p.name, p.steps_per_s));
+                format!("{:.1}x", rate / p.steps_per_s)
+            }
+            None => {
+                out.plain(&steps_name, rate, "steps/s");
+                String::new()
+            }
+        };
         println!(
-            "  {:<18} {:>10} {:>14.0} {:>14.0} {:>9.1}x",
+            "  {:<18} {:>10} {:>14.0} {:>14.0} {:>10}",
             task,
             format!("[{hidden}, {hidden}]"),
             rate,
             updates_per_s,
-            rate / 190.0
+            ratio
         );
-        let name = format!("sac.{task}.{hidden}x{hidden}");
-        let quoted = ("quoted.sb3_sac.pendulum", 190.0);
-        out.compared(&format!("{name}.env_steps_per_s"), rate, "steps/s", quoted);
         out.plain(&format!("{name}.updates_per_s"), updates_per_s, "updates/s");
     }
     println!();
     Ok(())
+}
+
+/// A peer's rate on one task and network width, under its figure's name.
+struct PeerRate {
+    task: &'static str,
+    hidden: usize,
+    name: String,
+    steps_per_s: f64,
+}
+
+/// Stable-Baselines3's SAC rates, printed and listed as figures; `None`, said so, when it
+/// is not installed.
+fn sac_peer(seconds: f64, out: &Figures) -> Result<Option<Vec<PeerRate>>> {
+    let Some(sb3) = sb3_figures("sac", seconds)? else {
+        println!("SAC: {SB3_MISSING}");
+        return Ok(None);
+    };
+    println!(
+        "Stable-Baselines3 {} SAC on gymnasium's Pendulum-v1, the same sizes and schedule",
+        sb3.version("stable_baselines3")
+    );
+    let mut rates = Vec::new();
+    for hidden in [64, 512] {
+        let name = format!("sb3.sac.pendulum.{hidden}x{hidden}.env_steps_per_s");
+        let rate = sb3.value(&name)?;
+        println!("  [{hidden}, {hidden}]: {rate:.0} env steps/s");
+        out.plain(&name, rate, "steps/s");
+        rates.push(PeerRate {
+            task: "pendulum",
+            hidden,
+            name,
+            steps_per_s: rate,
+        });
+    }
+    Ok(Some(rates))
+}
+
+const SB3_MISSING: &str = "Stable-Baselines3: not installed, so no ratio; bench/torch-venv.sh \
+                           puts it in target/torch-venv";
+
+/// Stable-Baselines3's figures for `algorithm` from `bench/sb3_rate.py`, run by
+/// `target/torch-venv/bin/python`; `None` when that venv or SB3 in it is missing.
+fn sb3_figures(algorithm: &str, seconds: f64) -> Result<Option<ScriptFigures>> {
+    let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/torch-venv/bin/python");
+    let installed = python.exists()
+        && Command::new(&python)
+            .args(["-c", "import stable_baselines3"])
+            .output()
+            .is_ok_and(|o| o.status.success());
+    if !installed {
+        return Ok(None);
+    }
+    let args = [
+        algorithm.to_string(),
+        "--seconds".to_string(),
+        seconds.to_string(),
+    ];
+    ScriptFigures::run(&python, "sb3_rate.py", &args).map(Some)
 }
 
 /// The network and batch of the training-step figures: MLP 60-256-256-16 ELU, batch 4096,

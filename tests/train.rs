@@ -464,6 +464,41 @@ fn bad_specs_fail_with_the_field_named() {
     }
 }
 
+/// `gage bench --json`: every ratio's reference is a figure measured in the same run and
+/// listed beside it, never a number quoted from elsewhere; the table names the CPU.
+#[test]
+fn bench_lists_every_ratios_reference_beside_it() {
+    let out = gage(&["bench", "--only", "step", "--seconds", "0.5", "--json"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.lines().any(|l| l.starts_with("CPU: ")), "{stdout}");
+    let figures: Vec<Value> = stdout
+        .lines()
+        .filter(|l| l.starts_with('{'))
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let ratios: Vec<&Value> = figures
+        .iter()
+        .filter(|f| f.get("ratio").is_some())
+        .collect();
+    assert!(ratios.len() >= 2, "{stdout}");
+    for ratio in ratios {
+        let reference = figures
+            .iter()
+            .find(|f| f["name"] == ratio["reference"])
+            .unwrap_or_else(|| panic!("{ratio}: its reference is not listed"));
+        let expected = ratio["value"].as_f64().unwrap() / reference["value"].as_f64().unwrap();
+        assert!(
+            (ratio["ratio"].as_f64().unwrap() - expected).abs() < 1e-9 * expected,
+            "{ratio}"
+        );
+    }
+}
+
 #[test]
 fn tasks_lists_the_catalog() {
     let out = gage(&["tasks", "--json"]);
