@@ -1163,7 +1163,7 @@ components:
           maxItems: 4096
           items: { type: array, items: { type: number, format: float } }
         mode: { type: string, enum: [deterministic, stochastic], default: deterministic }
-        seed: { type: integer, format: int64, minimum: 0, maximum: 9007199254740991, default: 0, description: "Seeds the module's sampler (at most 2^53 - 1, what a browser reads exactly)" }
+        seed: { type: integer, minimum: 0, maximum: 18446744073709551615, default: 0, description: "Seeds the module's sampler: any unsigned 64-bit integer, given to the module's seed(i64) bit for bit" }
         goal_achievement:
           type: number
           minimum: 0

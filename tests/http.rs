@@ -755,13 +755,16 @@ async fn a_succeeded_job_serves_its_policy_module_and_acts_in_the_sandbox() {
     let beyond = act(json!({"observations": obs, "goal_achievement": 2.0})).await;
     assert_eq!(beyond.status, 422);
     assert_eq!(beyond.json()["errors"][0]["field"], "goal_achievement");
-    // A browser reads seeds exactly up to 2^53 - 1, the largest the module is given.
-    let largest = act(json!({"observations": obs, "mode": "stochastic", "seed": (1u64 << 53) - 1}));
+    // Any u64 seeds the sampler; past it is refused while parsing.
+    let largest = act(json!({"observations": obs, "mode": "stochastic", "seed": u64::MAX}));
     assert_eq!(largest.await.status, 200);
-    let past = act(json!({"observations": obs, "mode": "stochastic", "seed": 1u64 << 53})).await;
-    assert_eq!(
-        (past.status, past.json()["errors"][0]["field"].as_str()),
-        (422, Some("seed"))
+    let past = r#"{"observations": [[1.0, 0.0, 0.5]], "seed": 18446744073709551616}"#;
+    let past = app.send(request("POST", act_path, &[], Some(past))).await;
+    assert_eq!(past.status, 422, "{}", past.text());
+    assert!(
+        past.json()["detail"].as_str().unwrap().contains("seed"),
+        "{}",
+        past.text()
     );
     let huge = act(json!({"observations": [[1.0, 0.0, 0.5], [1e39, 0.0, 0.0]]})).await;
     assert_eq!(

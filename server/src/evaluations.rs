@@ -20,8 +20,12 @@ use crate::auth::Tenant;
 use crate::page::{Page, PageQuery, PageRequest};
 use crate::params::Params;
 use crate::policy::stored_policy;
-use crate::{bad_query, AppState, Problem, BODY_LIMIT, MAX_SEED};
+use crate::{bad_query, AppState, Problem, BODY_LIMIT};
 use jobs::quota::Quota;
+
+/// The largest seed: the largest integer a JSON number carries exactly into JavaScript,
+/// where a replay seeds the module again.
+const MAX_SEED: u64 = (1 << 53) - 1;
 
 /// What a request may say, beside the module; every field optional but `job_id` (in a
 /// JSON body) and `task` (for an uploaded module without metadata).

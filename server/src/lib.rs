@@ -203,11 +203,6 @@ async fn usage(
     ))
 }
 
-/// The largest seed a request may give a module's sampler: the largest integer a JSON
-/// number carries exactly into JavaScript, where a browser seeds the module again (the
-/// replay, a client of `/act`).
-pub(crate) const MAX_SEED: u64 = (1 << 53) - 1;
-
 fn bad_query(field: &str, message: &str) -> Problem {
     Problem::invalid(
         format!("{field}: {message}"),

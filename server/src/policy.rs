@@ -17,7 +17,7 @@ use wasm_policy::{Host, HostConfig, Mode, Policy};
 use crate::auth::Tenant;
 use crate::job_routes::tenant_job;
 use crate::params::Params;
-use crate::{bad_query, AppState, Problem, MAX_SEED};
+use crate::{bad_query, AppState, Problem};
 
 /// Observations per `act` request.
 pub const MAX_ACT_BATCH: usize = 4096;
@@ -178,7 +178,8 @@ pub struct ActRequest {
     observations: Vec<Vec<f32>>,
     #[serde(default)]
     mode: ActMode,
-    /// Seeds the module's sampler (stochastic mode).
+    /// Seeds the module's sampler (stochastic mode): any u64, passed to the module's
+    /// `seed(i64)` bit for bit, as the Python client's local `Policy` does.
     #[serde(default)]
     seed: u64,
     /// Moves the sampling floor to this goal achievement.
@@ -213,12 +214,6 @@ pub async fn act(
         if !(0.0..=1.0).contains(&g) {
             return Err(bad_query("goal_achievement", "must be in [0, 1]"));
         }
-    }
-    if req.seed > MAX_SEED {
-        return Err(bad_query(
-            "seed",
-            &format!("must be at most {MAX_SEED}, so that a browser reads it exactly"),
-        ));
     }
     let mode = match req.mode {
         ActMode::Deterministic => Mode::Deterministic,
