@@ -429,7 +429,9 @@ impl JobSpec {
             Algorithm::Ppo => "sac",
             Algorithm::Sac => "ppo",
         };
-        body.as_object_mut().map(|fields| fields.remove(unused));
+        if let Some(fields) = body.as_object_mut() {
+            fields.remove(unused);
+        }
         if let Some(m) = &self.model {
             let used = if self.task == "velocity_tracking" {
                 serde_json::json!({ "id": m.id, "velocity_tracking": m.velocity_tracking })
