@@ -100,6 +100,27 @@ fn for_each_seed(test: &str, spec: &Value, check: impl Fn(u64, &Value, &Path)) {
     }
 }
 
+/// Asserts that the run's summary has `metric` at or above `threshold`, naming the seed.
+fn at_least(seed: u64, s: &Value, metric: &str, threshold: f64) {
+    let value = s[metric].as_f64().unwrap();
+    assert!(
+        value >= threshold,
+        "seed {seed}: {metric} {value} < {threshold}"
+    );
+}
+
+/// Asserts that a cartpole run balances (last-100 mean return >= 475) and that its
+/// exported module, run by `gage policy eval` in the sandbox, balances as well.
+fn balances_with_its_module(seed: u64, s: &Value, dir: &Path) {
+    let module = module_return(dir, "cartpole");
+    eprintln!("  seed {seed}: the module's mean return {module}");
+    at_least(seed, s, "final_episode_return", 475.0);
+    assert!(
+        module >= 475.0,
+        "seed {seed}: the module's mean return {module} < 475"
+    );
+}
+
 // Seeds 1-5 on an AMD EPYC (family 25, AVX2): last-100 return 500 and the module's 500
 // on every seed.
 #[test]
@@ -108,25 +129,13 @@ fn ppo_gage_balances_cartpole_continuous() {
         "ppo_gage_cartpole",
         &small("cartpole", 240_000, 16, 128),
         |seed, s, dir| {
-            let module = module_return(dir, "cartpole");
-            eprintln!("  seed {seed}: the module's mean return {module}");
-            let ret = s["final_episode_return"].as_f64().unwrap();
-            assert!(
-                ret >= 475.0,
-                "seed {seed}: last-100 mean return {ret} < 475"
-            );
+            balances_with_its_module(seed, s, dir);
             let sigma = column(dir, "sigma_mean");
             let g = column(dir, "g");
             assert!(g.iter().all(|g| (0.0..=1.0).contains(g)));
             assert!(
                 sigma.last().unwrap() < &sigma[0],
                 "seed {seed}: sigma falls as the goal is reached"
-            );
-            // Closing the loop: the exported module, run by `gage policy eval` in the sandbox,
-            // balances as well as the engine's policy did.
-            assert!(
-                module >= 475.0,
-                "seed {seed}: the module's mean return {module} < 475"
             );
         },
     );
@@ -174,14 +183,9 @@ fn module_eval(dir: &Path, task: &str) -> Value {
 fn ppo_rnd_balances_cartpole() {
     let mut spec = small("cartpole", 320_000, 16, 128);
     spec["exploration"] = json!({"type": "rnd"});
+    // The module carries the policy alone, and balances as well.
     for_each_seed("ppo_rnd_cartpole", &spec, |seed, s, dir| {
-        let module = module_return(dir, "cartpole");
-        eprintln!("  seed {seed}: the module's mean return {module}");
-        let ret = s["final_episode_return"].as_f64().unwrap();
-        assert!(
-            ret >= 475.0,
-            "seed {seed}: last-100 mean return {ret} < 475"
-        );
+        balances_with_its_module(seed, s, dir);
         let bonus = column(dir, "intrinsic_reward");
         assert!(
             bonus.last().unwrap() * 100.0 < bonus[0],
@@ -191,11 +195,6 @@ fn ppo_rnd_balances_cartpole() {
         );
         let loss = column(dir, "predictor_loss");
         assert!(loss.last().unwrap() < &loss[0], "seed {seed}: {loss:?}");
-        // The module carries the policy alone, and balances as well.
-        assert!(
-            module >= 475.0,
-            "seed {seed}: the module's mean return {module} < 475"
-        );
     });
 }
 
@@ -205,11 +204,7 @@ fn ppo_gage_balances_cartpole_discrete() {
     let mut spec = small("cartpole", 480_000, 16, 128);
     spec["action_space"] = json!({"type": "discrete", "bins": 11});
     for_each_seed("ppo_gage_cartpole_discrete", &spec, |seed, s, dir| {
-        let ret = s["final_episode_return"].as_f64().unwrap();
-        assert!(
-            ret >= 475.0,
-            "seed {seed}: last-100 mean return {ret} < 475"
-        );
+        at_least(seed, s, "final_episode_return", 475.0);
         // The floor of paper 3.3 held for every action the rollouts took.
         let min_p = column(dir, "min_action_prob");
         let floor = column(dir, "min_action_prob_floor");
@@ -230,13 +225,8 @@ fn ppo_gage_swings_up_pendulum() {
         "ppo_gage_pendulum",
         &small("pendulum", 200_000, 32, 64),
         |seed, s, _| {
-            let ge = s["final_goal_achievement"].as_f64().unwrap();
-            assert!(ge >= 0.8, "seed {seed}: goal achievement {ge} < 0.8");
-            let det = s["deterministic_goal_achievement"].as_f64().unwrap();
-            assert!(
-                det >= 0.8,
-                "seed {seed}: deterministic goal achievement {det} < 0.8"
-            );
+            at_least(seed, s, "final_goal_achievement", 0.8);
+            at_least(seed, s, "deterministic_goal_achievement", 0.8);
         },
     );
 }
@@ -265,11 +255,8 @@ fn sac_gage_swings_up_pendulum() {
         "sac_gage_pendulum",
         &small_sac("pendulum", 12_000),
         |seed, s, dir| {
-            let ge = s["final_goal_achievement"].as_f64().unwrap();
-            assert!(
-                ge >= 0.8,
-                "seed {seed}: goal achievement of the last 10 episodes {ge} < 0.8"
-            );
+            // Over the last 10 episodes.
+            at_least(seed, s, "final_goal_achievement", 0.8);
             // GAGE ran: no temperature, and sigma_LB fell as g rose (the first row comes
             // 1000 steps in, by when g has risen on some seeds: 0.81 on seed 2).
             assert!(column(dir, "temperature").iter().all(|&t| t == 0.0));
@@ -296,16 +283,8 @@ fn maxinfo_sac_swings_up_pendulum() {
     for_each_seed("maxinfo_sac_pendulum", &spec, |seed, s, dir| {
         let module = module_goal_achievement(dir, "pendulum");
         eprintln!("  seed {seed}: the module's goal achievement {module}");
-        let ge = s["final_goal_achievement"].as_f64().unwrap();
-        assert!(
-            ge >= 0.8,
-            "seed {seed}: goal achievement of the last 10 episodes {ge} < 0.8"
-        );
-        let det = s["deterministic_goal_achievement"].as_f64().unwrap();
-        assert!(
-            det >= 0.85,
-            "seed {seed}: deterministic goal achievement {det} < 0.85"
-        );
+        at_least(seed, s, "final_goal_achievement", 0.8);
+        at_least(seed, s, "deterministic_goal_achievement", 0.85);
         let beta = column(dir, "intrinsic_weight");
         assert!(
             beta.last().unwrap() < &0.8,

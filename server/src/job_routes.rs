@@ -15,7 +15,7 @@ use serde_json::{json, Value};
 
 use crate::auth::Tenant;
 use crate::idempotency::{abandon_on_error, reserve_key, Idempotent};
-use crate::page::{Page, PageRequest};
+use crate::page::{self, Page, PageRequest};
 use crate::params::Params;
 use crate::{bad_query, json_text, models, AppState, Problem};
 
@@ -235,10 +235,7 @@ pub(crate) async fn job_metrics(
     Params(q): Params<MetricsQuery>,
 ) -> Result<Response, Problem> {
     tenant_job(&s.store, &tenant, &id).await?;
-    let limit = q.limit.unwrap_or(1000);
-    if !(1..=10_000).contains(&limit) {
-        return Err(bad_query("limit", "must be in 1..=10000"));
-    }
+    let limit = page::limit(q.limit, 1000, 10_000)?;
     let after_step = q.after_step.unwrap_or(-1);
     if after_step < -1 {
         return Err(bad_query("after_step", "must be >= -1"));
@@ -269,10 +266,7 @@ pub(crate) async fn job_events(
     Params(q): Params<EventsQuery>,
 ) -> Result<Json<serde_json::Value>, Problem> {
     tenant_job(&s.store, &tenant, &id).await?;
-    let limit = q.limit.unwrap_or(100);
-    if !(1..=1000).contains(&limit) {
-        return Err(bad_query("limit", "must be in 1..=1000"));
-    }
+    let limit = page::limit(q.limit, 100, 1000)?;
     let after = q.after.unwrap_or(0);
     if after < 0 {
         return Err(bad_query("after", "must be >= 0"));

@@ -32,12 +32,18 @@ pub(crate) struct PageRequest {
     pub(crate) limit: i64,
 }
 
+/// A query's `limit`: `default` when absent, else within `1..=max`, or a 422 naming it.
+pub(crate) fn limit(asked: Option<i64>, default: i64, max: i64) -> Result<i64, Problem> {
+    let limit = asked.unwrap_or(default);
+    if !(1..=max).contains(&limit) {
+        return Err(bad_query("limit", &format!("must be in 1..={max}")));
+    }
+    Ok(limit)
+}
+
 impl PageRequest {
     pub(crate) fn new(after: Option<&str>, limit: Option<i64>) -> Result<Self, Problem> {
-        let limit = limit.unwrap_or(20);
-        if !(1..=100).contains(&limit) {
-            return Err(bad_query("limit", "must be in 1..=100"));
-        }
+        let limit = self::limit(limit, 20, 100)?;
         let before = match after {
             Some(c) => Some(
                 decode_cursor(c)

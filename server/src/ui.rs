@@ -22,6 +22,11 @@ const ASSETS: &[(&str, &str, &[u8])] = &[
         include_bytes!("../ui/form.js"),
     ),
     (
+        "html.js",
+        "text/javascript",
+        include_bytes!("../ui/html.js"),
+    ),
+    (
         "replay.js",
         "text/javascript",
         include_bytes!("../ui/replay.js"),

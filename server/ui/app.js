@@ -5,6 +5,7 @@
 
 import { lineChart } from "/ui/chart.js";
 import { jsonForm } from "/ui/form.js";
+import { html } from "/ui/html.js";
 import { replay } from "/ui/replay.js";
 
 const page = document.getElementById("page");
@@ -33,11 +34,6 @@ async function call(path, options = {}) {
 }
 
 const json = async (path, options) => (await call(path, options)).json();
-
-function html(strings, ...values) {
-  const escape = (v) => String(v ?? "").replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
-  return strings.reduce((out, s, i) => out + s + (i < values.length ? escape(values[i]) : ""), "");
-}
 
 const fmt = (v, digits = 3) => (v === null || v === undefined || !Number.isFinite(v) ? "" : v.toFixed(digits));
 
@@ -305,39 +301,41 @@ async function defaults({ task, algorithm, model }) {
     .map((k) => [k, spec[k]]));
 }
 
-async function newJobPage() {
-  page.innerHTML = `<h1>New job</h1><div class="filters" id="choice"></div>
-    <form id="new-job"><div id="spec"></div><button type="submit">Submit</button></form>`;
+/**
+ * A page that makes something from a form: `title` and `intro` above the choosers, the
+ * document `documentOf(choice)` as the form, POSTed to `path`, then the page `pageOf(id)`.
+ */
+async function newWorkPage({ title, intro, documentOf, path, pageOf }) {
+  page.innerHTML = `<h1>${title}</h1>${intro}<div class="filters" id="choice"></div>
+    <form id="new-work"><div id="document"></div><button type="submit">Submit</button></form>`;
   let form;
   await taskChooser(page.querySelector("#choice"), async (choice) => {
-    form = jsonForm(page.querySelector("#spec"), await defaults(choice));
+    form = jsonForm(page.querySelector("#document"), await documentOf(choice));
   });
-  page.querySelector("#new-job").onsubmit = (ev) => {
+  page.querySelector("#new-work").onsubmit = (ev) => {
     ev.preventDefault();
-    let spec;
-    try { spec = form.value(); } catch { return; }
-    submitTo("/v1/jobs", spec, form, (id) => `#/jobs/${id}`).catch(showError);
+    let body;
+    try { body = form.value(); } catch { return; }
+    submitTo(path, body, form, pageOf).catch(showError);
   };
 }
 
-async function newSweepPage() {
-  page.innerHTML = `<h1>New sweep</h1><p>Every combination of the grid's values, each
-    trained on <code>seeds</code> seeds, over the base spec.</p><div class="filters" id="choice"></div>
-    <form id="new-sweep"><div id="sweep"></div><button type="submit">Submit</button></form>`;
-  let form;
-  await taskChooser(page.querySelector("#choice"), async (choice) => {
-    const base = await defaults(choice);
-    // The template's exploration is GAGE, the default: its sigma0 is the first thing to vary.
-    const grid = { "exploration.sigma0": [0.5, 1.0] };
-    form = jsonForm(page.querySelector("#sweep"), { name: `${choice.task} sweep`, seeds: 3, grid, base });
-  });
-  page.querySelector("#new-sweep").onsubmit = (ev) => {
-    ev.preventDefault();
-    let sweep;
-    try { sweep = form.value(); } catch { return; }
-    submitTo("/v1/sweeps", sweep, form, (id) => `#/sweeps/${id}`).catch(showError);
-  };
-}
+const newJobPage = () => newWorkPage({
+  title: "New job", intro: "", documentOf: defaults, path: "/v1/jobs", pageOf: (id) => `#/jobs/${id}`,
+});
+
+const newSweepPage = () => newWorkPage({
+  title: "New sweep",
+  intro: `<p>Every combination of the grid's values, each trained on <code>seeds</code> seeds,
+    over the base spec.</p>`,
+  // The template's exploration is GAGE, the default: its sigma0 is the first thing to vary.
+  documentOf: async (choice) => ({
+    name: `${choice.task} sweep`, seeds: 3, grid: { "exploration.sigma0": [0.5, 1.0] },
+    base: await defaults(choice),
+  }),
+  path: "/v1/sweeps",
+  pageOf: (id) => `#/sweeps/${id}`,
+});
 
 // ---------------------------------------------------------------- sweeps
 

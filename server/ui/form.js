@@ -4,7 +4,7 @@
 // whole document is also editable as JSON, for what a form of the current fields cannot
 // express (a field added or removed, `exploration` switched to another type).
 
-const escape = (v) => String(v).replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
+import { escape } from "/ui/html.js";
 
 /** A leaf's text in its input: strings bare, everything else as JSON. */
 const leafText = (v) => (typeof v === "string" ? v : JSON.stringify(v));

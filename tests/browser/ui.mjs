@@ -119,6 +119,14 @@ try {
   // A new job from the form, prefilled with the template's defaults: a bad field is
   // refused with the server's reason beside it; corrected, the job is made.
   const field = (path) => `[data-field="${path}"]`;
+  const submit = () => page.click("#new-work button[type=submit]");
+  // Submits the form; the error then shown beside the field at `path`.
+  const refusedBeside = async (path) => {
+    await submit();
+    await page.waitForFunction((f) => document.querySelector(`${f} .field-error`).textContent !== "",
+      field(path));
+    return page.textContent(`${field(path)} .field-error`);
+  };
   await page.goto(`${base}/#/jobs/new`);
   await page.waitForSelector(`${field("ppo.learning_rate")} input`);
   const models = await page.$$eval("#new-task option", (os) => os.map((o) => o.value));
@@ -131,14 +139,11 @@ try {
   await page.fill(`${field("sac.gamma")} input`, "2");
   await page.fill(`${field("num_envs")} input`, "2");
   await page.fill(`${field("total_steps")} input`, "600");
-  await page.click("#new-job button[type=submit]");
-  await page.waitForFunction((f) => document.querySelector(`${f} .field-error`).textContent !== "",
-    field("sac.gamma"));
-  const beside = await page.textContent(`${field("sac.gamma")} .field-error`);
+  const beside = await refusedBeside("sac.gamma");
   check(beside.includes("must be in [0, 1]"), `beside sac.gamma: ${beside}`);
   await page.screenshot({ path: join(shots, "new-job-refused.png") });
   await page.fill(`${field("sac.gamma")} input`, "0.98");
-  await page.click("#new-job button[type=submit]");
+  await submit();
   await page.waitForURL(/#\/jobs\/[0-9a-f-]{36}$/);
   await page.waitForSelector("#job-status");
   check((await page.textContent("#summary")).includes("pendulum"), "the new job's page is not the pendulum's");
@@ -149,24 +154,18 @@ try {
   await page.waitForSelector(`${field("grid.exploration.sigma0")} input`);
   await page.fill(`${field("grid.exploration.sigma0")} input`, "[0.5, -1]");
   await page.fill(`${field("base.ppo.lam")} input`, "3");
-  await page.click("#new-sweep button[type=submit]");
-  await page.waitForFunction((f) => document.querySelector(`${f} .field-error`).textContent !== "",
-    field("base.ppo.lam"));
-  const lam = await page.textContent(`${field("base.ppo.lam")} .field-error`);
+  const lam = await refusedBeside("base.ppo.lam");
   check(lam.includes("[0, 1]"), `beside base.ppo.lam: ${lam}`);
   await page.screenshot({ path: join(shots, "new-sweep-refused.png") });
   await page.fill(`${field("base.ppo.lam")} input`, "0.95");
-  await page.click("#new-sweep button[type=submit]");
-  await page.waitForFunction((f) => document.querySelector(`${f} .field-error`).textContent !== "",
-    field("grid.exploration.sigma0"));
-  const sigma = await page.textContent(`${field("grid.exploration.sigma0")} .field-error`);
+  const sigma = await refusedBeside("grid.exploration.sigma0");
   check(sigma.includes("sigma0"), `beside the grid's sigma0: ${sigma}`);
   await page.fill(`${field("grid.exploration.sigma0")} input`, "[0.5, 1]");
   await page.fill(`${field("seeds")} input`, "1");
   await page.fill(`${field("base.num_envs")} input`, "2");
   await page.fill(`${field("base.total_steps")} input`, "256");
   await page.fill(`${field("base.ppo.num_steps_per_env")} input`, "64");
-  await page.click("#new-sweep button[type=submit]");
+  await submit();
   await page.waitForURL(/#\/sweeps\/[0-9a-f-]{36}$/);
   await page.waitForSelector("#table tbody tr");
   const made = await page.$$eval("#table tbody tr", (rows) => rows.length);
