@@ -188,16 +188,7 @@ fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
     );
     for (file, path) in MUJOCO_MODELS.iter().zip(&files) {
         let stem = file.trim_end_matches(".xml");
-        let mut world = crate::model::load(path)?.instantiate();
-        let start = cpu_seconds();
-        let mut steps = 0u64;
-        while cpu_seconds() - start < seconds {
-            for _ in 0..100 {
-                world.step();
-            }
-            steps += 100;
-        }
-        let ours = steps as f64 / (cpu_seconds() - start);
+        let ours = physics_steps_per_cpu_second(path, seconds)?;
         let name = format!("physics.mujoco.{stem}");
         let theirs = mujoco.value(&name)?;
         println!(
@@ -214,6 +205,22 @@ fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
     }
     println!();
     Ok(())
+}
+
+/// Steps the model whose description is `file` with zero control on this thread, as the
+/// `forward` template builds it, for about `seconds` of CPU time, and returns the physics
+/// steps per CPU-second.
+pub fn physics_steps_per_cpu_second(file: &Path, seconds: f64) -> Result<f64> {
+    let mut world = crate::model::load(file)?.instantiate();
+    let start = cpu_seconds();
+    let mut steps = 0u64;
+    while cpu_seconds() - start < seconds {
+        for _ in 0..100 {
+            world.step();
+        }
+        steps += 100;
+    }
+    Ok(steps as f64 / (cpu_seconds() - start))
 }
 
 fn simulation(seconds: f64, threads: usize, out: &Figures) -> Result<()> {

@@ -19,6 +19,16 @@ pub enum ModelCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Step a model with zero control on one thread and print its physics steps per
+    /// CPU-second (the figure `gage bench --only models` sets beside MuJoCo's): the loop to
+    /// run under a profiler to see where a robot's step goes.
+    Step {
+        /// The description; the files it names are read relative to its directory.
+        file: PathBuf,
+        /// CPU seconds to step for.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+    },
 }
 
 pub fn run(command: ModelCommand) -> Result<()> {
@@ -71,6 +81,11 @@ pub fn run(command: ModelCommand) -> Result<()> {
                     );
                 }
             }
+            Ok(())
+        }
+        ModelCommand::Step { file, seconds } => {
+            let rate = crate::bench::physics_steps_per_cpu_second(&file, seconds)?;
+            println!("{rate:.0} physics steps per CPU-second, zero control, one thread");
             Ok(())
         }
     }
