@@ -102,6 +102,9 @@ enum Command {
     /// Run a sweep (a base spec, a grid of values, seeds) locally: children, statistics,
     /// curves.
     Sweep(sweep::SweepArgs),
+    /// Adjust finished sweeps' pre-registered hypotheses as one family (Holm), from the
+    /// hypotheses.csv files they wrote.
+    Holm(sweep::HolmArgs),
     /// Measure simulation, network and training throughput.
     Bench {
         /// Seconds to spend on each measurement.
@@ -319,6 +322,7 @@ fn main() -> ExitCode {
         Command::Tasks { json } => local::list_tasks(json),
         Command::Report(args) => report::report(args),
         Command::Sweep(args) => sweep::sweep(args),
+        Command::Holm(args) => sweep::holm(args),
         Command::Serve {
             listen,
             database,

@@ -106,15 +106,48 @@ pub fn sweep(args: SweepArgs) -> Result<()> {
         println!("wrote {}", out.display());
     }
     if !tested.is_empty() {
-        hypotheses::holm(&mut tested);
-        fs::write(args.out.join("hypotheses.csv"), hypotheses::to_csv(&tested))?;
-        fs::write(
-            args.out.join("hypotheses.md"),
-            hypotheses::to_markdown(&tested),
-        )?;
-        println!("wrote {}", args.out.join("hypotheses.md").display());
+        write_hypotheses(&args.out, &mut tested)?;
     }
     Ok(())
+}
+
+/// `hypotheses.csv` and `.md` in `out`: `tested` adjusted together by Holm.
+fn write_hypotheses(out: &Path, tested: &mut [hypotheses::Tested]) -> Result<()> {
+    hypotheses::holm(tested);
+    fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    fs::write(out.join("hypotheses.csv"), hypotheses::to_csv(tested))?;
+    fs::write(out.join("hypotheses.md"), hypotheses::to_markdown(tested))?;
+    println!("wrote {}", out.join("hypotheses.md").display());
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct HolmArgs {
+    /// `hypotheses.csv` files that `gage sweep` wrote (each file's own sweep directory's,
+    /// or a campaign's): their unadjusted p-values are read back.
+    #[arg(required = true)]
+    pub tables: Vec<PathBuf>,
+    /// The directory for the family's `hypotheses.csv` and `hypotheses.md`.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `gage holm`: finished sweeps' hypotheses adjusted as one family, from the tables they
+/// wrote, so that a campaign whose files ran on different machines (their runs not all
+/// at hand) is adjusted as `gage sweep` over all its files would have.
+pub fn holm(args: HolmArgs) -> Result<()> {
+    let mut tested = Vec::new();
+    for table in &args.tables {
+        let text =
+            fs::read_to_string(table).with_context(|| format!("reading {}", table.display()))?;
+        tested.extend(
+            hypotheses::from_csv(&text).with_context(|| format!("in {}", table.display()))?,
+        );
+    }
+    if tested.is_empty() {
+        bail!("the tables hold no hypotheses");
+    }
+    write_hypotheses(&args.out, &mut tested)
 }
 
 /// A model given with --model, held loaded for the sweep, and its file.

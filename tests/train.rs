@@ -701,6 +701,69 @@ fn a_local_sweep_summarizes_its_children_and_resumes() {
     );
 }
 
+/// `gage holm` over the committed tables of the controls campaign's first four files:
+/// one family of all their hypotheses, in their order, where each adjusted p is at least
+/// what its file's own smaller family gave and the smallest p is multiplied by the whole
+/// family's size.
+#[test]
+fn holm_adjusts_finished_sweeps_tables_as_one_family() {
+    let results = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/controls/results");
+    let tables: Vec<std::path::PathBuf> = [
+        "mountain_car_floors",
+        "mountain_car_fixed_lr",
+        "mountain_car_sac_matched",
+        "pendulum_sac_matched",
+    ]
+    .iter()
+    .map(|stem| results.join(stem).join("hypotheses.csv"))
+    .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let mut args = vec!["holm".to_string()];
+    args.extend(tables.iter().map(|t| t.to_str().unwrap().to_string()));
+    args.extend([
+        "--out".to_string(),
+        dir.path().to_str().unwrap().to_string(),
+    ]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let run = gage(&args);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+
+    // (p, Holm p) per row: the last two cells, after the quoted names.
+    let ps = |text: &str| -> Vec<(f64, f64)> {
+        text.lines()
+            .skip(1)
+            .map(|l| {
+                let mut cells = l.rsplit(',');
+                let holm = cells.next().unwrap().parse().unwrap();
+                (cells.next().unwrap().parse().unwrap(), holm)
+            })
+            .collect()
+    };
+    let own: Vec<(f64, f64)> = tables
+        .iter()
+        .flat_map(|t| ps(&std::fs::read_to_string(t).unwrap()))
+        .collect();
+    let family = ps(&std::fs::read_to_string(dir.path().join("hypotheses.csv")).unwrap());
+    assert_eq!(family.len(), own.len());
+    assert!(own.len() > 40, "the four files hold 44 hypotheses");
+    for ((p, holm), (own_p, own_holm)) in family.iter().zip(&own) {
+        assert_eq!(p, own_p, "the same hypotheses in the same order");
+        assert!(
+            holm >= own_holm && *holm <= 1.0,
+            "{holm} against {own_holm}"
+        );
+    }
+    let smallest = family.iter().map(|(p, _)| *p).fold(f64::INFINITY, f64::min);
+    let adjusted = family.iter().find(|(p, _)| *p == smallest).unwrap().1;
+    assert!((adjusted - (own.len() as f64 * smallest).min(1.0)).abs() < 1e-15);
+    let md = std::fs::read_to_string(dir.path().join("hypotheses.md")).unwrap();
+    assert!(md.contains(&format!("all {} of them", own.len())), "{md}");
+}
+
 /// The sweep files of an experiment directory, expanded (every child a valid job), by
 /// file name.
 fn experiment_sweeps(dir: &str) -> Vec<engine::sweep::Expansion> {

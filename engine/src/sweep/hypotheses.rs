@@ -6,7 +6,7 @@
 
 use std::fmt::Write as _;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::stats::{mann_whitney, mean};
 use super::summary::{cell, metric_labels, per_seed, Outcome};
@@ -103,6 +103,71 @@ pub fn to_csv(tested: &[Tested]) -> String {
     csv
 }
 
+/// A `hypotheses.csv` that [`from_csv`] cannot read back.
+#[derive(Debug, thiserror::Error)]
+pub enum CsvError {
+    #[error("{0}")]
+    Csv(#[from] csv::Error),
+    #[error("line {line}: `{value}` is not a configuration (c0, c1, ...)")]
+    Configuration { line: u64, value: String },
+}
+
+/// One row of [`to_csv`]'s table, as written (empty cells where a value was missing).
+#[derive(Deserialize)]
+struct CsvRow {
+    sweep: String,
+    hypothesis: String,
+    metric: String,
+    configuration: String,
+    against: String,
+    seeds: usize,
+    seeds_against: usize,
+    mean: Option<f64>,
+    mean_against: Option<f64>,
+    u: Option<f64>,
+    p: Option<f64>,
+}
+
+/// The hypotheses of a `hypotheses.csv` ([`to_csv`]), each with its unadjusted p (and
+/// `p_holm` set back to it, as [`test`] leaves them): so that finished sweeps can be
+/// adjusted as one family from the results they wrote, without their runs.
+pub fn from_csv(text: &str) -> Result<Vec<Tested>, CsvError> {
+    let mut reader = csv::Reader::from_reader(text.as_bytes());
+    let headers = reader.headers()?.clone();
+    let mut tested = Vec::new();
+    for record in reader.records() {
+        let record = record?;
+        let line = record.position().map_or(0, |p| p.line());
+        let row: CsvRow = record.deserialize(Some(&headers))?;
+        let index = |value: &str| {
+            value
+                .strip_prefix('c')
+                .and_then(|n| n.parse().ok())
+                .ok_or_else(|| CsvError::Configuration {
+                    line,
+                    value: value.to_string(),
+                })
+        };
+        let p = row.p.unwrap_or(f64::NAN);
+        tested.push(Tested {
+            configuration: index(&row.configuration)?,
+            against: index(&row.against)?,
+            sweep: row.sweep,
+            name: row.hypothesis,
+            metric: row.metric,
+            seeds: (row.seeds, row.seeds_against),
+            means: (
+                row.mean.unwrap_or(f64::NAN),
+                row.mean_against.unwrap_or(f64::NAN),
+            ),
+            u: row.u.unwrap_or(f64::NAN),
+            p,
+            p_holm: p,
+        });
+    }
+    Ok(tested)
+}
+
 pub fn to_markdown(tested: &[Tested]) -> String {
     let mut md = format!(
         "# Pre-registered hypotheses\n\n\
@@ -179,6 +244,29 @@ mod tests {
         holm(&mut big);
         assert_eq!(big[0].p_holm, 1.0, "capped at 1");
         assert_eq!(big[1].p_holm, 1.0);
+    }
+
+    /// A written table reads back as it was tested (names with quotes and commas
+    /// included), its adjusted p set back to the unadjusted one; a bad configuration cell
+    /// is refused with its line.
+    #[test]
+    fn the_csv_reads_back_unadjusted() {
+        let mut written = vec![tested(0.01), tested(0.2)];
+        written[0].name = "c1 \"wins\", by far".into();
+        written[1].configuration = 12;
+        written[1].means = (0.25, 0.5);
+        let expected = written.clone();
+        holm(&mut written);
+        assert_ne!(
+            written[0].p_holm, written[0].p,
+            "the table holds adjusted values"
+        );
+        assert_eq!(from_csv(&to_csv(&written)).unwrap(), expected);
+        let bad = to_csv(&written).replacen(",c12,", ",twelve,", 1);
+        match from_csv(&bad) {
+            Err(CsvError::Configuration { line: 3, value }) => assert_eq!(value, "twelve"),
+            other => panic!("{other:?}"),
+        }
     }
 
     /// A sweep's hypotheses are tested on the named configurations and metric.
