@@ -1083,12 +1083,13 @@ components:
         model:
           type: object
           description: What one uploaded model may hold
-          required: [max_bytes, max_bodies, max_dof, max_triangles]
+          required: [max_bytes, max_bodies, max_dof, max_triangles, max_step_micros]
           properties:
             max_bytes: { type: integer, description: "The files together" }
             max_bodies: { type: integer }
             max_dof: { type: integer, description: "Degrees of freedom (MuJoCo's nv)" }
             max_triangles: { type: integer, description: "Triangles over every mesh file" }
+            max_step_micros: { type: integer, description: "Wall time of one physics step in microseconds, timed at upload (the mean of 20 steps from the initial pose, zero control, after 20 to warm up); a slower model is refused with a 422" }
         request_timeout_seconds: { type: integer, description: "Wall time of one request, headers and body included (the event stream exempt once open); past it a 408, or the connection closed while the headers are still coming" }
         rate_limit:
           type: object

@@ -220,6 +220,10 @@ struct LimitsArgs {
     /// An uploaded model's mesh triangles, over all its meshes.
     #[arg(long, default_value_t = Limits::default().model.max_triangles)]
     max_model_triangles: u64,
+    /// Wall time an uploaded model's physics step may take, in microseconds, timed when
+    /// it is uploaded (the mean of 20 steps from its initial pose, zero control).
+    #[arg(long, default_value_t = Limits::default().model.max_step_micros)]
+    max_model_step_micros: u64,
     /// Seconds one request may take, headers and body included (the event stream is
     /// exempt once open): a client trickling its bytes is cut off past it.
     #[arg(long, default_value_t = Limits::default().request_timeout_seconds,
@@ -251,6 +255,7 @@ impl LimitsArgs {
                 max_bodies: self.max_model_bodies,
                 max_dof: self.max_model_dof,
                 max_triangles: self.max_model_triangles,
+                max_step_micros: self.max_model_step_micros,
             },
             request_timeout_seconds: self.request_timeout_seconds,
             rate_limit: (self.rate_limit > 0).then(|| RateLimit {

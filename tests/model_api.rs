@@ -508,6 +508,35 @@ async fn uploads_past_a_quota_are_refused_until_a_model_is_deleted() {
     );
 }
 
+/// A model whose physics step takes longer than the limit (here 0 µs, which no step
+/// meets) is refused with a 422 on `model` that names the limit, and nothing is stored;
+/// `GET /v1/limits` shows it; under the default limit the same files upload.
+#[tokio::test]
+async fn a_model_stepping_past_the_time_limit_is_refused() {
+    let mut limits = jobs::limits::Limits::default();
+    limits.model.max_step_micros = 0;
+    let app = App::start_with(0, limits).await;
+    assert_eq!(
+        app.get("/v1/limits").await.json()["model"]["max_step_micros"],
+        0
+    );
+    let refused = upload_sled(&app).await;
+    assert_eq!(field(&refused), "model");
+    let message = refused.json()["errors"][0]["message"].to_string();
+    assert!(
+        message.contains("physics step takes") && message.contains("limit of 0 µs"),
+        "{message}"
+    );
+    assert_eq!(app.get("/v1/models").await.json()["models"], json!([]));
+
+    let app = App::start(0).await;
+    assert_eq!(
+        app.get("/v1/limits").await.json()["model"]["max_step_micros"],
+        10_000
+    );
+    assert_eq!(upload_sled(&app).await.status, 201);
+}
+
 /// A compression bomb, 256 MiB of a model gzipped to a few hundred KiB and sent with
 /// `Content-Encoding: gzip`, is refused (415) without being inflated, and stores
 /// nothing; the same upload sent as is still works.

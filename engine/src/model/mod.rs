@@ -16,6 +16,7 @@ pub mod state;
 mod urdf;
 
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 use rapier3d::prelude::*;
 use rapier3d_mjcf::mjcf_rs::extras::ActuatorKind;
@@ -50,6 +51,15 @@ pub enum ModelError {
         limit: u64,
         found: u64,
     },
+    #[error(
+        "a physics step takes {micros} µs (the mean of {steps} from the initial pose, zero \
+         control), more than the limit of {limit_micros} µs"
+    )]
+    SlowStep {
+        micros: u64,
+        steps: u32,
+        limit_micros: u64,
+    },
     #[error("the model cannot be simulated: {0}")]
     Invalid(String),
     #[error("the loader refused the model: {0}")]
@@ -66,6 +76,8 @@ pub struct ModelLimits {
     pub max_dof: u64,
     /// Triangles over every mesh file.
     pub max_triangles: u64,
+    /// Wall time of one physics step, in microseconds, timed at load (`Model::load`).
+    pub max_step_micros: u64,
 }
 
 impl Default for ModelLimits {
@@ -77,6 +89,9 @@ impl Default for ModelLimits {
             max_bodies: 256,
             max_dof: 128,
             max_triangles: 200_000,
+            // gymnasium's humanoid steps in 60-180 µs on the CPUs this has run on; a model
+            // at the limit takes 14 hours for a million control steps of five physics steps.
+            max_step_micros: 10_000,
         }
     }
 }
@@ -90,6 +105,7 @@ impl ModelLimits {
             max_bodies: u64::MAX,
             max_dof: u64::MAX,
             max_triangles: u64::MAX,
+            max_step_micros: u64::MAX,
         }
     }
 }
@@ -154,6 +170,42 @@ impl std::fmt::Debug for Model {
             .field("id", &self.summary.id)
             .finish()
     }
+}
+
+/// Physics steps [`check_step_time`] times, after as many to warm up (contacts found,
+/// caches filled).
+const TIMED_STEPS: u32 = 20;
+
+/// The mean wall time of a physics step from the model's initial pose with zero control,
+/// against `limit_micros`: a model a worker would step for days is refused when it is
+/// loaded, not found out in training. Wall time, so a busy machine measures high; the
+/// default limit leaves a margin of fifty times the slowest robot here. The probe stops
+/// once its steps have taken what all of them may.
+fn check_step_time(mut world: Instance, limit_micros: u64) -> Result<(), ModelError> {
+    let limit = Duration::from_micros(limit_micros);
+    let refuse = |mean: Duration, steps: u32| ModelError::SlowStep {
+        micros: mean.as_micros() as u64,
+        steps,
+        limit_micros,
+    };
+    let start = Instant::now();
+    let mut timed_from = start;
+    for done in 1..=2 * TIMED_STEPS {
+        world.step();
+        let spent = start.elapsed();
+        // Past what all the probe's steps may take, the mean so far is past the limit.
+        if spent > limit * (2 * TIMED_STEPS) {
+            return Err(refuse(spent / done, done));
+        }
+        if done == TIMED_STEPS {
+            timed_from = Instant::now();
+        }
+    }
+    let mean = timed_from.elapsed() / TIMED_STEPS;
+    if mean > limit {
+        return Err(refuse(mean, TIMED_STEPS));
+    }
+    Ok(())
 }
 
 impl Instance {
@@ -235,6 +287,9 @@ impl Model {
                 "joint {:?} closes a kinematic loop, which a tree of multibody joints cannot hold",
                 j.name.as_deref().unwrap_or("(unnamed)")
             )));
+        }
+        if limits.max_step_micros != u64::MAX {
+            check_step_time(instance, limits.max_step_micros)?;
         }
         Ok(model)
     }
@@ -489,4 +544,30 @@ fn summarize(
         joints,
         actuators,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::models::{load_within, sled_files, SLED};
+
+    /// The step-time probe refuses the sled under a limit no step meets, naming it, and
+    /// passes it under the default limit.
+    #[test]
+    fn a_model_stepping_past_the_limit_is_refused_at_load() {
+        let files = sled_files(SLED);
+        let strict = ModelLimits {
+            max_step_micros: 0,
+            ..ModelLimits::default()
+        };
+        match load_within(&files, &strict) {
+            Err(
+                e @ ModelError::SlowStep {
+                    limit_micros: 0, ..
+                },
+            ) => assert!(e.to_string().contains("limit of 0 µs"), "{e}"),
+            other => panic!("{:?}", other.map(|_| ())),
+        }
+        load_within(&files, &ModelLimits::default()).unwrap();
+    }
 }

@@ -19,9 +19,14 @@ pub fn sled_files(xml: &str) -> ModelFiles {
 
 /// `files` checked and loaded under the default limits.
 pub fn load(files: &ModelFiles) -> Result<Model, ModelError> {
+    load_within(files, &ModelLimits::default())
+}
+
+/// `files` checked and loaded under `limits`.
+pub fn load_within(files: &ModelFiles, limits: &ModelLimits) -> Result<Model, ModelError> {
     let dir = tempfile::tempdir().unwrap();
     files.write_to(dir.path()).unwrap();
-    Model::load(files, dir.path(), &ModelLimits::default())
+    Model::load(files, dir.path(), limits)
 }
 
 /// `files` loaded and kept in the model cache, as job specs name it.
