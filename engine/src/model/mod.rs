@@ -89,7 +89,7 @@ impl Default for ModelLimits {
             max_bodies: 256,
             max_dof: 128,
             max_triangles: 200_000,
-            // gymnasium's humanoid steps in 60-180 µs on the CPUs this has run on; a model
+            // gymnasium's humanoid steps in 50-240 µs on the CPUs this has run on; a model
             // at the limit takes 14 hours for a million control steps of five physics steps.
             max_step_micros: 10_000,
         }
@@ -179,7 +179,7 @@ const TIMED_STEPS: u32 = 20;
 /// The mean wall time of a physics step from the model's initial pose with zero control,
 /// against `limit_micros`: a model a worker would step for days is refused when it is
 /// loaded, not found out in training. Wall time, so a busy machine measures high; the
-/// default limit leaves a margin of fifty times the slowest robot here. The probe stops
+/// default limit leaves a margin of forty times the slowest robot here. The probe stops
 /// once its steps have taken what all of them may.
 fn check_step_time(mut world: Instance, limit_micros: u64) -> Result<(), ModelError> {
     let limit = Duration::from_micros(limit_micros);
