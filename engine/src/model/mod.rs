@@ -89,7 +89,7 @@ impl Default for ModelLimits {
             max_bodies: 256,
             max_dof: 128,
             max_triangles: 200_000,
-            // gymnasium's humanoid steps in 50-240 µs on the CPUs this has run on; a model
+            // gymnasium's humanoid steps in 45-240 µs on the CPUs this has run on; a model
             // at the limit takes 14 hours for a million control steps of five physics steps.
             max_step_micros: 10_000,
         }
