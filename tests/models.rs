@@ -266,6 +266,70 @@ fn gymnasiums_ant_stands_on_velocity_tracking_servos_and_sinks_without_them() {
     );
 }
 
+/// The open-loop controls of the hopper trajectory test: every actuator a sine of its own
+/// phase, half the control range, for `steps` control steps.
+const OPEN_LOOP: &str = "[[0.5 * np.sin(0.15 * t + j) for j in range(m.nu)] for t in range(STEPS)]";
+
+#[test]
+fn gymnasiums_hopper_follows_mujocos_trajectory_under_the_same_open_loop_controls() {
+    // 60 control steps of 4 physics steps (0.48 s): the hopper stands on its foot and
+    // pitches back 1.7 rad as it falls, its foot on the floor throughout. Later the two
+    // drift apart as any two integrators of a fall do (0.16 rad by step 87).
+    const STEPS: usize = 60;
+    let file = gymnasium_assets().join("hopper.xml");
+    let mujoco: Vec<Vec<f32>> = py(&format!(
+        "import mujoco, numpy as np\nSTEPS = {STEPS}\nm = mujoco.MjModel.from_xml_path('{}')\nd = mujoco.MjData(m)\nfor t, u in enumerate({OPEN_LOOP}):\n    d.ctrl[:] = u\n    for _ in range(4):\n        mujoco.mj_step(m, d)\n    print(' '.join(str(q) for q in d.qpos))",
+        file.display()
+    ))
+    .lines()
+    .map(|l| l.split(' ').map(|q| q.parse().unwrap()).collect())
+    .collect();
+    assert_eq!(mujoco.len(), STEPS);
+    let model = load(&file).unwrap();
+    let params = ForwardParams {
+        frame_skip: 4,
+        reset_noise: 0.0,
+        terminate_when_unhealthy: false,
+        ..ForwardParams::default()
+    };
+    let source = TaskSource::forward(model, params);
+    let info = source.info().clone();
+    let mut task = source.make();
+    task.reset(&mut rand_pcg::Pcg64::seed_from_u64(1));
+    let mut obs = vec![0.0; info.obs_dim()];
+    let mut terms = vec![0.0; info.reward_terms.len()];
+    let mut distance = [0.0];
+    // The observation starts with qpos without the root's x: rootz, rooty, thigh, leg,
+    // foot; x is the sum of the steps' distances.
+    let (mut x, mut worst) = (0.0f32, (0.0f32, 0, 0));
+    for (t, mujoco_qpos) in mujoco.iter().enumerate() {
+        let policy: Vec<f32> = (0..info.action_dim())
+            .map(|j| 0.5 * (0.15 * t as f32 + j as f32).sin())
+            .collect();
+        let action: Vec<f32> = (0..info.action_dim())
+            .map(|j| to_task_units(policy[j], info.action_bounds(j)))
+            .collect();
+        task.step(&action, &policy, &mut terms, &mut distance);
+        task.observe(&mut obs);
+        x += distance[0];
+        for (k, &q) in std::iter::once(&x).chain(&obs[..5]).enumerate() {
+            let error = (q - mujoco_qpos[k]).abs();
+            if error > worst.0 {
+                worst = (error, t, k);
+            }
+        }
+    }
+    // Seen: the positions within 0.03 m, the hinges within 0.08 rad but the foot's, which
+    // differs by 0.07-0.12 rad while it presses on the floor (control steps 23-51):
+    // MuJoCo's soft contact lets the foot sink and turn where rapier's holds it.
+    let (error, t, k) = worst;
+    println!("hopper against MuJoCo: worst difference {error:.3} (qpos {k}, control step {t})");
+    assert!(
+        error < 0.15,
+        "qpos {k} differs from MuJoCo's by {error} at control step {t}"
+    );
+}
+
 /// Energy (kinetic and gravitational) of every moving body of `w`.
 fn energy(w: &rapier3d::prelude::PhysicsWorld, g: f32) -> f32 {
     w.bodies

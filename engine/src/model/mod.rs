@@ -328,6 +328,10 @@ impl Model {
         physics.gravity = self.robot.gravity;
         physics.integration_parameters.dt = self.summary.timestep;
         physics.integration_parameters.num_solver_iterations = 1;
+        // No continuous collision detection, as in MuJoCo: rapier's default sweeps every
+        // fast dynamic body each step. Off, the accuracy tests against MuJoCo read the same
+        // to the digit and a 300k-step half-cheetah run returns the same; 1-5 % faster.
+        physics.integration_parameters.max_ccd_substeps = 0;
         // rapier times every stage of a step by default: 2-8 % of these models' steps.
         physics.physics_pipeline.counters.disable();
         let robot = self.robot.clone();
