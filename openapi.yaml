@@ -738,7 +738,7 @@ components:
             forward:
               type: object
               additionalProperties: false
-              description: "The forward template (gymnasium v5 locomotion): reward terms forward, healthy, ctrl, speed (the goal term)"
+              description: "The forward template (gymnasium v5 locomotion): reward terms forward, healthy, ctrl, speed (the goal term), contact"
               properties:
                 frame_skip: { type: integer, minimum: 1, maximum: 100, default: 5 }
                 torso: { type: string, nullable: true, description: "The body whose x velocity is the forward speed (default: the model's first body)" }
@@ -749,6 +749,7 @@ components:
                 reset_noise: { type: number, minimum: 0, default: 0.1 }
                 target_speed: { type: number, exclusiveMinimum: true, minimum: 0, default: 1 }
                 velocity_clip: { type: number, exclusiveMinimum: true, minimum: 0, nullable: true }
+                contact_force_range: { type: array, items: { type: number }, minItems: 2, maxItems: 2, nullable: true, description: "Observe every body's external contact wrench (MuJoCo's cfrc_ext: torque, then force, world frame) clipped to this range, and charge their squares in the contact term (weight 5e-4; Ant-v5: [-1, 1]). Neither when absent" }
             velocity_tracking:
               type: object
               additionalProperties: false

@@ -367,6 +367,12 @@ async fn a_job_trains_a_template_over_an_uploaded_model_to_its_policy() {
         field(&app.post("/v1/jobs", &wrong).await),
         "task_params.weights.torque"
     );
+    let mut backwards = spec.clone();
+    backwards["model"]["forward"]["contact_force_range"] = json!([1.0, -1.0]);
+    assert_eq!(
+        field(&app.post("/v1/jobs", &backwards).await),
+        "model.forward.contact_force_range"
+    );
     let mut unknown = spec.clone();
     unknown["model"]["id"] = json!("0".repeat(64));
     assert_eq!(field(&app.post("/v1/jobs", &unknown).await), "model.id");

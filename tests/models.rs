@@ -330,6 +330,127 @@ fn gymnasiums_hopper_follows_mujocos_trajectory_under_the_same_open_loop_control
     );
 }
 
+#[test]
+fn gymnasiums_ant_at_rest_bears_its_weight_in_its_contact_wrenches_as_in_mujoco() {
+    let file = gymnasium_assets().join("ant.xml");
+    // MuJoCo's `cfrc_ext` after 500 physics steps at rest (gymnasium's Ant-v5 reads it
+    // after `mj_rnePostConstraint`), the world body left out as Ant-v5 leaves it out.
+    let mujoco: Vec<f32> = py(&format!(
+        "import mujoco\nm = mujoco.MjModel.from_xml_path('{}')\nd = mujoco.MjData(m)\nfor _ in range(500):\n    mujoco.mj_step(m, d)\nmujoco.mj_rnePostConstraint(m, d)\nprint(' '.join(str(v) for v in d.cfrc_ext[1:].flatten()))\nprint(float(m.body_mass.sum()) * 9.81)",
+        file.display()
+    ))
+    .split_whitespace()
+    .map(|v| v.parse().unwrap())
+    .collect();
+    let (mujoco, weight) = (&mujoco[..mujoco.len() - 1], mujoco[mujoco.len() - 1]);
+    let model = load(&file).unwrap();
+    let bodies = model.summary().bodies.len();
+    assert_eq!(mujoco.len(), 6 * bodies);
+    let rest = |range: [f32; 2]| {
+        let params = ForwardParams {
+            reset_noise: 0.0,
+            terminate_when_unhealthy: false,
+            contact_force_range: Some(range),
+            ..ForwardParams::default()
+        };
+        let source = TaskSource::forward(model.clone(), params);
+        let info = source.info().clone();
+        let mut task = source.make();
+        task.reset(&mut rand_pcg::Pcg64::seed_from_u64(1));
+        let mut terms = vec![0.0; info.reward_terms.len()];
+        let policy = vec![0.0; info.action_dim()];
+        let action: Vec<f32> = (0..info.action_dim())
+            .map(|j| to_task_units(0.0, info.action_bounds(j)))
+            .collect();
+        let contact = info
+            .reward_terms
+            .iter()
+            .position(|t| t.name == "contact")
+            .unwrap();
+        let mut obs = vec![0.0; info.obs_dim()];
+        let (mut mean, mut cost) = (vec![0.0; 6 * bodies], Vec::new());
+        for i in 0..200 {
+            task.step(&action, &policy, &mut terms, &mut [0.0]);
+            task.observe(&mut obs);
+            let wrenches = &obs[obs.len() - 6 * bodies..];
+            if i >= 100 {
+                for (m, w) in mean.iter_mut().zip(wrenches) {
+                    *m += w / 100.0;
+                }
+            }
+            cost.push((terms[contact], wrenches.to_vec()));
+        }
+        (mean, cost)
+    };
+    // Unclipped, averaged over the last 100 of 200 control steps: the floor holds the ant
+    // up by its weight, as in MuJoCo, with nothing sideways and no net torque about the
+    // centre of mass (gravity acts there). Seen: 8.932 N up against 8.936 N of weight,
+    // 0.013 N sideways, 0.006 N m. A single step's wrenches are not as balanced (0.9 N
+    // sideways): one solver iteration per step leaves the limp ant's feet jittering (its
+    // fastest body at 5 cm/s), where MuJoCo's solver iterates to its tolerance.
+    let (wrenches, _) = rest([-1e6, 1e6]);
+    let total = |c: usize| wrenches.chunks(6).map(|w| w[c]).sum::<f32>();
+    println!(
+        "ant at rest: contact force {:.3} N up (weight {weight:.3} N), sideways ({:.3}, {:.3}) N, net torque ({:.3}, {:.3}, {:.3}) N m",
+        total(5),
+        total(3),
+        total(4),
+        total(0),
+        total(1),
+        total(2)
+    );
+    assert!(
+        (total(5) - weight).abs() < 0.01 * weight,
+        "{} N, weight {weight} N",
+        total(5)
+    );
+    for c in 0..5 {
+        assert!(
+            total(c).abs() < 0.01 * weight,
+            "component {c}: {}",
+            total(c)
+        );
+    }
+    // Each foot bears about a quarter of the weight, as in MuJoCo (seen: 2.03-2.43 N
+    // against 2.23 N each: four feet on a plane share even the weight in a way statics
+    // alone does not set, and MuJoCo's soft contacts share it evenly), and friction holds
+    // it inward against its legs' splaying, as in MuJoCo (seen: 0.37-1.58 N against 1.21
+    // N, each within a few degrees of MuJoCo's direction; asked: the same half-plane).
+    // The bodies MuJoCo finds no contact on have none here.
+    for (k, (ours, theirs)) in wrenches.chunks(6).zip(mujoco.chunks(6)).enumerate() {
+        assert!(
+            (ours[5] - theirs[5]).abs() < 0.15 * weight / 4.0,
+            "body {k}: {} N up, MuJoCo {} N",
+            ours[5],
+            theirs[5]
+        );
+        let inward = ours[3] * theirs[3] + ours[4] * theirs[4];
+        if theirs[5] != 0.0 {
+            assert!(
+                inward > 0.0,
+                "body {k}: friction {ours:?}, MuJoCo's {theirs:?}"
+            );
+        } else {
+            assert!(ours.iter().all(|&w| w == 0.0), "body {k}: {ours:?}");
+        }
+    }
+    // Ant-v5's range: each foot's upward 2.2 N is clipped to 1, and each step's cost is
+    // the sum of the squares of what that step observes.
+    let (_, steps) = rest([-1.0, 1.0]);
+    for (cost, clipped) in &steps[100..] {
+        assert!(clipped.iter().all(|w| w.abs() <= 1.0));
+        assert!(
+            clipped.iter().filter(|&&w| w == 1.0).count() >= 4,
+            "{clipped:?}"
+        );
+        let squares: f32 = clipped.iter().map(|w| w * w).sum();
+        assert!(
+            (cost + squares).abs() < 1e-5,
+            "cost {cost}, squares {squares}"
+        );
+    }
+}
+
 /// Energy (kinetic and gravitational) of every moving body of `w`.
 fn energy(w: &rapier3d::prelude::PhysicsWorld, g: f32) -> f32 {
     w.bodies

@@ -9,12 +9,14 @@
 //!   beyond the control range costs more, as in IsaacLab);
 //! - `healthy`: 1 while the health rule holds (torso height, pitch for planar walkers,
 //!   and the observed state, within their ranges), 0 otherwise and 0 without a rule;
-//! - `speed` (the goal term, for GAGE's g): `clip(v / target_speed, 0, 1)`.
+//! - `speed` (the goal term, for GAGE's g): `clip(v / target_speed, 0, 1)`;
+//! - `contact`: `-sum w_i^2` over the components of every body's external contact wrench
+//!   (Ant-v5's `cfrc_ext`) clipped to `contact_force_range`, 0 without one.
 //!
 //! Observations: `qpos` without the root's x and y (gymnasium's
 //! `exclude_current_positions_from_observation`), then `qvel`, optionally clipped
-//! (Hopper and Walker2d clip it to +-10). Contact forces (Ant's `cfrc_ext`) are not
-//! observed and there is no contact cost. Reset: the built pose plus uniform noise of
+//! (Hopper and Walker2d clip it to +-10), then with `contact_force_range` the clipped
+//! contact wrenches, 6 per body (Ant-v5's `include_cfrc_ext_in_observation`). Reset: the built pose plus uniform noise of
 //! `reset_noise` on every generalized coordinate and `reset_noise` times a standard
 //! normal on every velocity (a free root's orientation is perturbed by a rotation
 //! vector rather than by adding noise to its quaternion).
@@ -67,6 +69,11 @@ pub struct ForwardParams {
     /// Clip each observed velocity to `+-velocity_clip` (Hopper, Walker2d: 10).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub velocity_clip: Option<f32>,
+    /// Observe every body's external contact wrench (torque and force, MuJoCo's
+    /// `cfrc_ext`), each component clipped to this range, and charge their squares in the
+    /// `contact` term (Ant-v5: -1-1, both on by default there). Neither when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contact_force_range: Option<[f32; 2]>,
 }
 
 fn default_frame_skip() -> usize {
@@ -94,6 +101,7 @@ impl Default for ForwardParams {
             reset_noise: default_reset_noise(),
             target_speed: default_target_speed(),
             velocity_clip: None,
+            contact_force_range: None,
         }
     }
 }
@@ -109,6 +117,7 @@ impl ForwardParams {
             ("healthy_z", self.healthy_z),
             ("healthy_pitch", self.healthy_pitch),
             ("healthy_state", self.healthy_state),
+            ("contact_force_range", self.contact_force_range),
         ] {
             if let Some([lo, hi]) = range {
                 if lo.is_nan() || hi.is_nan() || lo >= hi {
@@ -149,6 +158,21 @@ pub fn info(model: &Model, params: &ForwardParams) -> TaskInfo {
             Some(c) => Component::within(name, c),
             None => Component::free(name),
         });
+    }
+    if let Some([lo, hi]) = params.contact_force_range {
+        for (k, body) in s.bodies.iter().enumerate() {
+            let body = body
+                .name
+                .clone()
+                .unwrap_or_else(|| format!("body{}", k + 1));
+            for part in ["tx", "ty", "tz", "fx", "fy", "fz"] {
+                observations.push(Component {
+                    name: format!("{body}_contact_{part}"),
+                    low: Some(lo),
+                    high: Some(hi),
+                });
+            }
+        }
     }
     let actions = s
         .actuators
@@ -203,6 +227,14 @@ pub fn info(model: &Model, params: &ForwardParams) -> TaskInfo {
                 Some(1.0),
                 "clip(forward speed / target_speed, 0, 1)",
             ),
+            // gymnasium Ant-v5's contact_cost_weight.
+            term(
+                "contact",
+                TermKind::Auxiliary,
+                5e-4,
+                None,
+                "-sum of the squared components of the bodies' clipped contact wrenches (0 without contact_force_range)",
+            ),
         ],
         episode_metrics: vec!["distance".into()],
         default_episode_length: 1000,
@@ -224,6 +256,9 @@ pub struct Forward {
     excluded: Vec<usize>,
     /// Scratch for `qpos` and `qvel`, written by `observe` (which takes `&self`).
     state: RefCell<(Vec<f32>, Vec<f32>)>,
+    /// Scratch for the bodies' contact wrenches, 6 per body (empty without
+    /// `contact_force_range`).
+    wrenches: RefCell<Vec<f32>>,
 }
 
 impl Forward {
@@ -236,6 +271,20 @@ impl Forward {
             robot,
             excluded: Coordinates::new(model).root_xy,
             state: RefCell::new((vec![0.0; nq], vec![0.0; nv])),
+            wrenches: RefCell::new(match params.contact_force_range {
+                Some(_) => vec![0.0; 6 * model.summary().bodies.len()],
+                None => Vec::new(),
+            }),
+        }
+    }
+
+    /// The bodies' contact wrenches clipped to `contact_force_range`, into `wrenches`.
+    fn clipped_contact_wrenches(&self, wrenches: &mut [f32]) {
+        if let Some([lo, hi]) = self.params.contact_force_range {
+            self.robot.contact_wrenches(wrenches);
+            for w in wrenches.iter_mut() {
+                *w = if w.is_finite() { w.clamp(lo, hi) } else { 0.0 };
+            }
         }
     }
 
@@ -291,6 +340,9 @@ impl Task for Forward {
             };
             i += 1;
         }
+        let mut wrenches = self.wrenches.borrow_mut();
+        self.clipped_contact_wrenches(&mut wrenches);
+        obs[i..i + wrenches.len()].copy_from_slice(&wrenches);
         zero_non_finite(obs);
     }
 
@@ -325,6 +377,10 @@ impl Task for Forward {
             0.0
         };
         terms[2] = -ctrl_cost;
+        let mut wrenches = std::mem::take(self.wrenches.get_mut());
+        self.clipped_contact_wrenches(&mut wrenches);
+        terms[4] = -wrenches.iter().map(|w| w * w).sum::<f32>();
+        *self.wrenches.get_mut() = wrenches;
         terms[3] = if finite {
             (v / self.params.target_speed).clamp(0.0, 1.0)
         } else {
@@ -392,7 +448,7 @@ mod tests {
         let mut task = source.make();
         let mut rng = rand_pcg::Pcg64::new(1, 1);
         task.reset(&mut rng);
-        let mut terms = vec![0.0; 4];
+        let mut terms = vec![0.0; 5];
         let mut metrics = vec![0.0; 1];
         let mut distance = 0.0;
         for _ in 0..20 {
@@ -423,7 +479,7 @@ mod tests {
         let mut task = source.make();
         let mut rng = rand_pcg::Pcg64::new(1, 1);
         task.reset(&mut rng);
-        let (mut terms, mut metrics) = (vec![0.0; 4], vec![0.0; 1]);
+        let (mut terms, mut metrics) = (vec![0.0; 5], vec![0.0; 1]);
         assert!(
             task.step(&[0.0, 0.0], &[0.0, 0.0], &mut terms, &mut metrics)
                 .terminated
@@ -456,7 +512,7 @@ mod tests {
         let (_, source) = sled(params);
         let mut task = source.make();
         task.reset(&mut rand_pcg::Pcg64::new(1, 1));
-        let (mut terms, mut metrics) = (vec![0.0; 4], vec![0.0; 1]);
+        let (mut terms, mut metrics) = (vec![0.0; 5], vec![0.0; 1]);
         let first = task.step(&[0.0, 0.0], &[0.0, 0.0], &mut terms, &mut metrics);
         assert!(!first.terminated);
         assert_eq!(terms[1], 1.0);

@@ -119,6 +119,8 @@ pub struct ModelRobot {
     pub handles: MjcfRobotHandles<Option<MultibodyJointHandle>>,
     pub layout: StateLayout,
     torso: RigidBodyHandle,
+    /// The rigid body of each of the model's bodies, in the summary's order.
+    bodies: Vec<RigidBodyHandle>,
     /// A link of the robot's multibody, for the reset's noise.
     multibody: Option<MultibodyJointHandle>,
 }
@@ -143,11 +145,15 @@ impl ModelRobot {
             .unwrap_or(0);
         // MJCF body i (world = 0) is the last rapier body made for it: the loader puts
         // intermediate bodies for a body's extra joints before it.
-        let torso = model
-            .rapier_body_of(torso_index + 1)
-            .and_then(|i| handles.bodies.get(i).cloned().flatten())
-            .map(|b| b.body)
-            .unwrap_or_else(RigidBodyHandle::invalid);
+        let body_of = |k: usize| {
+            model
+                .rapier_body_of(k + 1)
+                .and_then(|i| handles.bodies.get(i).cloned().flatten())
+                .map(|b| b.body)
+                .unwrap_or_else(RigidBodyHandle::invalid)
+        };
+        let torso = body_of(torso_index);
+        let bodies = (0..s.bodies.len()).map(body_of).collect();
         let multibody = handles.joints.iter().find_map(|j| j.joint);
         Self {
             world: World::new(physics),
@@ -155,6 +161,7 @@ impl ModelRobot {
             handles,
             layout,
             torso,
+            bodies,
             multibody,
         }
     }
@@ -182,6 +189,61 @@ impl ModelRobot {
                     .any(|p| p.has_any_active_contact())
             })
         })
+    }
+
+    /// Each of the model's bodies' external contact wrench over the last physics step, as
+    /// MuJoCo's `cfrc_ext` has it: torque then force, 6 per body in the summary's order,
+    /// in the world frame, the torque about the robot's centre of mass (MuJoCo's is about
+    /// the centre of mass of the body's kinematic tree: the same for a model of one tree).
+    /// A contact's force is its normal and friction impulses over the step's time; both
+    /// bodies of a contact between two of the model's bodies get it, in opposite signs.
+    pub fn contact_wrenches(&self, out: &mut [f32]) {
+        out.fill(0.0);
+        let w = &self.world.physics;
+        let (mut mass, mut moment) = (0.0, Vector::ZERO);
+        for (_, b) in w.bodies.iter().filter(|(_, b)| b.is_dynamic()) {
+            mass += b.mass();
+            moment += b.center_of_mass() * b.mass();
+        }
+        let com = if mass > 0.0 { moment / mass } else { moment };
+        let inv_dt = 1.0 / w.integration_parameters.dt;
+        let slot = |c: ColliderHandle| {
+            let body = w.colliders.get(c)?.parent()?;
+            self.bodies.iter().position(|&b| b == body)
+        };
+        for pair in w.narrow_phase.contact_pairs() {
+            let slots = [slot(pair.collider1), slot(pair.collider2)];
+            if slots == [None, None] {
+                continue;
+            }
+            for m in pair.solver_manifolds() {
+                for contact in &m.data.solver_contacts {
+                    let Some(point) = m.points.get(contact.contact_indices()[0] as usize) else {
+                        continue;
+                    };
+                    let (p1, p2) = m.data.solver_contact_world_points(contact, &w.bodies);
+                    let arm = (p1 + p2) * 0.5 - com;
+                    // The impulses on the first collider's body: the normal one pushes it
+                    // away from the second (the manifold's normal points from the first to
+                    // the second); the friction one is stored in the world frame, as the
+                    // step's one solver iteration applied it.
+                    let force = (point.data.warmstart_tangent_world
+                        - m.data.normal * point.data.impulse)
+                        * inv_dt;
+                    for (slot, f) in slots.into_iter().zip([force, -force]) {
+                        if let Some(k) = slot {
+                            let t = arm.cross(f);
+                            for (o, v) in out[6 * k..6 * k + 6]
+                                .iter_mut()
+                                .zip([t.x, t.y, t.z, f.x, f.y, f.z])
+                            {
+                                *o += v;
+                            }
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// Back to the built pose, plus uniform noise of `noise` on every generalized
