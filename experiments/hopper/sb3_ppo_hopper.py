@@ -1,0 +1,56 @@
+"""Stable-Baselines3's PPO on gymnasium's Hopper-v5 (MuJoCo), with the settings that
+ppo_sb3_settings.json gives this repository's PPO: the reference that says whether those
+settings hop on MuJoCo's physics in 1M steps.
+
+Usage: target/torch-venv/bin/python experiments/hopper/sb3_ppo_hopper.py SEED [STEPS]
+(bench/torch-venv.sh makes target/torch-venv; add mujoco==4.2.0, gymnasium==1.4.0 and
+imageio to it). Prints three deterministic episodes: return, length, distance.
+"""
+
+import sys
+
+import gymnasium as gym
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecNormalize
+
+torch.set_num_threads(1)
+seed = int(sys.argv[1])
+steps = int(sys.argv[2]) if len(sys.argv) > 2 else 1_000_000
+# SB3 normalizes rewards by the running return's spread; this repository's spec scales
+# them by a constant instead (the control step, 0.008 s).
+env = VecNormalize(make_vec_env("Hopper-v5", n_envs=1, seed=seed), gamma=0.99)
+model = PPO(
+    "MlpPolicy",
+    env,
+    n_steps=2048,
+    batch_size=64,
+    n_epochs=10,
+    learning_rate=3e-4,
+    ent_coef=0.0,
+    clip_range=0.2,
+    gae_lambda=0.95,
+    gamma=0.99,
+    max_grad_norm=0.5,
+    vf_coef=0.5,
+    seed=seed,
+    policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64])),
+    verbose=0,
+)
+model.learn(steps)
+env.training = False
+evaluation = gym.make("Hopper-v5")
+for episode in range(3):
+    obs, _ = evaluation.reset(seed=100 + episode)
+    x0 = evaluation.unwrapped.data.qpos[0]
+    total, length = 0.0, 0
+    while True:
+        action, _ = model.predict(env.normalize_obs(obs), deterministic=True)
+        obs, reward, terminated, truncated, _ = evaluation.step(action)
+        total += reward
+        length += 1
+        if terminated or truncated:
+            break
+    distance = evaluation.unwrapped.data.qpos[0] - x0
+    print(f"seed {seed} episode {episode}: return {total:.1f}, length {length}, distance {distance:.2f} m")
