@@ -132,6 +132,14 @@ fn random_action(
     (policy, action)
 }
 
+/// Every control at its range's middle: the policy's output 0, and the action it maps to.
+fn middle_controls(info: &engine::tasks::TaskInfo) -> (Vec<f32>, Vec<f32>) {
+    let action = (0..info.action_dim())
+        .map(|j| to_task_units(0.0, info.action_bounds(j)))
+        .collect();
+    (vec![0.0; info.action_dim()], action)
+}
+
 /// MuJoCo on `file` under uniformly random controls for 1,000 control steps of 5
 /// physics steps: the most any limited hinge or slide passed its range by (rad or m).
 fn mujoco_limit_violation(file: &Path) -> f32 {
@@ -233,10 +241,7 @@ fn gymnasiums_ant_stands_on_velocity_tracking_servos_and_sinks_without_them() {
     let mut task = source.make();
     task.reset(&mut rand_pcg::Pcg64::seed_from_u64(1));
     let mut terms = vec![0.0; info.reward_terms.len()];
-    let policy = vec![0.0; info.action_dim()];
-    let action: Vec<f32> = (0..info.action_dim())
-        .map(|j| to_task_units(0.0, info.action_bounds(j)))
-        .collect();
+    let (policy, action) = middle_controls(&info);
     for i in 0..250 {
         let step = task.step(&action, &policy, &mut terms, &mut []);
         assert!(!step.terminated, "the base touched the floor at step {i}");
@@ -358,10 +363,7 @@ fn gymnasiums_ant_at_rest_bears_its_weight_in_its_contact_wrenches_as_in_mujoco(
         let mut task = source.make();
         task.reset(&mut rand_pcg::Pcg64::seed_from_u64(1));
         let mut terms = vec![0.0; info.reward_terms.len()];
-        let policy = vec![0.0; info.action_dim()];
-        let action: Vec<f32> = (0..info.action_dim())
-            .map(|j| to_task_units(0.0, info.action_bounds(j)))
-            .collect();
+        let (policy, action) = middle_controls(&info);
         let contact = info
             .reward_terms
             .iter()
