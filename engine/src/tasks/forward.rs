@@ -16,10 +16,11 @@
 //! Observations: `qpos` without the root's x and y (gymnasium's
 //! `exclude_current_positions_from_observation`), then `qvel`, optionally clipped
 //! (Hopper and Walker2d clip it to +-10), then with `contact_force_range` the clipped
-//! contact wrenches, 6 per body (Ant-v5's `include_cfrc_ext_in_observation`). Reset: the built pose plus uniform noise of
-//! `reset_noise` on every generalized coordinate and `reset_noise` times a standard
-//! normal on every velocity (a free root's orientation is perturbed by a rotation
-//! vector rather than by adding noise to its quaternion).
+//! contact wrenches, 6 per body (Ant-v5's `include_cfrc_ext_in_observation`). Reset:
+//! the built pose plus uniform noise of `reset_noise` on every generalized coordinate
+//! and `reset_noise` times a standard normal on every velocity (a free root's
+//! orientation is perturbed by a rotation vector rather than by adding noise to its
+//! quaternion).
 
 use std::cell::RefCell;
 use std::sync::Arc;
