@@ -272,7 +272,7 @@ fn gymnasiums_ant_stands_on_velocity_tracking_servos_and_sinks_without_them() {
 }
 
 /// The open-loop controls of the hopper trajectory test: every actuator a sine of its own
-/// phase, half the control range, for `steps` control steps.
+/// phase, half the control range, for `STEPS` control steps.
 const OPEN_LOOP: &str = "[[0.5 * np.sin(0.15 * t + j) for j in range(m.nu)] for t in range(STEPS)]";
 
 #[test]
@@ -324,9 +324,10 @@ fn gymnasiums_hopper_follows_mujocos_trajectory_under_the_same_open_loop_control
             }
         }
     }
-    // Seen: the positions within 0.03 m, the hinges within 0.08 rad but the foot's, which
-    // differs by 0.07-0.12 rad while it presses on the floor (control steps 23-51):
-    // MuJoCo's soft contact lets the foot sink and turn where rapier's holds it.
+    // Seen: x within 0.03 m, the height within 0.06 m, the pitch, thigh and leg within
+    // 0.08 rad; the foot's hinge differs the most, 0.07-0.12 rad while it presses on the
+    // floor (control steps 23-51): MuJoCo's soft contact lets the foot sink and turn
+    // where rapier's holds it.
     let (error, t, k) = worst;
     println!("hopper against MuJoCo: worst difference {error:.3} (qpos {k}, control step {t})");
     assert!(
