@@ -332,6 +332,12 @@ impl Model {
         // fast dynamic body each step. Off, the accuracy tests against MuJoCo read the same
         // to the digit and a 300k-step half-cheetah run returns the same; 1-5 % faster.
         physics.integration_parameters.max_ccd_substeps = 0;
+        // No incremental re-optimization of the broad phase's tree, which rapier runs every
+        // step for scenes of many moving colliders: a robot has tens, moving together, and
+        // its world is reset to the built tree every episode. Training runs 7-8 %
+        // (half_cheetah) and 19-24 % (ant) faster with the same returns to the digit.
+        physics.broad_phase =
+            BroadPhaseBvh::with_optimization_strategy(BvhOptimizationStrategy::None);
         // rapier times every stage of a step by default: 2-8 % of these models' steps.
         physics.physics_pipeline.counters.disable();
         let robot = self.robot.clone();
