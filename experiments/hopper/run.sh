@@ -15,5 +15,5 @@ for seed in 1 2 3 4; do
 done
 target/torch-venv/bin/pip install --quiet "mujoco==4.2.0" "gymnasium==1.4.0" imageio
 for seed in 1 2; do
-  target/torch-venv/bin/python experiments/hopper/sb3_ppo_hopper.py $seed
+  target/torch-venv/bin/python experiments/hopper/sb3_ppo.py $seed
 done
