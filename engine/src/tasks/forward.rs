@@ -257,9 +257,9 @@ pub struct Forward {
     excluded: Vec<usize>,
     /// Scratch for `qpos` and `qvel`, written by `observe` (which takes `&self`).
     state: RefCell<(Vec<f32>, Vec<f32>)>,
-    /// Scratch for the bodies' contact wrenches, 6 per body (empty without
-    /// `contact_force_range`).
-    wrenches: RefCell<Vec<f32>>,
+    /// The bodies' clipped contact wrenches after the last reset or step, 6 per body
+    /// (empty without `contact_force_range`): what `observe` shows and `step` charges.
+    wrenches: Vec<f32>,
 }
 
 impl Forward {
@@ -272,18 +272,18 @@ impl Forward {
             robot,
             excluded: Coordinates::new(model).root_xy,
             state: RefCell::new((vec![0.0; nq], vec![0.0; nv])),
-            wrenches: RefCell::new(match params.contact_force_range {
+            wrenches: match params.contact_force_range {
                 Some(_) => vec![0.0; 6 * model.summary().bodies.len()],
                 None => Vec::new(),
-            }),
+            },
         }
     }
 
-    /// The bodies' contact wrenches clipped to `contact_force_range`, into `wrenches`.
-    fn clipped_contact_wrenches(&self, wrenches: &mut [f32]) {
+    /// `wrenches` from the world as it is, clipped to `contact_force_range`.
+    fn update_wrenches(&mut self) {
         if let Some([lo, hi]) = self.params.contact_force_range {
-            self.robot.contact_wrenches(wrenches);
-            for w in wrenches.iter_mut() {
+            self.robot.contact_wrenches(&mut self.wrenches);
+            for w in self.wrenches.iter_mut() {
                 *w = if w.is_finite() { w.clamp(lo, hi) } else { 0.0 };
             }
         }
@@ -320,6 +320,7 @@ impl Task for Forward {
 
     fn reset(&mut self, rng: &mut dyn rand::RngCore) {
         self.robot.reset(rng, self.params.reset_noise);
+        self.update_wrenches();
     }
 
     fn observe(&self, obs: &mut [f32]) {
@@ -341,9 +342,7 @@ impl Task for Forward {
             };
             i += 1;
         }
-        let mut wrenches = self.wrenches.borrow_mut();
-        self.clipped_contact_wrenches(&mut wrenches);
-        obs[i..i + wrenches.len()].copy_from_slice(&wrenches);
+        obs[i..i + self.wrenches.len()].copy_from_slice(&self.wrenches);
         zero_non_finite(obs);
     }
 
@@ -378,10 +377,8 @@ impl Task for Forward {
             0.0
         };
         terms[2] = -ctrl_cost;
-        let mut wrenches = std::mem::take(self.wrenches.get_mut());
-        self.clipped_contact_wrenches(&mut wrenches);
-        terms[4] = -wrenches.iter().map(|w| w * w).sum::<f32>();
-        *self.wrenches.get_mut() = wrenches;
+        self.update_wrenches();
+        terms[4] = -self.wrenches.iter().map(|w| w * w).sum::<f32>();
         terms[3] = if finite {
             (v / self.params.target_speed).clamp(0.0, 1.0)
         } else {
