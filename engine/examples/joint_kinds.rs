@@ -5,15 +5,15 @@
 //! constraint between two free bodies. This probe steps each file both ways, zero
 //! control, one thread, and prints the physics steps per second after the robot has
 //! settled, the worst distance between a joint's two anchors over the run, and the lowest
-//! point of the robot at the end. Both worlds use the service's settings
-//! (`Model::instantiate`): one solver iteration, no CCD, no broad-phase re-optimization,
-//! timers off, MuJoCo's contact rules; impulse joints also at four iterations.
+//! point of the robot at the end. Both worlds are the service's (`model_world`, MuJoCo's
+//! contact rules), impulse joints also at four solver iterations instead of one.
 //!
 //! `cargo run --release -p engine --example joint_kinds -- DIR` (DIR holding gymnasium's
 //! `ant.xml`, `half_cheetah.xml` and `humanoid.xml`).
 
 use std::time::Instant;
 
+use engine::model::{model_world, mujoco_contact_rule};
 use rapier3d::prelude::*;
 use rapier3d_mjcf::{ContactFilterMode, MjcfLoaderOptions, MjcfMultibodyOptions, MjcfRobot};
 
@@ -40,13 +40,8 @@ fn load(path: &str, joints: Joints, iterations: usize) -> Result<Probe, String> 
     };
     let (robot, model) =
         MjcfRobot::from_file(path, options).map_err(|e| format!("{path}: {e:#}"))?;
-    let mut world = PhysicsWorld::new();
-    world.gravity = robot.gravity;
-    world.integration_parameters.dt = model.option.timestep as f32;
+    let mut world = model_world(robot.gravity, model.option.timestep as f32);
     world.integration_parameters.num_solver_iterations = iterations;
-    world.integration_parameters.max_ccd_substeps = 0;
-    world.broad_phase = BroadPhaseBvh::with_optimization_strategy(BvhOptimizationStrategy::None);
-    world.physics_pipeline.counters.disable();
     let impulse_joints = match joints {
         Joints::Impulse => robot
             .insert_using_impulse_joints(
@@ -69,15 +64,7 @@ fn load(path: &str, joints: Joints, iterations: usize) -> Result<Probe, String> 
             Vec::new()
         }
     };
-    for (_, c) in world.colliders.iter_mut() {
-        let g = c.collision_groups();
-        c.set_collision_groups(InteractionGroups::new(
-            g.memberships,
-            g.filter,
-            InteractionTestMode::Or,
-        ));
-        c.set_friction_combine_rule(CoefficientCombineRule::Max);
-    }
+    mujoco_contact_rule(&mut world.colliders);
     Ok(Probe {
         world,
         impulse_joints,

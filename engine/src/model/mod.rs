@@ -324,22 +324,7 @@ impl Model {
     /// limits more under random full torques (the ant's by 0.12 rad against 0.03), still
     /// less than MuJoCo's soft limits on the same files. Each is tested against MuJoCo.
     pub fn instantiate(&self) -> Instance {
-        let mut physics = PhysicsWorld::new();
-        physics.gravity = self.robot.gravity;
-        physics.integration_parameters.dt = self.summary.timestep;
-        physics.integration_parameters.num_solver_iterations = 1;
-        // No continuous collision detection, as in MuJoCo: rapier's default sweeps every
-        // fast dynamic body each step. Off, the accuracy tests against MuJoCo read the same
-        // to the digit and a 300k-step half-cheetah run returns the same; 1-5 % faster.
-        physics.integration_parameters.max_ccd_substeps = 0;
-        // No incremental re-optimization of the broad phase's tree, which rapier runs every
-        // step for scenes of many moving colliders: a robot has tens, moving together, and
-        // its world is reset to the built tree every episode. Training runs 7-8 %
-        // (half_cheetah) and 19-24 % (ant) faster with the same returns to the digit.
-        physics.broad_phase =
-            BroadPhaseBvh::with_optimization_strategy(BvhOptimizationStrategy::None);
-        // rapier times every stage of a step by default: 2-8 % of these models' steps.
-        physics.physics_pipeline.counters.disable();
+        let mut physics = model_world(self.robot.gravity, self.summary.timestep);
         let robot = self.robot.clone();
         let layout_source = robot.qpos_dofs.clone();
         let handles = robot.insert_using_multibody_joints(
@@ -360,6 +345,27 @@ impl Model {
             layout,
         }
     }
+}
+
+/// A model's world before its robot is inserted: the model's gravity and time step, and
+/// the solver settings every model world runs with.
+pub fn model_world(gravity: Vector, timestep: f32) -> PhysicsWorld {
+    let mut physics = PhysicsWorld::new();
+    physics.gravity = gravity;
+    physics.integration_parameters.dt = timestep;
+    physics.integration_parameters.num_solver_iterations = 1;
+    // No continuous collision detection, as in MuJoCo: rapier's default sweeps every
+    // fast dynamic body each step. Off, the accuracy tests against MuJoCo read the same
+    // to the digit and a 300k-step half-cheetah run returns the same; 1-5 % faster.
+    physics.integration_parameters.max_ccd_substeps = 0;
+    // No incremental re-optimization of the broad phase's tree, which rapier runs every
+    // step for scenes of many moving colliders: a robot has tens, moving together, and
+    // its world is reset to the built tree every episode. Training runs 7-8 %
+    // (half_cheetah) and 19-24 % (ant) faster with the same returns to the digit.
+    physics.broad_phase = BroadPhaseBvh::with_optimization_strategy(BvhOptimizationStrategy::None);
+    // rapier times every stage of a step by default: 2-8 % of these models' steps.
+    physics.physics_pipeline.counters.disable();
+    physics
 }
 
 /// The lowest z of any collider of `robot` but the floor, at its built pose; 0 when it
@@ -392,7 +398,7 @@ fn lowest_collider_z(colliders: &ColliderSet) -> Option<f32> {
 ///   out; its asymmetric one, under rapier's AND test, drops the floor);
 /// - a contact's friction is the larger of the two geoms' (rapier averages them by
 ///   default: gymnasium's cheetah, 0.4 on a floor of 1, would slide at 0.7 instead of 1).
-fn mujoco_contact_rule(colliders: &mut ColliderSet) {
+pub fn mujoco_contact_rule(colliders: &mut ColliderSet) {
     for (_, c) in colliders.iter_mut() {
         let g = c.collision_groups();
         c.set_collision_groups(InteractionGroups::new(
