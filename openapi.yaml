@@ -1284,7 +1284,11 @@ components:
                 type: object
                 properties:
                   name: { type: string }
-                  kind: { type: string, enum: [motor, position] }
+                  kind: { type: string, enum: [motor, position, general] }
+                  transmission:
+                    type: string
+                    enum: [joint, tendon]
+                    description: What the actuator acts through; `joint` names the joint or the fixed tendon.
                   joint: { type: string }
                   ctrl_range: { type: array, items: { type: number } }
                   gear: { type: number }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
 
-use engine::model::{Model, ModelError};
+use engine::model::Model;
 use engine::tasks::forward::ForwardParams;
 use engine::tasks::velocity_tracking::VelocityTrackingParams;
 use engine::tasks::{to_task_units, TaskSource};
@@ -84,34 +84,201 @@ fn gymnasiums_robots_load_with_mujocos_mass_and_degrees_of_freedom() {
             s.total_mass
         );
         assert!(!s.actuators.is_empty(), "{file}");
+        // No joint tied to another: MuJoCo's tendons here only measure (the humanoid's
+        // two), and the loader's rigid coupling of a tendon's joints is undone.
+        let world = model.instantiate();
+        assert!(
+            world
+                .physics
+                .multibody_joints
+                .multibodies()
+                .all(|mb| mb.couplings().is_empty()),
+            "{file}: joints coupled"
+        );
     }
 }
 
-#[test]
-fn dm_controls_quadruped_is_refused_with_what_cannot_be_expressed() {
-    let suite = PathBuf::from(
+/// `forward` over `model` for open-loop comparisons with MuJoCo: no reset noise, no
+/// termination, `frame_skip` physics steps per control step; reset once.
+fn open_loop_task(
+    model: Arc<Model>,
+    frame_skip: usize,
+) -> (engine::tasks::TaskInfo, Box<dyn engine::tasks::Task>) {
+    let params = ForwardParams {
+        frame_skip,
+        reset_noise: 0.0,
+        terminate_when_unhealthy: false,
+        ..ForwardParams::default()
+    };
+    let source = TaskSource::forward(model, params);
+    let info = source.info().clone();
+    let mut task = source.make();
+    task.reset(&mut rand_pcg::Pcg64::seed_from_u64(1));
+    (info, task)
+}
+
+/// The observed value named `name` (a hinge's or slide's position, under `forward`).
+fn observed(info: &engine::tasks::TaskInfo, obs: &[f32], name: &str) -> f32 {
+    obs[info
+        .observations
+        .iter()
+        .position(|o| o.name == name)
+        .unwrap()]
+}
+
+/// dm_control's suite directory, with the quadruped and the files it includes.
+fn dm_control_suite() -> PathBuf {
+    PathBuf::from(
         py("import dm_control, os; print(os.path.join(os.path.dirname(dm_control.__file__), 'suite'))")
             .trim(),
+    )
+}
+
+/// The quadruped's legs, as its tendons and joints name them.
+const LEGS: [&str; 4] = ["front_left", "front_right", "back_right", "back_left"];
+
+#[test]
+fn dm_controls_quadruped_loads_with_mujocos_mass_and_degrees_of_freedom() {
+    // Its legs are driven through fixed tendons (lift, extend) by filtered affine servos,
+    // and each leg's pitch, knee and ankle are held together by a tendon equality; its
+    // torso is an ellipsoid, whose mass the loader's icosahedron would give as 61 %.
+    let file = dm_control_suite().join("quadruped.xml");
+    let line = py(&format!(
+        "import mujoco\nm = mujoco.MjModel.from_xml_path('{}')\nprint(m.nv, float(m.body_mass.sum()))",
+        file.display()
+    ));
+    let mut parts = line.split_whitespace();
+    let nv: usize = parts.next().unwrap().parse().unwrap();
+    let mass: f32 = parts.next().unwrap().parse().unwrap();
+    let model = load(&file).unwrap();
+    let s = model.summary();
+    assert_eq!(s.dof, nv);
+    assert!(
+        (s.total_mass - mass).abs() <= 1e-3 * mass,
+        "total mass {} against MuJoCo's {mass}",
+        s.total_mass
     );
-    // Its legs are driven through tendons and coupled by tendon equalities, with
-    // first-order activation dynamics: none of which a tree of multibody joints holds.
-    let e = load(&suite.join("quadruped.xml")).unwrap_err();
-    match e.downcast::<ModelError>().unwrap() {
-        ModelError::Unsupported {
-            file,
-            line,
-            element,
-            ..
-        } => {
-            assert_eq!(file, "quadruped.xml");
-            assert!(line > 1);
-            assert!(
-                ["tendon", "fixed", "equality", "general"].contains(&element.as_str()),
-                "{element}"
-            );
+    let tendons = s
+        .actuators
+        .iter()
+        .filter(|a| a.transmission == "tendon")
+        .count();
+    assert_eq!((s.actuators.len(), tendons), (12, 8));
+    assert_eq!(model.tendons().equalities.len(), 4);
+}
+
+#[test]
+fn dm_controls_quadruped_follows_mujocos_servos_and_keeps_its_legs_coupled() {
+    // Constant controls for 0.5 s (20 control steps of 5 physics steps): each leg's yaw,
+    // lift and extend servos pull it to a pose as the robot drops from its built pose onto
+    // the floor. The servos' tendon lengths are compared with MuJoCo's on the same file,
+    // and the coupling's residual with MuJoCo's. Later the file's ball, dropped from 3 m,
+    // lands on the torso (at 0.6 s) and stays there in MuJoCo, balanced by the symmetry
+    // of its legs, which rapier's sequential solver does not keep to the digit.
+    const STEPS: usize = 20;
+    let file = dm_control_suite().join("quadruped.xml");
+    let ctrl = [0.2f32, 0.4, -0.3];
+    let mujoco: Vec<f32> = py(&format!(
+        "import mujoco\nm = mujoco.MjModel.from_xml_path('{}')\nd = mujoco.MjData(m)\nd.ctrl[:] = {:?} * 4\nworst = 0.0\nfor _ in range({}):\n    mujoco.mj_step(m, d)\n    worst = max(worst, max(abs(x) for x in d.ten_length[:4]))\nprint(' '.join(str(x) for x in d.ten_length), worst / 0.333)",
+        file.display(),
+        ctrl.to_vec(),
+        5 * STEPS
+    ))
+    .split_whitespace()
+    .map(|x| x.parse().unwrap())
+    .collect();
+    // The couplings' largest residual, as pitch + knee + ankle (its tendon over 0.333).
+    let mujoco_coupling = mujoco[12];
+    let model = load(&file).unwrap();
+    let (info, mut task) = open_loop_task(model.clone(), 5);
+    let action: Vec<f32> = (0..info.action_dim()).map(|j| ctrl[j % 3]).collect();
+    let policy: Vec<f32> = vec![0.0; info.action_dim()];
+    let mut obs = vec![0.0; info.obs_dim()];
+    let mut terms = vec![0.0; info.reward_terms.len()];
+    let mut metrics = vec![0.0; info.episode_metrics.len()];
+    let mut coupling = 0.0f32;
+    let q = |obs: &[f32], joint: &str| observed(&info, obs, joint);
+    for _ in 0..STEPS {
+        task.step(&action, &policy, &mut terms, &mut metrics);
+        task.observe(&mut obs);
+        for leg in LEGS {
+            let sum = q(&obs, &format!("pitch_{leg}"))
+                + q(&obs, &format!("knee_{leg}"))
+                + q(&obs, &format!("ankle_{leg}"));
+            coupling = coupling.max(sum.abs());
         }
-        other => panic!("{other}"),
     }
+    // MuJoCo's tendon order: the four couplings, then extend and lift per leg.
+    let mut worst = 0.0f32;
+    for (k, leg) in LEGS.iter().enumerate() {
+        let (p, kn, a) = (
+            q(&obs, &format!("pitch_{leg}")),
+            q(&obs, &format!("knee_{leg}")),
+            q(&obs, &format!("ankle_{leg}")),
+        );
+        let extend = 0.25 * p - 0.5 * kn + 0.25 * a;
+        let lift = 0.5 * p - 0.5 * a;
+        let (m_extend, m_lift) = (mujoco[4 + 2 * k], mujoco[5 + 2 * k]);
+        println!(
+            "{leg}: extend {extend:.3} (MuJoCo {m_extend:.3}), lift {lift:.3} (MuJoCo {m_lift:.3})"
+        );
+        worst = worst
+            .max((extend - m_extend).abs())
+            .max((lift - m_lift).abs());
+    }
+    println!(
+        "worst tendon difference {worst:.3}, worst coupling residual {coupling:.4} rad (MuJoCo's {mujoco_coupling:.4})"
+    );
+    assert!(
+        coupling <= mujoco_coupling,
+        "a leg's pitch + knee + ankle reached {coupling} rad, MuJoCo's {mujoco_coupling}"
+    );
+    assert!(
+        worst < 0.05,
+        "a tendon's length differs from MuJoCo's by {worst}"
+    );
+}
+
+#[test]
+fn filtered_servos_on_a_joint_and_on_a_tendon_follow_mujocos_time_course() {
+    // `tests/fixtures/servos.xml`: the quadruped's kind of actuator, alone. Constant
+    // controls 0.5 (the shoulder's servo) and 0.3 (a tendon over hip and knee, 0.5 hip -
+    // 0.5 knee), 100 physics steps; the servos' lengths every 5 steps, against MuJoCo's.
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/servos.xml");
+    let mujoco: Vec<Vec<f32>> = py(&format!(
+        "import mujoco\nm = mujoco.MjModel.from_xml_path('{}')\nd = mujoco.MjData(m)\nd.ctrl[:] = [0.5, 0.3]\nfor i in range(100):\n    mujoco.mj_step(m, d)\n    if i % 5 == 4:\n        print(d.qpos[0], d.ten_length[0])",
+        file.display()
+    ))
+    .lines()
+    .map(|l| l.split(' ').map(|x| x.parse().unwrap()).collect())
+    .collect();
+    let model = load(&file).unwrap();
+    let (info, mut task) = open_loop_task(model, 5);
+    let q = |obs: &[f32], joint: &str| observed(&info, obs, joint);
+    let (mut obs, mut terms, mut metrics) = (
+        vec![0.0; info.obs_dim()],
+        vec![0.0; info.reward_terms.len()],
+        vec![0.0; info.episode_metrics.len()],
+    );
+    let mut worst = 0.0f32;
+    for m in &mujoco {
+        task.step(&[0.5, 0.3], &[0.0, 0.0], &mut terms, &mut metrics);
+        task.observe(&mut obs);
+        let shoulder = q(&obs, "shoulder");
+        let extend = 0.5 * q(&obs, "hip") - 0.5 * q(&obs, "knee");
+        println!(
+            "shoulder {shoulder:.4} (MuJoCo {:.4}), extend {extend:.4} (MuJoCo {:.4})",
+            m[0], m[1]
+        );
+        worst = worst
+            .max((shoulder - m[0]).abs())
+            .max((extend - m[1]).abs());
+    }
+    // Both rise over about 0.3 s, the filter's 0.1 s and the damping's.
+    assert!(
+        worst < 0.02,
+        "a servo's length differs from MuJoCo's by {worst}"
+    );
 }
 
 /// A uniformly random action within `+-half` in policy units: the policy output and the
@@ -151,10 +318,13 @@ fn mujoco_limit_violation(file: &Path) -> f32 {
 }
 
 #[test]
-fn gymnasiums_robots_step_stably_under_random_actions() {
+fn gymnasiums_robots_and_dm_controls_quadruped_step_stably_under_random_actions() {
     let assets = gymnasium_assets();
-    for file in GYMNASIUM {
-        let model = load(&assets.join(file)).unwrap();
+    let mut files: Vec<PathBuf> = GYMNASIUM.iter().map(|f| assets.join(f)).collect();
+    files.push(dm_control_suite().join("quadruped.xml"));
+    for path in &files {
+        let file = path.file_name().unwrap().to_string_lossy();
+        let model = load(path).unwrap();
         // A height rule that only the floor can keep: the torso's centre above the ground.
         let params = ForwardParams {
             healthy_z: Some([0.0, 100.0]),
@@ -201,7 +371,7 @@ fn gymnasiums_robots_step_stably_under_random_actions() {
         // into its stop passes it a little, in rapier (0.12 rad at most on these files
         // with one solver iteration per step, 0.03 with four) as in MuJoCo, whose soft
         // limits give way more (0.10-0.63 rad).
-        let mujoco = mujoco_limit_violation(&assets.join(file));
+        let mujoco = mujoco_limit_violation(path);
         println!("{file}: worst limit violation {worst:.3} rad, MuJoCo's {mujoco:.3} rad");
         assert!(
             worst <= mujoco,
@@ -291,16 +461,7 @@ fn gymnasiums_hopper_follows_mujocos_trajectory_under_the_same_open_loop_control
     .collect();
     assert_eq!(mujoco.len(), STEPS);
     let model = load(&file).unwrap();
-    let params = ForwardParams {
-        frame_skip: 4,
-        reset_noise: 0.0,
-        terminate_when_unhealthy: false,
-        ..ForwardParams::default()
-    };
-    let source = TaskSource::forward(model, params);
-    let info = source.info().clone();
-    let mut task = source.make();
-    task.reset(&mut rand_pcg::Pcg64::seed_from_u64(1));
+    let (info, mut task) = open_loop_task(model, 4);
     let mut obs = vec![0.0; info.obs_dim()];
     let mut terms = vec![0.0; info.reward_terms.len()];
     let mut distance = [0.0];

@@ -21,10 +21,6 @@ const UNSUPPORTED: &[(&str, &str)] = &[
     ("extension", "MuJoCo plugins are not available"),
     ("replicate", "replicated bodies are not expanded"),
     ("attach", "attached sub-models are not expanded"),
-    (
-        "equality",
-        "equality constraints close kinematic loops, which a tree of multibody joints cannot",
-    ),
 ];
 
 /// Tendon attributes that make a tendon act on the joints it spans.
@@ -46,9 +42,10 @@ const MASS_ATTRIBUTES: &[(&str, usize)] = &[
     ("fullinertia", 3),
 ];
 
-/// The actuator kinds a template can drive: a motor (force `gear * ctrl`) and a position
-/// servo (`kp (ctrl - q) - kv qdot`).
-const ACTUATORS: &[&str] = &["motor", "position"];
+/// The actuator kinds a template can drive: a motor (force `gear * ctrl`), a position
+/// servo (`kp (ctrl - q) - kv qdot`) and `general` with a fixed gain and an affine bias
+/// (`gain ctrl + b0 + b1 q + b2 qdot`), on a joint or a fixed tendon.
+const ACTUATORS: &[&str] = &["motor", "position", "general"];
 
 /// Checks the description of `files`, MJCF or URDF (through its MJCF translation).
 pub fn check(files: &ModelFiles, limits: &ModelLimits) -> Result<(), ModelError> {
@@ -197,6 +194,12 @@ impl Scan<'_> {
                     self.mesh(&target, path)?;
                 }
             }
+            "tendon" if parent == Some("equality") && node.attribute("tendon2").is_some() => {
+                return Err(at(
+                    "a tendon equality couples two tendons; one tendon held at a length is modelled"
+                        .into(),
+                ));
+            }
             "fixed" | "spatial" | "tendon" if parent != Some("mujoco") => {
                 // A tendon that only measures a length is harmless; one that pulls is not.
                 if let Some(attr) = TENDON_EFFECTS
@@ -210,6 +213,13 @@ impl Scan<'_> {
                     }
                 }
             }
+            "connect" | "weld" | "joint" | "flex" if parent == Some("equality") => {
+                return Err(at(
+                    "equality constraints close kinematic loops or couple joints, which a tree \
+                     of multibody joints cannot; a fixed tendon held at a length is modelled"
+                        .into(),
+                ));
+            }
             "hfield" if node.attribute("file").is_some() => {
                 return Err(at("height fields from image files are not supported".into()));
             }
@@ -222,15 +232,21 @@ impl Scan<'_> {
                     ACTUATORS.join(", ")
                 )));
             }
-            for attr in ["tendon", "site", "body", "jointinparent"] {
+            for attr in ["site", "body", "jointinparent"] {
                 if node.attribute(attr).is_some() {
                     return Err(at(format!(
-                        "an actuator must act on a `joint`, not a `{attr}`"
+                        "an actuator must act on a `joint` or a fixed `tendon`, not a `{attr}`"
                     )));
                 }
             }
-            if node.attribute("dyntype").is_some_and(|d| d != "none") {
-                return Err(at("activation dynamics are not simulated".into()));
+            if node
+                .attribute("dyntype")
+                .is_some_and(|d| d != "none" && d != "filter")
+            {
+                return Err(at(
+                    "activation dynamics other than a first-order `filter` are not simulated"
+                        .into(),
+                ));
             }
         }
         Ok(())
@@ -326,14 +342,23 @@ mod tests {
         .unwrap_err();
         match e {
             ModelError::Unsupported { line, element, .. } => {
-                assert_eq!((line, element.as_str()), (3, "equality"))
+                assert_eq!((line, element.as_str()), (3, "connect"))
             }
             other => panic!("{other}"),
         }
         let e = check("<mujoco><actuator><muscle joint=\"j\"/></actuator></mujoco>").unwrap_err();
         assert!(e.to_string().contains("muscle"), "{e}");
-        let e = check("<mujoco><actuator><motor tendon=\"t\"/></actuator></mujoco>").unwrap_err();
-        assert!(e.to_string().contains("tendon"), "{e}");
+        let e = check("<mujoco><actuator><motor site=\"s\"/></actuator></mujoco>").unwrap_err();
+        assert!(e.to_string().contains("site"), "{e}");
+        let e = check(
+            "<mujoco><actuator><general joint=\"j\" dyntype=\"integrator\"/></actuator></mujoco>",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("filter"), "{e}");
+        let e =
+            check("<mujoco><equality><tendon tendon1=\"a\" tendon2=\"b\"/></equality></mujoco>")
+                .unwrap_err();
+        assert!(e.to_string().contains("two tendons"), "{e}");
     }
 
     #[test]

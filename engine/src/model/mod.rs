@@ -11,13 +11,16 @@
 
 pub mod cache;
 mod check;
+mod ellipsoid;
 pub mod files;
 pub mod state;
+pub mod tendon;
 mod urdf;
 
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use rapier3d::dynamics::{MultibodyDofEquality, MultibodyDofTerm};
 use rapier3d::prelude::*;
 use rapier3d_mjcf::mjcf_rs::extras::ActuatorKind;
 use rapier3d_mjcf::mjcf_rs::model::Model as MjcfModel;
@@ -29,6 +32,7 @@ use serde::{Deserialize, Serialize};
 
 pub use files::{Format, ModelFiles};
 pub use state::{Dof, StateLayout};
+pub use tendon::Tendons;
 
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ModelError {
@@ -151,8 +155,11 @@ pub struct JointSummary {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ActuatorSummary {
     pub name: String,
-    /// `motor` or `position`.
+    /// `motor`, `position` or `general`.
     pub kind: String,
+    /// `joint` or `tendon`: what the actuator acts through.
+    pub transmission: String,
+    /// The joint's or the fixed tendon's name.
     pub joint: String,
     pub ctrl_range: [f32; 2],
     pub gear: f32,
@@ -162,6 +169,7 @@ pub struct ActuatorSummary {
 pub struct Model {
     summary: ModelSummary,
     robot: MjcfRobot,
+    tendons: Tendons,
 }
 
 impl std::fmt::Debug for Model {
@@ -231,6 +239,8 @@ pub struct Instance {
     pub handles: MjcfRobotHandles<Option<MultibodyJointHandle>>,
     /// MuJoCo's `qpos` / `qvel` order over the handles.
     pub layout: StateLayout,
+    /// How many of the model's tendon equalities hold (all of them in a model that loaded).
+    pub held_tendons: usize,
 }
 
 impl Model {
@@ -264,7 +274,18 @@ impl Model {
                 parse(-lowest_point(&robot))?
             }
         };
+        let mut robot = robot;
+        ellipsoid::correct(&mut robot, &parsed)?;
         let summary = summarize(files, &robot, &parsed)?;
+        let tendons = Tendons::new(&parsed, |name| {
+            summary.joints.iter().any(|j| {
+                j.name.as_deref() == Some(name) && matches!(j.kind.as_str(), "hinge" | "slide")
+            })
+        })?;
+        // The loader couples every fixed tendon's joints rigidly to its first one; tendons
+        // act here instead (`tendon`), and `<equality><joint>` is refused, so no coupling
+        // the loader made is one the model has.
+        robot.joint_couplings.clear();
         if summary.dof as u64 > limits.max_dof {
             return Err(ModelError::Limit {
                 what: "degrees of freedom".into(),
@@ -272,7 +293,11 @@ impl Model {
                 found: summary.dof as u64,
             });
         }
-        let model = Self { summary, robot };
+        let model = Self {
+            summary,
+            robot,
+            tendons,
+        };
         // Built once here so that a model that loads but cannot be assembled (a joint
         // that would close a loop) is refused now, not in a worker.
         let instance = catch(|| model.instantiate())?;
@@ -282,6 +307,12 @@ impl Model {
             .iter()
             .zip(&model.robot.joints)
             .find(|(h, _)| h.joint.is_none() && h.link1 != RigidBodyHandle::invalid());
+        if instance.held_tendons < model.tendons.equalities.len() {
+            return Err(ModelError::Invalid(
+                "a tendon equality spans joints that are not on one tree of multibody joints"
+                    .into(),
+            ));
+        }
         if let Some((_, j)) = dropped {
             return Err(ModelError::Invalid(format!(
                 "joint {:?} closes a kinematic loop, which a tree of multibody joints cannot hold",
@@ -296,6 +327,10 @@ impl Model {
 
     pub fn summary(&self) -> &ModelSummary {
         &self.summary
+    }
+
+    pub fn tendons(&self) -> &Tendons {
+        &self.tendons
     }
 
     pub fn id(&self) -> &str {
@@ -335,6 +370,15 @@ impl Model {
             MjcfMultibodyOptions::empty(),
         );
         mujoco_contact_rule(&mut physics.colliders);
+        let mut handles = handles;
+        let held = self.hold_tendons(&mut physics.multibody_joints, &handles);
+        // A tendon's actuator is driven by `ModelRobot` through every joint it spans; the
+        // loader would drive its first joint alone.
+        for (a, law) in handles.actuators.iter_mut().zip(&self.tendons.laws) {
+            if law.tendon.is_some() {
+                a.joint = None;
+            }
+        }
         let hooks = handles.contact_hooks(&self.robot);
         let hooks = hooks.has_excludes().then_some(hooks);
         let layout = StateLayout::new(&layout_source, &handles);
@@ -343,7 +387,78 @@ impl Model {
             hooks,
             handles,
             layout,
+            held_tendons: held,
         }
+    }
+}
+
+impl Model {
+    /// The multibody joint of the hinge or slide named `joint`, with the spatial axis its
+    /// coordinate is on (the loader turns every hinge and slide to its joint frame's x).
+    pub fn joint_handle(
+        &self,
+        handles: &MjcfRobotHandles<Option<MultibodyJointHandle>>,
+        joint: &str,
+    ) -> Option<(MultibodyJointHandle, usize)> {
+        let k = *self.robot.joint_name_to_idx.get(joint)?;
+        let handle = handles.joints.get(k)?.joint?;
+        let kind = self
+            .summary
+            .joints
+            .iter()
+            .find(|j| j.name.as_deref() == Some(joint))?
+            .kind
+            .as_str();
+        let axis = match kind {
+            "hinge" => 3,
+            "slide" => 0,
+            _ => return None,
+        };
+        Some((handle, axis))
+    }
+
+    /// Each `<equality><tendon>` as one constraint over the multibody's coordinates:
+    /// `Σ coef_k·(q_k - ref_k) = length` (rapier's coordinates are MJCF's less `ref`, and
+    /// MuJoCo holds the tendon at its length in the reference pose plus `length`). Returns
+    /// how many it added: one whose joints are not all on one multibody is left out, and
+    /// `load` refuses the model then.
+    fn hold_tendons(
+        &self,
+        multibodies: &mut MultibodyJointSet,
+        handles: &MjcfRobotHandles<Option<MultibodyJointHandle>>,
+    ) -> usize {
+        let mut added = 0;
+        for e in &self.tendons.equalities {
+            let mut terms = Vec::new();
+            let mut roots = Vec::new();
+            for t in &self.tendons.tendons[e.tendon].terms {
+                let Some((handle, axis)) = self.joint_handle(handles, &t.joint) else {
+                    break;
+                };
+                let Some((mb, link)) = multibodies.get(handle) else {
+                    break;
+                };
+                roots.push((handle, mb.root().rigid_body_handle()));
+                terms.push(MultibodyDofTerm {
+                    link,
+                    dof: 0,
+                    axis,
+                    coeff: t.coef,
+                });
+            }
+            let complete = terms.len() == self.tendons.tendons[e.tendon].terms.len();
+            let one_multibody = roots.windows(2).all(|w| w[0].1 == w[1].1);
+            if let (true, true, Some(&(handle, _))) = (complete, one_multibody, roots.first()) {
+                if let Some((mb, _)) = multibodies.get_mut(handle) {
+                    mb.add_dof_equality(MultibodyDofEquality {
+                        terms,
+                        offset: e.length,
+                    });
+                    added += 1;
+                }
+            }
+        }
+        added
     }
 }
 
@@ -512,17 +627,19 @@ fn summarize(
         let kind = match act.kind {
             ActuatorKind::Motor => "motor",
             ActuatorKind::Position => "position",
+            ActuatorKind::General => "general",
             _ => {
                 return Err(ModelError::Invalid(format!(
                     "actuator {name:?} is of a kind that is not driven"
                 )))
             }
         };
-        let joint = match (&act.joint, a.joint_index) {
-            (Some(j), Some(_)) => j.clone(),
+        let (transmission, joint) = match (&act.joint, a.joint_index, &act.tendon) {
+            (Some(j), Some(_), None) => ("joint", j.clone()),
+            (None, _, Some(t)) => ("tendon", t.clone()),
             _ => {
                 return Err(ModelError::Invalid(format!(
-                    "actuator {name:?} acts on no joint of the model"
+                    "actuator {name:?} acts on no joint or tendon of the model"
                 )))
             }
         };
@@ -537,6 +654,7 @@ fn summarize(
         actuators.push(ActuatorSummary {
             name,
             kind: kind.into(),
+            transmission: transmission.into(),
             joint,
             ctrl_range: [range[0] as f32, range[1] as f32],
             gear: act.gear[0] as f32,

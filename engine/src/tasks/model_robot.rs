@@ -9,6 +9,7 @@ use rapier3d_mjcf::{MjcfContactHooks, MjcfRobotHandles};
 use super::uniform;
 use super::world::World;
 use crate::model::state::link_pose;
+use crate::model::tendon::ForceLaw;
 use crate::model::{Instance, Model, StateLayout};
 
 /// The model's coordinates by name, and which of them belong to the root body (the one
@@ -123,6 +124,137 @@ pub struct ModelRobot {
     bodies: Vec<RigidBodyHandle>,
     /// A link of the robot's multibody, for the reset's noise.
     multibody: Option<MultibodyJointHandle>,
+    /// The actuators stepped here, where a model has a tendon's or a filtered one.
+    drives: Option<Drives>,
+}
+
+/// The actuators stepped with the physics rather than set once per control step on the
+/// loader's motors: a tendon's (its force on every joint it spans) and one with
+/// activation dynamics (its activation moves each physics step). The force laws and why:
+/// `crate::model::tendon`.
+struct Drives {
+    laws: Vec<ForceLaw>,
+    /// Per tendon, each term's `qpos` and `qvel` index, its slot in `joints`, its coef.
+    tendons: Vec<Vec<(usize, usize, usize, f32)>>,
+    /// The joints tendons pull on, with the spatial axis of their coordinate.
+    joints: Vec<(MultibodyJointHandle, usize)>,
+    /// The tendons' summed generalized force on each of `joints`.
+    force: Vec<f32>,
+    ctrl: Vec<f32>,
+    act: Vec<f32>,
+    /// What the loader's motors get: the control, or a filtered actuator's activation.
+    motor_ctrl: Vec<f32>,
+    qpos: Vec<f32>,
+    qvel: Vec<f32>,
+}
+
+impl Drives {
+    fn new(model: &Model, handles: &MjcfRobotHandles<Option<MultibodyJointHandle>>) -> Self {
+        let t = model.tendons();
+        let coordinates = Coordinates::new(model);
+        let mut joints: Vec<(MultibodyJointHandle, usize)> = Vec::new();
+        let tendons = t
+            .tendons
+            .iter()
+            .map(|tendon| {
+                tendon
+                    .terms
+                    .iter()
+                    .filter_map(|term| {
+                        let (q, v) = coordinates.scalar_joint(model, &term.joint)?;
+                        let joint = model.joint_handle(handles, &term.joint)?;
+                        let slot = joints.iter().position(|j| *j == joint).unwrap_or_else(|| {
+                            joints.push(joint);
+                            joints.len() - 1
+                        });
+                        Some((q, v, slot, term.coef))
+                    })
+                    .collect()
+            })
+            .collect();
+        let n = t.laws.len();
+        let s = model.summary();
+        Self {
+            laws: t.laws.clone(),
+            tendons,
+            force: vec![0.0; joints.len()],
+            joints,
+            ctrl: vec![0.0; n],
+            act: vec![0.0; n],
+            motor_ctrl: vec![0.0; n],
+            qpos: vec![0.0; s.joints.iter().map(qpos_width).sum()],
+            qvel: vec![0.0; s.dof],
+        }
+    }
+
+    /// Sets every actuator's force for the next physics step, from the state and the
+    /// activations.
+    fn apply(
+        &mut self,
+        physics: &mut PhysicsWorld,
+        handles: &MjcfRobotHandles<Option<MultibodyJointHandle>>,
+        layout: &StateLayout,
+    ) {
+        layout.qpos(physics, &mut self.qpos);
+        layout.qvel(physics, &mut self.qvel);
+        self.force.fill(0.0);
+        for (i, law) in self.laws.iter().enumerate() {
+            let u = if law.filter.is_some() {
+                self.act[i]
+            } else {
+                self.ctrl[i]
+            };
+            self.motor_ctrl[i] = u;
+            if let Some(t) = law.tendon {
+                let terms = &self.tendons[t];
+                let length: f32 = terms.iter().map(|&(q, _, _, c)| c * self.qpos[q]).sum();
+                let speed: f32 = terms.iter().map(|&(_, v, _, c)| c * self.qvel[v]).sum();
+                let f = law.force(u, law.gear * length, law.gear * speed);
+                for &(_, _, slot, c) in terms {
+                    self.force[slot] += law.gear * c * f;
+                }
+            }
+        }
+        handles.apply_controls_multibody(
+            &mut physics.bodies,
+            &mut physics.multibody_joints,
+            &self.motor_ctrl,
+        );
+        for (&(handle, axis), &f) in self.joints.iter().zip(&self.force) {
+            let Some((mb, link)) = physics.multibody_joints.get_mut(handle) else {
+                continue;
+            };
+            let Some(link) = mb.links_mut().nth(link) else {
+                continue;
+            };
+            // A constant generalized force, as the loader makes a `<motor>`'s: a velocity
+            // motor aimed far away in the force's direction, capped at its size.
+            let axis = if axis == 3 {
+                JointAxis::AngX
+            } else {
+                JointAxis::LinX
+            };
+            let data = &mut link.joint.data;
+            data.set_motor_model(axis, MotorModel::ForceBased);
+            data.set_motor_velocity(axis, if f >= 0.0 { 1.0e9 } else { -1.0e9 }, 0.0);
+            data.set_motor_max_force(axis, f.abs());
+        }
+    }
+
+    /// Moves each filtered actuator's activation over one physics step of `dt`.
+    fn activate(&mut self, dt: f32) {
+        for ((act, &ctrl), law) in self.act.iter_mut().zip(&self.ctrl).zip(&self.laws) {
+            *act = law.activate(*act, ctrl, dt);
+        }
+    }
+}
+
+fn qpos_width(j: &crate::model::JointSummary) -> usize {
+    match j.kind.as_str() {
+        "free" => 7,
+        "ball" => 4,
+        _ => 1,
+    }
 }
 
 impl ModelRobot {
@@ -134,6 +266,7 @@ impl ModelRobot {
             hooks,
             handles,
             layout,
+            ..
         } = model.instantiate();
         let s = model.summary();
         let torso_index = torso
@@ -155,6 +288,10 @@ impl ModelRobot {
         let torso = body_of(torso_index);
         let bodies = (0..s.bodies.len()).map(body_of).collect();
         let multibody = handles.joints.iter().find_map(|j| j.joint);
+        let drives = model
+            .tendons()
+            .drives_any()
+            .then(|| Drives::new(model, &handles));
         Self {
             world: World::new(physics),
             hooks,
@@ -163,6 +300,7 @@ impl ModelRobot {
             torso,
             bodies,
             multibody,
+            drives,
         }
     }
 
@@ -251,6 +389,9 @@ impl ModelRobot {
     /// orientation is perturbed by a rotation vector, not by adding to its quaternion).
     pub fn reset(&mut self, rng: &mut dyn rand::RngCore, noise: f32) {
         self.world.reset();
+        if let Some(d) = &mut self.drives {
+            d.act.fill(0.0);
+        }
         if let Some(link) = self.multibody {
             let n = self
                 .world
@@ -271,15 +412,30 @@ impl ModelRobot {
 
     /// Sets every actuator's control (in the model's control units) for the next steps.
     pub fn drive(&mut self, ctrl: &[f32]) {
-        let w = &mut self.world.physics;
-        self.handles
-            .apply_controls_multibody(&mut w.bodies, &mut w.multibody_joints, ctrl);
+        match &mut self.drives {
+            Some(d) => {
+                let n = d.ctrl.len().min(ctrl.len());
+                d.ctrl[..n].copy_from_slice(&ctrl[..n]);
+            }
+            None => {
+                let w = &mut self.world.physics;
+                self.handles
+                    .apply_controls_multibody(&mut w.bodies, &mut w.multibody_joints, ctrl);
+            }
+        }
     }
 
     /// `n` physics steps, with the model's contact exclusions.
     pub fn step(&mut self, n: usize) {
         for _ in 0..n {
-            crate::model::step(&mut self.world.physics, self.hooks.as_ref());
+            let w = &mut self.world.physics;
+            if let Some(d) = &mut self.drives {
+                d.apply(w, &self.handles, &self.layout);
+            }
+            crate::model::step(w, self.hooks.as_ref());
+            if let Some(d) = &mut self.drives {
+                d.activate(w.integration_parameters.dt);
+            }
         }
     }
 

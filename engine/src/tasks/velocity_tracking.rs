@@ -162,6 +162,12 @@ impl VelocityTrackingParams {
 pub fn unsupported(model: &Model) -> Option<String> {
     let coordinates = Coordinates::new(model);
     model.summary().actuators.iter().find_map(|a| {
+        if a.transmission == "tendon" {
+            return Some(format!(
+                "actuator {:?} pulls along the tendon {:?}: `velocity_tracking` gives each actuator one joint's position target",
+                a.name, a.joint
+            ));
+        }
         coordinates.scalar_joint(model, &a.joint).is_none().then(|| {
             format!(
                 "actuator {:?} drives {:?}, which is not a hinge or slide: `velocity_tracking` gives each actuator one position target",

@@ -39,13 +39,15 @@ class Joint:
 
 @dataclass(frozen=True)
 class Actuator:
-    """An actuator: `kind` motor or position, on `joint`."""
+    """An actuator: `kind` motor, position or general, acting through `transmission`
+    (`joint` or `tendon`) named `joint`."""
 
     name: str
     kind: str
     joint: str
     ctrl_range: list[float]
     gear: float
+    transmission: str = "joint"
 
 
 @dataclass(frozen=True)
