@@ -685,6 +685,33 @@ mod tests {
     use super::*;
     use crate::testing::models::{load_within, sled_files, SLED};
 
+    const SERVOS: &str = include_str!("../../../tests/fixtures/servos.xml");
+
+    fn servos(xml: &str) -> Result<Model, ModelError> {
+        load_within(
+            &ModelFiles::single("servos.xml", xml).unwrap(),
+            &ModelLimits::default(),
+        )
+    }
+
+    /// The servos fixture's tendon, held by an equality and pulled by an actuator, loads;
+    /// a tendon actuator on no tendon, or on a tendon over a joint the model lacks, is
+    /// refused with the name.
+    #[test]
+    fn tendons_that_act_are_modelled_and_checked() {
+        let held = SERVOS.replace(
+            "<actuator>",
+            "<equality><tendon tendon1=\"extend\"/></equality>\n  <actuator>",
+        );
+        let model = servos(&held).unwrap();
+        assert_eq!(model.tendons().equalities.len(), 1);
+        assert_eq!(model.summary().actuators[1].transmission, "tendon");
+        let e = servos(&SERVOS.replace("tendon=\"extend\"", "tendon=\"missing\"")).unwrap_err();
+        assert!(e.to_string().contains("\"missing\""), "{e}");
+        let e = servos(&SERVOS.replace("joint=\"knee\" coef", "joint=\"ankle\" coef")).unwrap_err();
+        assert!(e.to_string().contains("\"ankle\""), "{e}");
+    }
+
     /// The step-time probe refuses the sled under a limit no step meets, naming it, and
     /// passes it under the default limit.
     #[test]

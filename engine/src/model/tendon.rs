@@ -92,34 +92,29 @@ pub struct Tendons {
 }
 
 impl Tendons {
-    /// Reads them from the parsed model; `hinge_or_slide` says whether a joint name is one.
+    /// Reads them from the parsed model; `hinge_or_slide` says whether a joint name is one
+    /// of the model's hinges or slides.
     pub fn new(
         parsed: &MjcfModel,
         hinge_or_slide: impl Fn(&str) -> bool,
     ) -> Result<Self, ModelError> {
         let invalid = |m: String| ModelError::Invalid(m);
-        let mut tendons = Vec::new();
-        for (k, t) in parsed.tendons.iter().enumerate() {
-            let name = t.name.clone().unwrap_or_else(|| format!("tendon{k}"));
-            let terms = t
-                .joints
-                .iter()
-                .map(|j| {
-                    if hinge_or_slide(&j.joint) {
-                        Ok(Term {
-                            joint: j.joint.clone(),
-                            coef: j.coef as f32,
-                        })
-                    } else {
-                        Err(invalid(format!(
-                            "tendon {name:?} spans {:?}, which is not a hinge or slide of the model",
-                            j.joint
-                        )))
-                    }
-                })
-                .collect::<Result<_, _>>()?;
-            tendons.push(Tendon { name, terms });
-        }
+        let tendons: Vec<Tendon> = parsed
+            .tendons
+            .iter()
+            .enumerate()
+            .map(|(k, t)| Tendon {
+                name: t.name.clone().unwrap_or_else(|| format!("tendon{k}")),
+                terms: t
+                    .joints
+                    .iter()
+                    .map(|j| Term {
+                        joint: j.joint.clone(),
+                        coef: j.coef as f32,
+                    })
+                    .collect(),
+            })
+            .collect();
         let by_name = |name: &str, by: &str| {
             tendons
                 .iter()
@@ -146,12 +141,27 @@ impl Tendons {
                 }
             }
         }
-        let laws = parsed
+        let laws: Vec<ForceLaw> = parsed
             .actuators
             .iter()
             .enumerate()
             .map(|(i, a)| law(a, i, &by_name))
             .collect::<Result<_, _>>()?;
+        // A tendon that only measures is never read; one that acts must span hinges and
+        // slides, whose coordinates it sums.
+        let used = equalities
+            .iter()
+            .map(|e| e.tendon)
+            .chain(laws.iter().filter_map(|l| l.tendon));
+        for t in used {
+            let tendon = &tendons[t];
+            if let Some(term) = tendon.terms.iter().find(|j| !hinge_or_slide(&j.joint)) {
+                return Err(invalid(format!(
+                    "tendon {:?} spans {:?}, which is not a hinge or slide of the model",
+                    tendon.name, term.joint
+                )));
+            }
+        }
         Ok(Self {
             tendons,
             equalities,
