@@ -695,8 +695,8 @@ mod tests {
     }
 
     /// The servos fixture's tendon, held by an equality and pulled by an actuator, loads;
-    /// a tendon actuator on no tendon, or on a tendon over a joint the model lacks, is
-    /// refused with the name.
+    /// a tendon actuator on no tendon, on a tendon over a joint the model lacks, or over a
+    /// joint another actuator drives, is refused with the name.
     #[test]
     fn tendons_that_act_are_modelled_and_checked() {
         let held = SERVOS.replace(
@@ -710,6 +710,12 @@ mod tests {
         assert!(e.to_string().contains("\"missing\""), "{e}");
         let e = servos(&SERVOS.replace("joint=\"knee\" coef", "joint=\"ankle\" coef")).unwrap_err();
         assert!(e.to_string().contains("\"ankle\""), "{e}");
+        let e = servos(&SERVOS.replace(
+            "name=\"shoulder\" joint=\"shoulder\"",
+            "name=\"shoulder\" joint=\"hip\"",
+        ))
+        .unwrap_err();
+        assert!(e.to_string().contains("\"hip\", also driven"), "{e}");
     }
 
     /// The step-time probe refuses the sled under a limit no step meets, naming it, and

@@ -162,6 +162,23 @@ impl Tendons {
                 )));
             }
         }
+        // A tendon's actuator drives each joint it spans through that joint's motor, which
+        // an actuator on the joint itself would also set.
+        for (law, a) in laws.iter().zip(&parsed.actuators) {
+            let Some(t) = law.tendon else { continue };
+            let driven = parsed
+                .actuators
+                .iter()
+                .filter_map(|b| b.joint.as_deref())
+                .find(|j| tendons[t].terms.iter().any(|term| term.joint == *j));
+            if let Some(joint) = driven {
+                return Err(invalid(format!(
+                    "actuator {:?} pulls along tendon {:?}, which spans {joint:?}, also driven by an actuator of its own: one of the two is modelled",
+                    a.name.as_deref().unwrap_or("(unnamed)"),
+                    tendons[t].name
+                )));
+            }
+        }
         Ok(Self {
             tendons,
             equalities,
