@@ -153,14 +153,21 @@ fn cpu_seconds() -> f64 {
     t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
 }
 
-/// gymnasium's robots that `models_against_mujoco` steps: the quadruped, the planar
-/// runner, and the heaviest.
-const MUJOCO_MODELS: &[&str] = &["ant.xml", "half_cheetah.xml", "humanoid.xml"];
+/// The robots `models_against_mujoco` steps, by the Python package that holds the file
+/// and its directory there: gymnasium's quadruped, planar runner and heaviest, and
+/// dm_control's quadruped (tendon servos, coupled legs, an ellipsoid torso).
+const MUJOCO_MODELS: &[(&str, &str, &str)] = &[
+    ("gymnasium", "envs/mujoco/assets", "ant.xml"),
+    ("gymnasium", "envs/mujoco/assets", "half_cheetah.xml"),
+    ("gymnasium", "envs/mujoco/assets", "humanoid.xml"),
+    ("dm_control", "suite", "quadruped.xml"),
+];
 
-/// Physics steps per CPU-second of gymnasium's MJCF files in rapier (as the `forward`
-/// template builds them: multibody joints, one thread) and in MuJoCo, from the same files
-/// with the same time step, in this run: MuJoCo through `bench/mujoco_step.py` in the
-/// test venv (`target/py-venv`, which scripts/test makes with mujoco and gymnasium).
+/// Physics steps per CPU-second of gymnasium's and dm_control's MJCF files in rapier (as
+/// the `forward` template builds them: multibody joints, one thread) and in MuJoCo, from
+/// the same files with the same time step, in this run: MuJoCo through
+/// `bench/mujoco_step.py` in the test venv (`target/py-venv`, which scripts/test makes
+/// with mujoco, gymnasium and dm-control).
 fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let python = root.join("target/py-venv/bin/python");
@@ -171,12 +178,18 @@ fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
         );
         return Ok(());
     }
-    let assets = Command::new(&python)
-        .args(["-c", "import gymnasium, os; print(os.path.join(os.path.dirname(gymnasium.__file__), 'envs/mujoco/assets'))"])
-        .output()
-        .context("finding gymnasium's models")?;
-    let assets = std::path::PathBuf::from(String::from_utf8_lossy(&assets.stdout).trim());
-    let files: Vec<_> = MUJOCO_MODELS.iter().map(|f| assets.join(f)).collect();
+    let mut files = Vec::new();
+    for (package, dir, file) in MUJOCO_MODELS {
+        let code = format!(
+            "import {package}, os; print(os.path.join(os.path.dirname({package}.__file__), '{dir}'))"
+        );
+        let found = Command::new(&python)
+            .args(["-c", &code])
+            .output()
+            .with_context(|| format!("finding {package}'s models"))?;
+        let dir = std::path::PathBuf::from(String::from_utf8_lossy(&found.stdout).trim());
+        files.push(dir.join(file));
+    }
     let mut args = vec!["--seconds".to_string(), seconds.to_string()];
     args.extend(files.iter().map(|f| f.display().to_string()));
     let mujoco = ScriptFigures::run(&python, "mujoco_step.py", &args)?;
@@ -186,7 +199,7 @@ fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
         "{:<20} {:>12} {:>12} {:>8}",
         "model", "rapier", "MuJoCo", "ratio"
     );
-    for (file, path) in MUJOCO_MODELS.iter().zip(&files) {
+    for ((_, _, file), path) in MUJOCO_MODELS.iter().zip(&files) {
         let stem = file.trim_end_matches(".xml");
         let ours = physics_steps_per_cpu_second(path, seconds)?;
         let name = format!("physics.mujoco.{stem}");
