@@ -281,6 +281,44 @@ fn filtered_servos_on_a_joint_and_on_a_tendon_follow_mujocos_time_course() {
     );
 }
 
+#[test]
+fn velocity_tracking_sets_its_servos_targets_past_the_models_activation_filters() {
+    // The servos fixture's shoulder alone, with its `filter` dynamics and without: under
+    // `velocity_tracking`, whose servos take the policy's targets directly, the arm moves
+    // the same in both (through the filter, it would lag by the filter's 0.1 s).
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/servos.xml");
+    let xml = std::fs::read_to_string(&file)
+        .unwrap()
+        .replace("<general name=\"extend\" tendon=\"extend\"/>", "")
+        // Torque enough (the servo's cap is ctrl range times gear) that the servo does not
+        // saturate, so that a filtered target would move the arm less.
+        .replace("joint=\"shoulder\"/>", "joint=\"shoulder\" gear=\"100\"/>");
+    let shoulder_after = |xml: &str| {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("servos.xml");
+        std::fs::write(&path, xml).unwrap();
+        let model = load(&path).unwrap();
+        let source = TaskSource::velocity_tracking(model, VelocityTrackingParams::default());
+        let info = source.info().clone();
+        let mut task = source.make();
+        task.reset(&mut rand_pcg::Pcg64::seed_from_u64(1));
+        let (mut obs, mut terms, mut metrics) = (
+            vec![0.0; info.obs_dim()],
+            vec![0.0; info.reward_terms.len()],
+            vec![0.0; info.episode_metrics.len()],
+        );
+        let (policy, action) = random_action(&info, &mut rand_pcg::Pcg64::seed_from_u64(3), 1.0);
+        for _ in 0..3 {
+            task.step(&action, &policy, &mut terms, &mut metrics);
+        }
+        task.observe(&mut obs);
+        obs
+    };
+    let filtered = shoulder_after(&xml);
+    let direct = shoulder_after(&xml.replace(" dyntype=\"filter\" dynprm=\".1\"", ""));
+    assert_eq!(filtered, direct);
+}
+
 /// A uniformly random action within `+-half` in policy units: the policy output and the
 /// same action in the task's units.
 fn random_action(

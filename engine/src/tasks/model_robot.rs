@@ -410,6 +410,13 @@ impl ModelRobot {
         }
     }
 
+    /// Drops the model's actuator dynamics (`filter` activations): for a template that
+    /// replaces the model's actuators with servos of its own and sets their targets
+    /// directly (`velocity_tracking`, which refuses models with tendon actuators).
+    pub fn without_actuator_dynamics(&mut self) {
+        self.drives = None;
+    }
+
     /// Sets every actuator's control (in the model's control units) for the next steps.
     pub fn drive(&mut self, ctrl: &[f32]) {
         match &mut self.drives {

@@ -384,6 +384,9 @@ pub struct VelocityTracking {
 impl VelocityTracking {
     pub fn new(model: &Model, params: &VelocityTrackingParams, info: Arc<TaskInfo>) -> Self {
         let mut robot = ModelRobot::new(model, params.torso.as_deref());
+        // The template's servos take the policy's targets as IsaacLab's do, not through
+        // the model's activation filters.
+        robot.without_actuator_dynamics();
         let servos = servos(model, params, &robot);
         // Motors become servos in rapier's solver: a position actuator with the servo's
         // gains and force cap, which the loader drives as MuJoCo's `<position>`.
