@@ -37,6 +37,14 @@ fn py(code: &str) -> String {
     String::from_utf8(out.stdout).expect("utf-8")
 }
 
+/// What `code` printed, a row of numbers per line.
+fn py_rows(code: &str) -> Vec<Vec<f32>> {
+    py(code)
+        .lines()
+        .map(|l| l.split_whitespace().map(|x| x.parse().unwrap()).collect())
+        .collect()
+}
+
 /// gymnasium's MuJoCo assets directory (the v5 environments' files).
 fn gymnasium_assets() -> PathBuf {
     PathBuf::from(
@@ -117,6 +125,28 @@ fn open_loop_task(
     (info, task)
 }
 
+/// Zeroed observation, reward-term and episode-metric buffers for `info`'s task.
+fn scratch(info: &engine::tasks::TaskInfo) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    (
+        vec![0.0; info.obs_dim()],
+        vec![0.0; info.reward_terms.len()],
+        vec![0.0; info.episode_metrics.len()],
+    )
+}
+
+/// `tests/fixtures/servos.xml`: a filtered servo on a hinge, and one on a tendon.
+fn servos_fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/servos.xml")
+}
+
+/// A variant `xml` of the servos fixture, loaded.
+fn load_servos(xml: &str) -> Arc<Model> {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("servos.xml");
+    std::fs::write(&path, xml).unwrap();
+    load(&path).unwrap()
+}
+
 /// The observed value named `name` (a hinge's or slide's position, under `forward`).
 fn observed(info: &engine::tasks::TaskInfo, obs: &[f32], name: &str) -> f32 {
     obs[info
@@ -193,9 +223,7 @@ fn dm_controls_quadruped_follows_mujocos_servos_and_keeps_its_legs_coupled() {
     let (info, mut task) = open_loop_task(model.clone(), 5);
     let action: Vec<f32> = (0..info.action_dim()).map(|j| ctrl[j % 3]).collect();
     let policy: Vec<f32> = vec![0.0; info.action_dim()];
-    let mut obs = vec![0.0; info.obs_dim()];
-    let mut terms = vec![0.0; info.reward_terms.len()];
-    let mut metrics = vec![0.0; info.episode_metrics.len()];
+    let (mut obs, mut terms, mut metrics) = scratch(&info);
     let mut coupling = 0.0f32;
     let q = |obs: &[f32], joint: &str| observed(&info, obs, joint);
     for _ in 0..STEPS {
@@ -244,22 +272,15 @@ fn filtered_servos_on_a_joint_and_on_a_tendon_follow_mujocos_time_course() {
     // `tests/fixtures/servos.xml`: the quadruped's kind of actuator, alone. Constant
     // controls 0.5 (the shoulder's servo) and 0.3 (a tendon over hip and knee, 0.5 hip -
     // 0.5 knee), 100 physics steps; the servos' lengths every 5 steps, against MuJoCo's.
-    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/servos.xml");
-    let mujoco: Vec<Vec<f32>> = py(&format!(
+    let file = servos_fixture();
+    let mujoco: Vec<Vec<f32>> = py_rows(&format!(
         "import mujoco\nm = mujoco.MjModel.from_xml_path('{}')\nd = mujoco.MjData(m)\nd.ctrl[:] = [0.5, 0.3]\nfor i in range(100):\n    mujoco.mj_step(m, d)\n    if i % 5 == 4:\n        print(d.qpos[0], d.ten_length[0])",
         file.display()
-    ))
-    .lines()
-    .map(|l| l.split(' ').map(|x| x.parse().unwrap()).collect())
-    .collect();
+    ));
     let model = load(&file).unwrap();
     let (info, mut task) = open_loop_task(model, 5);
     let q = |obs: &[f32], joint: &str| observed(&info, obs, joint);
-    let (mut obs, mut terms, mut metrics) = (
-        vec![0.0; info.obs_dim()],
-        vec![0.0; info.reward_terms.len()],
-        vec![0.0; info.episode_metrics.len()],
-    );
+    let (mut obs, mut terms, mut metrics) = scratch(&info);
     let mut worst = 0.0f32;
     for m in &mujoco {
         task.step(&[0.5, 0.3], &[0.0, 0.0], &mut terms, &mut metrics);
@@ -282,11 +303,36 @@ fn filtered_servos_on_a_joint_and_on_a_tendon_follow_mujocos_time_course() {
 }
 
 #[test]
+fn a_tendon_that_only_measures_leaves_the_servos_of_its_joints_alone() {
+    // The servos fixture with its tendon over the driven shoulder too and no actuator on
+    // it: the shoulder's filtered servo moves it as without the tendon.
+    let xml = std::fs::read_to_string(servos_fixture())
+        .unwrap()
+        .replace("<general name=\"extend\" tendon=\"extend\"/>", "");
+    let measuring = xml.replace(
+        "<joint joint=\"hip\" coef=\"0.5\"/>",
+        "<joint joint=\"shoulder\" coef=\"1\"/>\n      <joint joint=\"hip\" coef=\"0.5\"/>",
+    );
+    let shoulder_after = |xml: &str| {
+        let (info, mut task) = open_loop_task(load_servos(xml), 5);
+        let (mut obs, mut terms, mut metrics) = scratch(&info);
+        for _ in 0..10 {
+            task.step(&[0.5], &[0.0], &mut terms, &mut metrics);
+        }
+        task.observe(&mut obs);
+        observed(&info, &obs, "shoulder")
+    };
+    let (alone, measured) = (shoulder_after(&xml), shoulder_after(&measuring));
+    assert!(alone > 0.3, "the servo did not move the shoulder: {alone}");
+    assert_eq!(alone, measured);
+}
+
+#[test]
 fn velocity_tracking_sets_its_servos_targets_past_the_models_activation_filters() {
     // The servos fixture's shoulder alone, with its `filter` dynamics and without: under
     // `velocity_tracking`, whose servos take the policy's targets directly, the arm moves
     // the same in both (through the filter, it would lag by the filter's 0.1 s).
-    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/servos.xml");
+    let file = servos_fixture();
     let xml = std::fs::read_to_string(&file)
         .unwrap()
         .replace("<general name=\"extend\" tendon=\"extend\"/>", "")
@@ -294,19 +340,12 @@ fn velocity_tracking_sets_its_servos_targets_past_the_models_activation_filters(
         // saturate, so that a filtered target would move the arm less.
         .replace("joint=\"shoulder\"/>", "joint=\"shoulder\" gear=\"100\"/>");
     let shoulder_after = |xml: &str| {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("servos.xml");
-        std::fs::write(&path, xml).unwrap();
-        let model = load(&path).unwrap();
-        let source = TaskSource::velocity_tracking(model, VelocityTrackingParams::default());
+        let source =
+            TaskSource::velocity_tracking(load_servos(xml), VelocityTrackingParams::default());
         let info = source.info().clone();
         let mut task = source.make();
         task.reset(&mut rand_pcg::Pcg64::seed_from_u64(1));
-        let (mut obs, mut terms, mut metrics) = (
-            vec![0.0; info.obs_dim()],
-            vec![0.0; info.reward_terms.len()],
-            vec![0.0; info.episode_metrics.len()],
-        );
+        let (mut obs, mut terms, mut metrics) = scratch(&info);
         let (policy, action) = random_action(&info, &mut rand_pcg::Pcg64::seed_from_u64(3), 1.0);
         for _ in 0..3 {
             task.step(&action, &policy, &mut terms, &mut metrics);
@@ -386,9 +425,7 @@ fn gymnasiums_robots_and_dm_controls_quadruped_step_stably_under_random_actions(
             })
             .collect();
         assert!(!ranges.is_empty(), "{file}: no limited joint observed");
-        let mut obs = vec![0.0; info.obs_dim()];
-        let mut terms = vec![0.0; info.reward_terms.len()];
-        let mut metrics = vec![0.0; info.episode_metrics.len()];
+        let (mut obs, mut terms, mut metrics) = scratch(&info);
         let mut worst = 0.0f32;
         for _ in 0..1000 {
             let (policy, action) = random_action(&info, &mut rng, 1.0);
@@ -490,13 +527,10 @@ fn gymnasiums_hopper_follows_mujocos_trajectory_under_the_same_open_loop_control
     // drift apart as any two integrators of a fall do (0.16 rad by step 87).
     const STEPS: usize = 60;
     let file = gymnasium_assets().join("hopper.xml");
-    let mujoco: Vec<Vec<f32>> = py(&format!(
+    let mujoco: Vec<Vec<f32>> = py_rows(&format!(
         "import mujoco, numpy as np\nSTEPS = {STEPS}\nm = mujoco.MjModel.from_xml_path('{}')\nd = mujoco.MjData(m)\nfor t, u in enumerate({OPEN_LOOP}):\n    d.ctrl[:] = u\n    for _ in range(4):\n        mujoco.mj_step(m, d)\n    print(' '.join(str(q) for q in d.qpos))",
         file.display()
-    ))
-    .lines()
-    .map(|l| l.split(' ').map(|q| q.parse().unwrap()).collect())
-    .collect();
+    ));
     assert_eq!(mujoco.len(), STEPS);
     let model = load(&file).unwrap();
     let (info, mut task) = open_loop_task(model, 4);

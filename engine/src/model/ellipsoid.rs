@@ -32,14 +32,14 @@ pub fn correct(robot: &mut MjcfRobot, parsed: &MjcfModel) -> Result<(), ModelErr
             InertiaFromGeom::Auto => entry.body.inertial.is_none(),
             _ => false,
         };
-        let Some(b) = robot
+        let Some(k) = robot
             .bodies
-            .iter_mut()
+            .iter()
             .rposition(|b| b.mjcf_body_id == id && !b.is_intermediate)
-            .map(|k| &mut robot.bodies[k])
         else {
             continue;
         };
+        let b = &mut robot.bodies[k];
         // The loader makes the colliders in the geoms' order, leaving out the geoms it
         // makes none for; unless it left out none, a collider is found by its geom's name.
         let all_kept = b.colliders.len() == geoms.len();

@@ -239,8 +239,6 @@ pub struct Instance {
     pub handles: MjcfRobotHandles<Option<MultibodyJointHandle>>,
     /// MuJoCo's `qpos` / `qvel` order over the handles.
     pub layout: StateLayout,
-    /// How many of the model's tendon equalities hold (all of them in a model that loaded).
-    pub held_tendons: usize,
 }
 
 impl Model {
@@ -254,7 +252,7 @@ impl Model {
             contact_filter_mode: ContactFilterMode::Asymmetric,
             ..MjcfLoaderOptions::default()
         };
-        let (robot, parsed) = match files.format()? {
+        let (mut robot, parsed) = match files.format()? {
             Format::Mjcf => {
                 check::check_mjcf(files, limits)?;
                 let path = dir.join(files.main());
@@ -274,7 +272,6 @@ impl Model {
                 parse(-lowest_point(&robot))?
             }
         };
-        let mut robot = robot;
         ellipsoid::correct(&mut robot, &parsed)?;
         let summary = summarize(files, &robot, &parsed)?;
         let tendons = Tendons::new(&parsed, |name| {
@@ -307,7 +304,13 @@ impl Model {
             .iter()
             .zip(&model.robot.joints)
             .find(|(h, _)| h.joint.is_none() && h.link1 != RigidBodyHandle::invalid());
-        if instance.held_tendons < model.tendons.equalities.len() {
+        let held: usize = instance
+            .physics
+            .multibody_joints
+            .multibodies()
+            .map(|mb| mb.dof_equalities().len())
+            .sum();
+        if held < model.tendons.equalities.len() {
             return Err(ModelError::Invalid(
                 "a tendon equality spans joints that are not on one tree of multibody joints"
                     .into(),
@@ -371,7 +374,7 @@ impl Model {
         );
         mujoco_contact_rule(&mut physics.colliders);
         let mut handles = handles;
-        let held = self.hold_tendons(&mut physics.multibody_joints, &handles);
+        self.hold_tendons(&mut physics.multibody_joints, &handles);
         // A tendon's actuator is driven by `ModelRobot` through every joint it spans; the
         // loader would drive its first joint alone.
         for (a, law) in handles.actuators.iter_mut().zip(&self.tendons.laws) {
@@ -387,7 +390,6 @@ impl Model {
             hooks,
             handles,
             layout,
-            held_tendons: held,
         }
     }
 }
@@ -419,15 +421,14 @@ impl Model {
 
     /// Each `<equality><tendon>` as one constraint over the multibody's coordinates:
     /// `Σ coef_k·(q_k - ref_k) = length` (rapier's coordinates are MJCF's less `ref`, and
-    /// MuJoCo holds the tendon at its length in the reference pose plus `length`). Returns
-    /// how many it added: one whose joints are not all on one multibody is left out, and
-    /// `load` refuses the model then.
+    /// MuJoCo holds the tendon at its length in the reference pose plus `length`). One
+    /// whose joints are not all on one multibody is left out, and `load` refuses the
+    /// model then.
     fn hold_tendons(
         &self,
         multibodies: &mut MultibodyJointSet,
         handles: &MjcfRobotHandles<Option<MultibodyJointHandle>>,
-    ) -> usize {
-        let mut added = 0;
+    ) {
         for e in &self.tendons.equalities {
             let mut terms = Vec::new();
             let mut roots = Vec::new();
@@ -454,11 +455,9 @@ impl Model {
                         terms,
                         offset: e.length,
                     });
-                    added += 1;
                 }
             }
         }
-        added
     }
 }
 

@@ -134,9 +134,10 @@ pub struct ModelRobot {
 /// `crate::model::tendon`.
 struct Drives {
     laws: Vec<ForceLaw>,
-    /// Per tendon, each term's `qpos` and `qvel` index, its slot in `joints`, its coef.
-    tendons: Vec<Vec<(usize, usize, usize, f32)>>,
-    /// The joints tendons pull on, with the spatial axis of their coordinate.
+    /// Per actuator that pulls along a tendon, each of the tendon's terms: its `qpos` and
+    /// `qvel` index, its slot in `joints`, its coef (empty for a joint's actuator).
+    pulls: Vec<Vec<(usize, usize, usize, f32)>>,
+    /// The joints tendon actuators pull on, with the spatial axis of their coordinate.
     joints: Vec<(MultibodyJointHandle, usize)>,
     /// The tendons' summed generalized force on each of `joints`.
     force: Vec<f32>,
@@ -149,15 +150,22 @@ struct Drives {
 }
 
 impl Drives {
-    fn new(model: &Model, handles: &MjcfRobotHandles<Option<MultibodyJointHandle>>) -> Self {
+    fn new(
+        model: &Model,
+        handles: &MjcfRobotHandles<Option<MultibodyJointHandle>>,
+        layout: &StateLayout,
+    ) -> Self {
         let t = model.tendons();
         let coordinates = Coordinates::new(model);
         let mut joints: Vec<(MultibodyJointHandle, usize)> = Vec::new();
-        let tendons = t
-            .tendons
+        let pulls = t
+            .laws
             .iter()
-            .map(|tendon| {
-                tendon
+            .map(|law| {
+                let Some(tendon) = law.tendon else {
+                    return Vec::new();
+                };
+                t.tendons[tendon]
                     .terms
                     .iter()
                     .filter_map(|term| {
@@ -173,17 +181,16 @@ impl Drives {
             })
             .collect();
         let n = t.laws.len();
-        let s = model.summary();
         Self {
             laws: t.laws.clone(),
-            tendons,
+            pulls,
             force: vec![0.0; joints.len()],
             joints,
             ctrl: vec![0.0; n],
             act: vec![0.0; n],
             motor_ctrl: vec![0.0; n],
-            qpos: vec![0.0; s.joints.iter().map(qpos_width).sum()],
-            qvel: vec![0.0; s.dof],
+            qpos: vec![0.0; layout.nq()],
+            qvel: vec![0.0; layout.nv()],
         }
     }
 
@@ -195,8 +202,11 @@ impl Drives {
         handles: &MjcfRobotHandles<Option<MultibodyJointHandle>>,
         layout: &StateLayout,
     ) {
-        layout.qpos(physics, &mut self.qpos);
-        layout.qvel(physics, &mut self.qvel);
+        // Only a tendon's force depends on the state.
+        if !self.joints.is_empty() {
+            layout.qpos(physics, &mut self.qpos);
+            layout.qvel(physics, &mut self.qvel);
+        }
         self.force.fill(0.0);
         for (i, law) in self.laws.iter().enumerate() {
             let u = if law.filter.is_some() {
@@ -205,8 +215,8 @@ impl Drives {
                 self.ctrl[i]
             };
             self.motor_ctrl[i] = u;
-            if let Some(t) = law.tendon {
-                let terms = &self.tendons[t];
+            let terms = &self.pulls[i];
+            if !terms.is_empty() {
                 let length: f32 = terms.iter().map(|&(q, _, _, c)| c * self.qpos[q]).sum();
                 let speed: f32 = terms.iter().map(|&(_, v, _, c)| c * self.qvel[v]).sum();
                 let f = law.force(u, law.gear * length, law.gear * speed);
@@ -249,14 +259,6 @@ impl Drives {
     }
 }
 
-fn qpos_width(j: &crate::model::JointSummary) -> usize {
-    match j.kind.as_str() {
-        "free" => 7,
-        "ball" => 4,
-        _ => 1,
-    }
-}
-
 impl ModelRobot {
     /// A fresh copy of `model`; `torso` names the body whose motion the template
     /// rewards (the model's first body when absent or unknown).
@@ -266,7 +268,6 @@ impl ModelRobot {
             hooks,
             handles,
             layout,
-            ..
         } = model.instantiate();
         let s = model.summary();
         let torso_index = torso
@@ -291,7 +292,7 @@ impl ModelRobot {
         let drives = model
             .tendons()
             .drives_any()
-            .then(|| Drives::new(model, &handles));
+            .then(|| Drives::new(model, &handles, &layout));
         Self {
             world: World::new(physics),
             hooks,
