@@ -106,6 +106,48 @@ fn gymnasiums_robots_load_with_mujocos_mass_and_degrees_of_freedom() {
     }
 }
 
+#[test]
+fn the_catalogs_robot_files_read_the_same_in_mujoco() {
+    use engine::tasks::robots::Robot;
+    for robot in Robot::ALL {
+        let (file, text) = robot.file();
+        let model = robot.model();
+        let s = model.summary();
+        // MuJoCo on the same text: nv, the bodies' masses, the timestep and gravity, then
+        // each servo's kp, kv, torque limit and control range.
+        let rows = py_rows(&format!(
+            "import mujoco\nm = mujoco.MjModel.from_xml_string({text:?})\nprint(m.nv, float(m.body_mass.sum()), m.opt.timestep, *m.opt.gravity)\nfor i in range(m.nu):\n    print(m.actuator_gainprm[i, 0], -m.actuator_biasprm[i, 2], m.actuator_forcerange[i, 1], *m.actuator_ctrlrange[i])"
+        ));
+        let head = &rows[0];
+        assert_eq!(s.dof, head[0] as usize, "{file}: degrees of freedom");
+        assert!(
+            (s.total_mass - head[1]).abs() < 1e-4,
+            "{file}: mass {} against {}",
+            s.total_mass,
+            head[1]
+        );
+        assert_eq!(s.timestep, head[2], "{file}");
+        assert_eq!(s.gravity.to_vec(), head[3..6].to_vec(), "{file}");
+        let servos = &rows[1..];
+        assert_eq!(servos.len(), s.actuators.len(), "{file}");
+        for ((row, binding), summary) in servos
+            .iter()
+            .zip(&model.robot().actuators)
+            .zip(&s.actuators)
+        {
+            let a = &binding.actuator;
+            let ours = [
+                a.kp.unwrap_or(1.0) as f32,
+                a.kv.unwrap_or(0.0) as f32,
+                a.force_range.map_or(f32::INFINITY, |r| r[1] as f32),
+                summary.ctrl_range[0],
+                summary.ctrl_range[1],
+            ];
+            assert_eq!(row, &ours.to_vec(), "{file}: {}", summary.name);
+        }
+    }
+}
+
 /// `forward` over `model` for open-loop comparisons with MuJoCo: no reset noise, no
 /// termination, `frame_skip` physics steps per control step; reset once.
 fn open_loop_task(

@@ -255,8 +255,11 @@ impl Model {
         let (mut robot, parsed) = match files.format()? {
             Format::Mjcf => {
                 check::check_mjcf(files, limits)?;
-                let path = dir.join(files.main());
-                catch(|| MjcfRobot::from_file(&path, options))?
+                let text = files.text(files.main())?;
+                // Includes and meshes are read from disk, relative to the main file.
+                let base = dir.join(files.main());
+                let base = base.parent().unwrap_or(dir);
+                catch(|| MjcfRobot::from_str(text, options, base))?
                     .map_err(|e| ModelError::Load(format!("{e:#}")))?
             }
             Format::Urdf => {
@@ -363,28 +366,11 @@ impl Model {
     /// less than MuJoCo's soft limits on the same files. Each is tested against MuJoCo.
     pub fn instantiate(&self) -> Instance {
         let mut physics = model_world(self.robot.gravity, self.summary.timestep);
-        let robot = self.robot.clone();
-        let layout_source = robot.qpos_dofs.clone();
-        let handles = robot.insert_using_multibody_joints(
-            &mut physics.bodies,
-            &mut physics.colliders,
-            &mut physics.multibody_joints,
-            &mut physics.impulse_joints,
-            MjcfMultibodyOptions::empty(),
-        );
+        let handles = self.insert(&mut physics, Pose::IDENTITY);
         mujoco_contact_rule(&mut physics.colliders);
-        let mut handles = handles;
-        self.hold_tendons(&mut physics.multibody_joints, &handles);
-        // A tendon's actuator is driven by `ModelRobot` through every joint it spans; the
-        // loader would drive its first joint alone.
-        for (a, law) in handles.actuators.iter_mut().zip(&self.tendons.laws) {
-            if law.tendon.is_some() {
-                a.joint = None;
-            }
-        }
         let hooks = handles.contact_hooks(&self.robot);
         let hooks = hooks.has_excludes().then_some(hooks);
-        let layout = StateLayout::new(&layout_source, &handles);
+        let layout = StateLayout::new(&self.robot.qpos_dofs, &handles);
         Instance {
             physics,
             hooks,
@@ -395,6 +381,39 @@ impl Model {
 }
 
 impl Model {
+    /// Inserts the robot into `physics` on multibody joints, its bodies moved by `at`
+    /// from the built pose, its tendon equalities held. The colliders keep the loader's
+    /// contact groups; [`Model::instantiate`] puts MuJoCo's rule on them.
+    pub fn insert(
+        &self,
+        physics: &mut PhysicsWorld,
+        at: Pose,
+    ) -> MjcfRobotHandles<Option<MultibodyJointHandle>> {
+        let mut robot = self.robot.clone();
+        robot.append_transform(&at);
+        let mut handles = robot.insert_using_multibody_joints(
+            &mut physics.bodies,
+            &mut physics.colliders,
+            &mut physics.multibody_joints,
+            &mut physics.impulse_joints,
+            MjcfMultibodyOptions::empty(),
+        );
+        self.hold_tendons(&mut physics.multibody_joints, &handles);
+        // A tendon's actuator is driven by `ModelRobot` through every joint it spans; the
+        // loader would drive its first joint alone.
+        for (a, law) in handles.actuators.iter_mut().zip(&self.tendons.laws) {
+            if law.tendon.is_some() {
+                a.joint = None;
+            }
+        }
+        handles
+    }
+
+    /// The parsed robot, as the loader made it (bodies at the built pose).
+    pub fn robot(&self) -> &MjcfRobot {
+        &self.robot
+    }
+
     /// The multibody joint of the hinge or slide named `joint`, with the spatial axis its
     /// coordinate is on (the loader turns every hinge and slide to its joint frame's x).
     pub fn joint_handle(

@@ -4,19 +4,19 @@
 //! Kept: ball diameter = pole length, the 1 m/s target, table 1's AA row. Changed: the
 //! robot is the 12-joint quadruped (the paper's ant has 8 joints), scaled to a 1 m ball
 //! and pole (the paper's are 2 m); the pole's hinge turns about the robot's side axis, so it
-//! falls forward or back, the way rolling the ball tips it.
+//! falls forward or back, the way rolling the ball tips it. The pole is part of the robot's
+//! file, `quadruped_pole.xml`: 1 m, the ball's diameter.
 
 use rapier3d::prelude::*;
 
 use super::legged::{
-    insert_ball, robot_world, tracking, Limb, Outcome, Rig, Scenario, Shape, TorsoState, Weights,
+    insert_ball, robot_world, tracking, Outcome, Rig, Scenario, TorsoState, Weights,
     BALL_OBSERVATIONS,
 };
-use super::robots::quadruped;
+use super::robots::Robot;
 
 pub const BALL_RADIUS: f32 = 0.5;
 pub const BALL_MASS: f32 = 4.0;
-pub const POLE_LENGTH: f32 = 2.0 * BALL_RADIUS;
 pub const SPEED: f32 = 1.0;
 /// Largest pole tilt from the vertical before the episode ends (rad).
 pub const POLE_LIMIT: f32 = 0.8;
@@ -72,25 +72,11 @@ impl Scenario for AntBallPole {
     fn build(&mut self) -> Rig {
         let mut w = robot_world();
         self.ball = insert_ball(&mut w, 0.0, BALL_RADIUS, BALL_MASS, 1.0, 0.0);
-        let mut robot = quadruped(0.1);
-        self.pole = robot.limbs.len();
-        robot.limbs.push(Limb {
-            name: "pole".into(),
-            parent: None,
-            anchor: Vector::new(0.0, robot.torso_half.y, 0.0),
-            axis: Vector::Z,
-            range: 1.5,
-            shape: Shape::Capsule {
-                end: Vector::new(0.0, POLE_LENGTH, 0.0),
-                radius: 0.02,
-            },
-            mass: 0.5,
-            max_torque: 0.0,
-            contacts: false,
-        });
-        Rig::standing_on(robot, w, |x, z| {
+        let rig = Rig::standing_on(&Robot::QuadrupedPole.model(), w, |x, z| {
             BALL_RADIUS + (BALL_RADIUS.powi(2) - x * x - z * z).max(0.0).sqrt()
-        })
+        });
+        self.pole = rig.limb("pole").expect("the robot carries a pole");
+        rig
     }
 
     fn observe_extra(&self, rig: &Rig, torso: &TorsoState, out: &mut [f32]) {

@@ -9,9 +9,10 @@ use std::f32::consts::PI;
 use rapier3d::prelude::*;
 
 use super::legged::{
-    robot_world, scene_groups, tracking, Outcome, Rig, Scenario, TorsoState, Weights,
+    robot_world, scene_groups, standing_height, tracking, Outcome, Rig, Scenario, TorsoState,
+    Weights,
 };
-use super::robots::quadruped;
+use super::robots::Robot;
 
 pub const SLOPE: f32 = PI / 9.0;
 pub const HALF_WIDTH: f32 = 0.05;
@@ -69,10 +70,10 @@ impl Scenario for AntBeam {
                 .collision_groups(scene_groups()),
             Some(beam),
         );
-        let robot = quadruped(0.03);
+        let robot = Robot::QuadrupedBeam.model();
         // In the beam's frame its top is flat: stand on it there, then tilt.
-        let height = robot.standing_height(0.0, 0.0, |_, _| 0.0);
-        Rig::new(robot, w, origin() + normal * height, rotation)
+        let height = standing_height(&robot, 0.0, 0.0, |_, _| 0.0);
+        Rig::new(&robot, w, origin() + normal * height, rotation)
     }
 
     fn observe_extra(&self, _rig: &Rig, torso: &TorsoState, out: &mut [f32]) {

@@ -13,7 +13,7 @@ use super::legged::{
     insert_ball, robot_world, tracking, Outcome, Rig, Scenario, TorsoState, Weights,
     BALL_OBSERVATIONS,
 };
-use super::robots::quadruped;
+use super::robots::Robot;
 
 pub const BALL_RADIUS: f32 = 0.11;
 pub const BALL_MASS: f32 = 0.43;
@@ -79,7 +79,7 @@ impl Scenario for AntDribble {
         let mut w = robot_world();
         // Angular damping: rolling resistance on grass, roughly (it stops within metres).
         self.ball = insert_ball(&mut w, 0.45, BALL_RADIUS, BALL_MASS, 0.8, 0.5);
-        Rig::standing_on(quadruped(0.1), w, |_, _| 0.0)
+        Rig::standing_on(&Robot::Quadruped.model(), w, |_, _| 0.0)
     }
 
     fn reset(&mut self, rig: &mut Rig, rng: &mut dyn rand::RngCore) {

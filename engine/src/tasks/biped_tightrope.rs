@@ -11,7 +11,7 @@ use rapier3d::prelude::*;
 use super::legged::{
     robot_world, scene_groups, tracking, Outcome, Rig, Scenario, TorsoState, Weights,
 };
-use super::robots::biped;
+use super::robots::Robot;
 
 pub const HALF_WIDTH: f32 = 0.05;
 pub const TOP: f32 = 0.8;
@@ -55,7 +55,7 @@ impl Scenario for BipedTightrope {
                 .collision_groups(scene_groups()),
             Some(bar),
         );
-        Rig::standing_on(biped(), w, |_, _| TOP)
+        Rig::standing_on(&Robot::Biped.model(), w, |_, _| TOP)
     }
 
     fn observe_extra(&self, _rig: &Rig, torso: &TorsoState, out: &mut [f32]) {

@@ -9,7 +9,7 @@
 use rapier3d::prelude::*;
 
 use super::legged::{robot_world, tracking, Outcome, Rig, Scenario, TorsoState, Weights};
-use super::robots::cheetah;
+use super::robots::Robot;
 
 /// Target rotation rate about +z (nose up: a back flip), rad/s.
 pub const RATE: f32 = 6.0;
@@ -36,7 +36,7 @@ impl Scenario for CheetahFlip {
 
     fn build(&mut self) -> Rig {
         let w = robot_world();
-        Rig::standing_on(cheetah(), w, |_, _| 0.0)
+        Rig::standing_on(&Robot::Cheetah.model(), w, |_, _| 0.0)
     }
 
     fn outcome(&mut self, _rig: &Rig, torso: &TorsoState) -> Outcome {

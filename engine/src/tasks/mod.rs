@@ -16,7 +16,7 @@ pub mod legged;
 mod model_robot;
 mod mountain_car;
 mod pendulum;
-mod robots;
+pub mod robots;
 pub mod scene;
 pub mod velocity_tracking;
 mod world;

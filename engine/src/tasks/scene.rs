@@ -67,6 +67,15 @@ impl Part {
             rotation: [0.0, 0.0, 0.0, 1.0],
         }
     }
+
+    /// `shape` at `at` in the body's frame.
+    pub fn placed(shape: Shape, at: &rapier3d::math::Pose) -> Self {
+        Self {
+            shape,
+            translation: vec3(at.translation),
+            rotation: quat(&at.rotation),
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -100,9 +109,9 @@ fn pose(p: &rapier3d::math::Pose) -> Pose {
     [t.x, t.y, t.z, r.x, r.y, r.z, r.w]
 }
 
-/// The primitive of a collider's shape; `None` for shapes no task builds.
-fn shape_of(collider: &Collider) -> Option<Shape> {
-    let s = collider.shape();
+/// The primitive of a collider's or a visual geom's shape; `None` for shapes no task
+/// builds.
+pub fn shape_of(s: &dyn rapier3d::parry::shape::Shape) -> Option<Shape> {
     if let Some(c) = s.as_cuboid() {
         return Some(Shape::Cuboid {
             half_extents: vec3(c.half_extents),
@@ -156,11 +165,7 @@ pub fn describe(name: &str, task: &dyn Task) -> Scene {
                 .filter_map(|&h| {
                     let c = physics.colliders.get(h)?;
                     let at = c.position_wrt_parent().copied().unwrap_or_default();
-                    Some(Part {
-                        shape: shape_of(c)?,
-                        translation: vec3(at.translation),
-                        rotation: quat(&at.rotation),
-                    })
+                    Some(Part::placed(shape_of(c.shape())?, &at))
                 })
                 .collect();
             parts.extend(
@@ -211,12 +216,6 @@ mod tests {
             let mut task = tasks::make(name).unwrap();
             let scene = describe(name, task.as_ref());
             assert!(!scene.bodies.is_empty(), "{name}");
-            for (i, b) in scene.bodies.iter().enumerate() {
-                assert!(
-                    b.fixed || !b.parts.is_empty(),
-                    "{name}: moving body {i} has nothing to draw"
-                );
-            }
             let before = poses(task.as_ref());
             assert_eq!(before.len(), scene.bodies.len(), "{name}");
             // A step under full action moves some body; fixed bodies stay put.
@@ -228,6 +227,16 @@ mod tests {
             task.step(&action, &policy, &mut terms, &mut metrics);
             let after = poses(task.as_ref());
             assert!(before != after, "{name}: no body moved");
+            // The massless spacers the MJCF loader puts between the joints of one body (the
+            // cheetah's planar root) have no shape; every other moving body is drawn. Masses
+            // are known once a step has run.
+            let masses = task.physics().bodies.iter().map(|(_, rb)| rb.mass());
+            for (i, (b, mass)) in scene.bodies.iter().zip(masses).enumerate() {
+                assert!(
+                    b.fixed || !b.parts.is_empty() || mass == 0.0,
+                    "{name}: moving body {i} of {mass} kg has nothing to draw"
+                );
+            }
             for ((b, p), q) in scene.bodies.iter().zip(&before).zip(&after) {
                 if b.fixed {
                     assert_eq!(p, q, "{name}");
