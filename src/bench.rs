@@ -12,7 +12,7 @@
 
 use std::cell::RefCell;
 use std::collections::HashSet;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
@@ -22,6 +22,8 @@ use engine::nn::matmul::{matmul, Matrix};
 use engine::nn::Activation;
 use engine::nn::{self, NamedTensor, CHUNK_ROWS};
 use engine::spec::JobSpec;
+use engine::tasks::model_robot::ModelRobot;
+use engine::tasks::robots::Robot;
 use engine::tasks::{self, TaskParams, TaskSource};
 use engine::train::Trainer;
 use rand::{Rng, SeedableRng};
@@ -153,9 +155,10 @@ fn cpu_seconds() -> f64 {
     t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
 }
 
-/// The robots `models_against_mujoco` steps, by the Python package that holds the file
-/// and its directory there: gymnasium's quadruped, planar runner and heaviest, and
-/// dm_control's quadruped (tendon servos, coupled legs, an ellipsoid torso).
+/// The robots `models_against_mujoco` steps besides the catalog's own, by the Python
+/// package that holds the file and its directory there: gymnasium's quadruped, planar
+/// runner and heaviest, and dm_control's quadruped (tendon servos, coupled legs, an
+/// ellipsoid torso).
 const MUJOCO_MODELS: &[(&str, &str, &str)] = &[
     ("gymnasium", "envs/mujoco/assets", "ant.xml"),
     ("gymnasium", "envs/mujoco/assets", "half_cheetah.xml"),
@@ -190,6 +193,9 @@ fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
         let dir = std::path::PathBuf::from(String::from_utf8_lossy(&found.stdout).trim());
         files.push(dir.join(file));
     }
+    let scratch = std::env::temp_dir().join(format!("gage-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&scratch)?;
+    files.extend(catalog_robots_on_a_floor(&scratch)?);
     let mut args = vec!["--seconds".to_string(), seconds.to_string()];
     args.extend(files.iter().map(|f| f.display().to_string()));
     let mujoco = ScriptFigures::run(&python, "mujoco_step.py", &args)?;
@@ -199,8 +205,11 @@ fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
         "{:<20} {:>12} {:>12} {:>8}",
         "model", "rapier", "MuJoCo", "ratio"
     );
-    for ((_, _, file), path) in MUJOCO_MODELS.iter().zip(&files) {
-        let stem = file.trim_end_matches(".xml");
+    for path in &files {
+        let stem = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .context("a model file's name")?;
         let ours = physics_steps_per_cpu_second(path, seconds)?;
         let name = format!("physics.mujoco.{stem}");
         let theirs = mujoco.value(&name)?;
@@ -217,20 +226,35 @@ fn models_against_mujoco(seconds: f64, out: &Figures) -> Result<()> {
         );
     }
     println!();
+    std::fs::remove_dir_all(&scratch)?;
     Ok(())
 }
 
+/// The catalog's robots (their files are in `engine/robots/`) standing on a floor, written
+/// under `dir` as `catalog_<robot>.xml` for both engines to step.
+fn catalog_robots_on_a_floor(dir: &Path) -> Result<Vec<PathBuf>> {
+    [Robot::Quadruped, Robot::Biped, Robot::Cheetah]
+        .into_iter()
+        .map(|robot| {
+            let path = dir.join(format!("catalog_{}", robot.file().0));
+            std::fs::write(&path, robot.on_a_floor())?;
+            Ok(path)
+        })
+        .collect()
+}
+
 /// Steps the model whose description is `file` with zero control on this thread, as the
-/// `forward` template builds it, for about `seconds` of CPU time, and returns the physics
-/// steps per CPU-second.
+/// `forward` template builds and drives it (its servos holding their zero targets, its
+/// tendons' drives and activation filters stepped), for about `seconds` of CPU time, and
+/// returns the physics steps per CPU-second.
 pub fn physics_steps_per_cpu_second(file: &Path, seconds: f64) -> Result<f64> {
-    let mut world = crate::model::load(file)?.instantiate();
+    let model = crate::model::load(file)?;
+    let mut robot = ModelRobot::new(&model, None);
+    robot.drive(&vec![0.0; model.summary().actuators.len()]);
     let start = cpu_seconds();
     let mut steps = 0u64;
     while cpu_seconds() - start < seconds {
-        for _ in 0..100 {
-            world.step();
-        }
+        robot.step(100);
         steps += 100;
     }
     Ok(steps as f64 / (cpu_seconds() - start))

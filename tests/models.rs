@@ -148,6 +148,39 @@ fn the_catalogs_robot_files_read_the_same_in_mujoco() {
     }
 }
 
+#[test]
+fn the_catalogs_quadruped_and_cheetah_stand_on_a_floor_in_both_engines_as_the_side_by_side_steps_them(
+) {
+    use engine::tasks::robots::Robot;
+    // The biped is left out: under zero control it falls over in both engines (to 0.37 m
+    // here, 0.06 m in MuJoCo after 3 s): standing on two feet takes balance.
+    for robot in [Robot::Quadruped, Robot::Cheetah] {
+        let text = robot.on_a_floor();
+        let file = robot.file().0;
+        // Zero control for 3 s: the servos hold the built pose.
+        let mujoco = py_rows(&format!(
+            "import mujoco\nm = mujoco.MjModel.from_xml_string({text:?})\nd = mujoco.MjData(m)\nmujoco.mj_forward(m, d)\nprint(d.xpos[1][1])\nfor _ in range(300):\n    mujoco.mj_step(m, d)\nprint(d.xpos[1][1], d.ncon)"
+        ));
+        let (start, theirs, contacts) = (mujoco[0][0], mujoco[1][0], mujoco[1][1]);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(file);
+        std::fs::write(&path, &text).unwrap();
+        let model = load(&path).unwrap();
+        let mut ours = engine::tasks::model_robot::ModelRobot::new(&model, None);
+        ours.drive(&vec![0.0; model.summary().actuators.len()]);
+        ours.step(300);
+        let ours = ours.torso_pose().translation.y;
+        println!("{file}: torso from {start:.3} m to {ours:.3} m here, {theirs:.3} m in MuJoCo ({contacts} contacts)");
+        assert!(contacts > 0.0, "{file}: MuJoCo's robot touches nothing");
+        for (who, y) in [("ours", ours), ("MuJoCo's", theirs)] {
+            assert!(
+                (y - start).abs() < 0.05,
+                "{file}: {who} torso from {start} to {y}"
+            );
+        }
+    }
+}
+
 /// `forward` over `model` for open-loop comparisons with MuJoCo: no reset noise, no
 /// termination, `frame_skip` physics steps per control step; reset once.
 fn open_loop_task(

@@ -14,11 +14,13 @@
   scale for Go2, in effect: with full-range targets, the exploration noise at the start of
   training threw the robot off within a third of a second) and all of it on the cheetah,
   which needs its whole range to flip and cannot fall off anything. Timestep 10 ms, two
-  physics steps per 50 Hz control step.
+  physics steps per 50 Hz control step. MuJoCo needs its implicit integrator for these
+  servos' damping at this timestep (with Euler its biped and cheetah blew up within
+  0.3 s); rapier's servos are implicit.
 -->
 <mujoco model="biped">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.01" gravity="0 -9.81 0"/>
+  <option timestep="0.01" gravity="0 -9.81 0" integrator="implicitfast"/>
   <default>
     <geom friction="1" contype="1" conaffinity="0"/>
     <default class="visual">

@@ -70,7 +70,9 @@ impl Scenario for AntBallPole {
     }
 
     fn build(&mut self) -> Rig {
-        let mut w = robot_world();
+        // Four iterations, as built: the pole falls within 1-2 s at one, two and four alike
+        // (balancing it is the task), so nothing here measured what fewer would cost.
+        let mut w = robot_world(4);
         self.ball = insert_ball(&mut w, 0.0, BALL_RADIUS, BALL_MASS, 1.0, 0.0);
         let rig = Rig::standing_on(&Robot::QuadrupedPole.model(), w, |x, z| {
             BALL_RADIUS + (BALL_RADIUS.powi(2) - x * x - z * z).max(0.0).sqrt()

@@ -58,7 +58,9 @@ impl Scenario for AntBeam {
     }
 
     fn build(&mut self) -> Rig {
-        let mut w = robot_world();
+        // Two iterations: at one the quadruped tipped off the beam after 2.1-9.5 s of the
+        // neutral command; at two and four it stands 20 s (seeds 1-8).
+        let mut w = robot_world(2);
         let (along, normal) = frame();
         let rotation = Rotation::from_rotation_z(SLOPE);
         let centre = origin() + along * (0.5 * LENGTH - 1.0) - normal * HALF_WIDTH;

@@ -76,7 +76,9 @@ impl Scenario for AntDribble {
     }
 
     fn build(&mut self) -> Rig {
-        let mut w = robot_world();
+        // Two iterations: the quadruped stands 20 s on flat ground at one already (seeds
+        // 1-8); the second is for the ball's contacts with its feet, which no test measures.
+        let mut w = robot_world(2);
         // Angular damping: rolling resistance on grass, roughly (it stops within metres).
         self.ball = insert_ball(&mut w, 0.45, BALL_RADIUS, BALL_MASS, 0.8, 0.5);
         Rig::standing_on(&Robot::Quadruped.model(), w, |_, _| 0.0)

@@ -43,7 +43,9 @@ impl Scenario for BipedTightrope {
     }
 
     fn build(&mut self) -> Rig {
-        let mut w = robot_world();
+        // Four iterations: under the neutral command the biped stayed on the bar 1.6-4.2 s
+        // at two, 2.2 s to 20 s at four (seeds 1-8).
+        let mut w = robot_world(4);
         let bar = w.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(
             0.5 * LENGTH - 2.0,
             TOP - HALF_WIDTH,

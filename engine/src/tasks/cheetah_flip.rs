@@ -35,7 +35,9 @@ impl Scenario for CheetahFlip {
     }
 
     fn build(&mut self) -> Rig {
-        let w = robot_world();
+        // Two iterations: at one the cheetah stood under the neutral command but sagged,
+        // keeping 89 % of what standing pays (a test asks for 90 %).
+        let w = robot_world(2);
         Rig::standing_on(&Robot::Cheetah.model(), w, |_, _| 0.0)
     }
 

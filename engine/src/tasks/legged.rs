@@ -455,16 +455,19 @@ pub const BALL_OBSERVATIONS: [&str; 6] = [
 ];
 
 /// A world for a robot, with flat ground (top at y = 0): 9.81 gravity, [`SUBSTEPS`]
-/// physics steps per control step. Four solver iterations (rapier's default): at two, the
-/// contacts and motors were soft enough that the quadruped, standing still on the 0.1 m
-/// beam, tipped off it.
-pub fn robot_world() -> PhysicsWorld {
+/// physics steps per control step, `solver_iterations` per step (each scene takes the
+/// fewest at which its robot stands under the neutral command; rapier rebuilds the
+/// multibody's mass matrix in every one, so the step's cost grows with them: 1, 2 and 4
+/// gave 24k, 16k and 10k control steps/s on the cheetah, 10k, 6.3k and 3.8k on the
+/// quadruped, AMD EPYC family 26, one thread).
+pub fn robot_world(solver_iterations: usize) -> PhysicsWorld {
     let mut w = empty_world(9.81, CONTROL_DT / SUBSTEPS as f32);
-    w.integration_parameters.num_solver_iterations = 4;
+    w.integration_parameters.num_solver_iterations = solver_iterations;
     // Friction in the biased pass too: without it the feet crept on the beam and the bar
     // under the neutral command, and the quadruped and the biped tipped off after 3.6-9 s
-    // and 4.3-5 s (seeds 1-3); with it they stand 10 s and more, for 3 % of the step time.
-    // (Rapier's default leaves friction out of that pass for tall stacks of boxes.)
+    // and 4.3-5 s (seeds 1-3, four iterations); with it the quadruped stands 20 s and
+    // more, for 3 % of the step time. (Rapier's default leaves friction out of that pass
+    // for tall stacks of boxes.)
     w.integration_parameters.friction_in_bias_pass = true;
     let ground = w.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, -0.5, 0.0)));
     w.insert_collider(

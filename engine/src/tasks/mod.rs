@@ -13,7 +13,7 @@ mod cheetah_flip;
 mod decoy;
 pub mod forward;
 pub mod legged;
-mod model_robot;
+pub mod model_robot;
 mod mountain_car;
 mod pendulum;
 pub mod robots;

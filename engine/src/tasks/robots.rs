@@ -6,6 +6,7 @@
 use std::path::Path;
 use std::sync::{Arc, OnceLock};
 
+use super::legged::standing_height;
 use crate::model::{Model, ModelFiles, ModelLimits};
 
 /// One of the catalog's robot files.
@@ -67,6 +68,24 @@ impl Robot {
             })
             .clone()
     }
+
+    /// The robot's file with a floor plane under it (normal +y, the catalog's up; it touches
+    /// the robot's contact geoms, in MuJoCo too) and its torso at the height where its
+    /// feet touch the floor: what the side-by-side with MuJoCo steps.
+    pub fn on_a_floor(self) -> String {
+        let (_, text) = self.file();
+        let height = standing_height(&self.model(), 0.0, 0.0, |_, _| 0.0);
+        text.replacen(
+            "<worldbody>",
+            "<worldbody>\n    <geom name=\"floor\" type=\"plane\" size=\"0 0 1\" zaxis=\"0 1 0\" contype=\"1\" conaffinity=\"1\"/>",
+            1,
+        )
+        .replacen(
+            "<body name=\"torso\">",
+            &format!("<body name=\"torso\" pos=\"0 {height} 0\">"),
+            1,
+        )
+    }
 }
 
 #[cfg(test)]
@@ -92,6 +111,12 @@ mod tests {
             );
             let n = s.joints.iter().filter(|j| j.kind == "hinge").count();
             assert_eq!(n, hinges, "{robot:?}");
+            let on_a_floor = robot.on_a_floor();
+            assert!(on_a_floor.contains("name=\"floor\""), "{robot:?}");
+            assert!(
+                on_a_floor.contains("<body name=\"torso\" pos="),
+                "{robot:?}"
+            );
         }
     }
 }
