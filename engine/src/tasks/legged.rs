@@ -102,11 +102,11 @@ impl Rig {
     /// Adds the robot of `model` to `physics` (which holds the scene) with its torso at
     /// `position` turned by `rotation`, and takes the result as the reset state.
     ///
-    /// The catalog's files have one shape (their tests say so): a torso, the first body,
-    /// on a free joint or a planar root; every other joint a hinge with a range symmetric
-    /// about the built pose; every actuator a `<position>` servo with `kp`, `kv`,
-    /// `forcerange` and `ctrlrange`. A robot's geoms that can touch anything touch the
-    /// scene and nothing of the robot.
+    /// The catalog's files have one shape, checked here (every task's tests build its
+    /// robot): a torso, the first body, on a free joint or a planar root; every other
+    /// joint a hinge with a range symmetric about the built pose; every actuator a
+    /// `<position>` servo with `kp`, `kv`, `forcerange` and `ctrlrange`. A robot's geoms
+    /// that can touch anything touch the scene and nothing of the robot.
     pub fn new(
         model: &Model,
         mut physics: PhysicsWorld,
@@ -194,7 +194,7 @@ impl Rig {
             .multibody_joints
             .get_mut(handle)
             .expect("the robot's multibody exists");
-        // No joint friction but the servos' damping.
+        // The joints' only damping is their servos'.
         mb.damping_mut().fill(0.0);
         for l in &limbs {
             if let (Some(s), Some(link)) = (l.servo, mb.link_mut(l.link)) {
