@@ -32,11 +32,7 @@ pub fn correct(robot: &mut MjcfRobot, parsed: &MjcfModel) -> Result<(), ModelErr
             InertiaFromGeom::Auto => entry.body.inertial.is_none(),
             _ => false,
         };
-        let Some(k) = robot
-            .bodies
-            .iter()
-            .rposition(|b| b.mjcf_body_id == id && !b.is_intermediate)
-        else {
+        let Some(k) = super::body_index(robot, id) else {
             continue;
         };
         let b = &mut robot.bodies[k];

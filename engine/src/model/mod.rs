@@ -343,13 +343,15 @@ impl Model {
         &self.summary.id
     }
 
-    /// The index among the rapier bodies of MJCF body `mjcf_body` (the world is 0): the
-    /// last one made for it, after the intermediates that carry its extra joints.
-    pub fn rapier_body_of(&self, mjcf_body: usize) -> Option<usize> {
-        self.robot
-            .bodies
-            .iter()
-            .rposition(|b| b.mjcf_body_id == mjcf_body && !b.is_intermediate)
+    /// The rapier body that MJCF body `mjcf_body` (the world is 0) became in the world
+    /// `handles` came from.
+    pub fn body_handle(
+        &self,
+        handles: &MjcfRobotHandles<Option<MultibodyJointHandle>>,
+        mjcf_body: usize,
+    ) -> Option<RigidBodyHandle> {
+        let i = body_index(&self.robot, mjcf_body)?;
+        handles.bodies.get(i)?.as_ref().map(|b| b.body)
     }
 
     /// A fresh rapier world of the model at its built pose: multibody joints (impulse
@@ -478,6 +480,15 @@ impl Model {
             }
         }
     }
+}
+
+/// The index among `robot`'s bodies of MJCF body `mjcf_body` (the world is 0): the last
+/// one the loader made for it, after the intermediates that carry its extra joints.
+pub(crate) fn body_index(robot: &MjcfRobot, mjcf_body: usize) -> Option<usize> {
+    robot
+        .bodies
+        .iter()
+        .rposition(|b| b.mjcf_body_id == mjcf_body && !b.is_intermediate)
 }
 
 /// A model's world before its robot is inserted: the model's gravity and time step, and

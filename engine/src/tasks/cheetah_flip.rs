@@ -35,8 +35,8 @@ impl Scenario for CheetahFlip {
     }
 
     fn build(&mut self) -> Rig {
-        // Two iterations: at one the cheetah stood under the neutral command but sagged,
-        // keeping 89 % of what standing pays (a test asks for 90 %).
+        // Two iterations: at one the cheetah stood under the neutral command but kept 89 %
+        // of what standing pays (a test asks for 90 %).
         let w = robot_world(2);
         Rig::standing_on(&Robot::Cheetah.model(), w, |_, _| 0.0)
     }

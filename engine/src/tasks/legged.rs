@@ -129,13 +129,6 @@ impl Rig {
         }
         let summary = model.summary();
         let torso_name = summary.bodies[0].name.as_deref();
-        let body_of = |mjcf_body: usize| {
-            model
-                .rapier_body_of(mjcf_body)
-                .and_then(|i| handles.bodies.get(i).cloned().flatten())
-                .map(|b| b.body)
-                .expect("a catalog robot's body is inserted")
-        };
         let link_of = |joint: &str| {
             let (h, _) = model
                 .joint_handle(&handles, joint)
@@ -184,7 +177,9 @@ impl Rig {
             });
         }
         let handle = handle.expect("a robot has limbs");
-        let torso = body_of(1);
+        let torso = model
+            .body_handle(&handles, 1)
+            .expect("a catalog robot's torso is inserted");
         let torso_link = physics
             .multibody_joints
             .rigid_body_link(torso)
@@ -382,22 +377,27 @@ impl Rig {
     }
 }
 
-/// The lowest points of the robot's colliders, relative to the torso in the built pose:
-/// a capsule's lower end, less its radius; a ball's bottom; the centre of any other
-/// shape's bounding box, at its bottom.
+/// The lowest points of the robot's colliders in the built pose, relative to the torso
+/// (which the catalog's files put at the origin): a capsule's lower end, less its
+/// radius; for any other shape the centre of its bounding box's bottom.
 pub fn contact_points(model: &Model) -> Vec<Vector> {
-    let mut w = PhysicsWorld::new();
-    model.insert(&mut w, Pose::IDENTITY);
-    w.colliders
+    model
+        .robot()
+        .bodies
         .iter()
-        .map(|(_, c)| {
-            let at = c.position();
+        .flat_map(|b| {
+            // A collider not yet inserted holds its pose in its body's frame.
+            b.colliders
+                .iter()
+                .map(|c| (*b.body.position() * *c.position(), c))
+        })
+        .map(|(at, c)| {
             if let Some(capsule) = c.shape().as_capsule() {
                 let (a, b) = (at * capsule.segment.a, at * capsule.segment.b);
                 let low = if a.y < b.y { a } else { b };
                 low - Vector::new(0.0, capsule.radius, 0.0)
             } else {
-                let aabb = c.compute_aabb();
+                let aabb = c.shape().compute_aabb(&at);
                 let centre = aabb.center();
                 Vector::new(centre.x, aabb.mins.y, centre.z)
             }
@@ -466,7 +466,7 @@ pub fn robot_world(solver_iterations: usize) -> PhysicsWorld {
     // Friction in the biased pass too: without it the feet crept on the beam and the bar
     // under the neutral command, and the quadruped and the biped tipped off after 3.6-9 s
     // and 4.3-5 s (seeds 1-3, four iterations); with it the quadruped stands 20 s and
-    // more, for 3 % of the step time. (Rapier's default leaves friction out of that pass
+    // more, for 2-6 % of the step time. (Rapier's default leaves friction out of that pass
     // for tall stacks of boxes.)
     w.integration_parameters.friction_in_bias_pass = true;
     let ground = w.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, -0.5, 0.0)));
@@ -1034,7 +1034,7 @@ mod tests {
 
     /// Rapier puts a body to sleep once it has been still for half a second, and setting a
     /// servo's target does not wake it: robots built with rapier's default fell asleep
-    /// under the neutral command within 0.6 s (steps 28-48) and then ignored every action
+    /// under the neutral command after 0.56-0.96 s (steps 28-48) and then ignored every action
     /// for the rest of the episode. MJCF bodies do not sleep unless a file says so.
     #[test]
     fn a_robot_still_for_seconds_still_follows_its_commands() {

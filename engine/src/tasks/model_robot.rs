@@ -277,13 +277,10 @@ impl ModelRobot {
                     .position(|b| b.name.as_deref() == Some(name))
             })
             .unwrap_or(0);
-        // MJCF body i (world = 0) is the last rapier body made for it: the loader puts
-        // intermediate bodies for a body's extra joints before it.
+        // The summary's body k is MJCF body k + 1 (the world is 0).
         let body_of = |k: usize| {
             model
-                .rapier_body_of(k + 1)
-                .and_then(|i| handles.bodies.get(i).cloned().flatten())
-                .map(|b| b.body)
+                .body_handle(&handles, k + 1)
                 .unwrap_or_else(RigidBodyHandle::invalid)
         };
         let torso = body_of(torso_index);

@@ -52,12 +52,9 @@ impl Robot {
 
     /// The loaded model, parsed on first use.
     pub fn model(self) -> Arc<Model> {
-        static MODELS: [OnceLock<Arc<Model>>; 5] = [const { OnceLock::new() }; 5];
-        let slot = Robot::ALL
-            .iter()
-            .position(|&r| r == self)
-            .expect("every robot is in ALL");
-        MODELS[slot]
+        static MODELS: [OnceLock<Arc<Model>>; Robot::ALL.len()] =
+            [const { OnceLock::new() }; Robot::ALL.len()];
+        MODELS[self as usize]
             .get_or_init(|| {
                 let (name, text) = self.file();
                 // The files name no meshes or includes, so nothing is read from disk.
