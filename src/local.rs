@@ -182,7 +182,7 @@ fn progress(args: &TrainArgs, spec: &JobSpec) -> ProgressBar {
 }
 
 /// The spec at `path`; with a loaded model, a `model` section without an id takes its.
-fn read_spec(path: &Path, model_id: Option<&str>) -> Result<JobSpec> {
+pub fn read_spec(path: &Path, model_id: Option<&str>) -> Result<JobSpec> {
     let text = fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     parse_spec(&text, model_id)
 }

@@ -157,9 +157,11 @@ fn the_catalogs_quadruped_and_cheetah_stand_on_a_floor_in_both_engines_as_the_si
     for robot in [Robot::Quadruped, Robot::Cheetah] {
         let text = robot.on_a_floor();
         let file = robot.file().0;
-        // Zero control for 3 s: the servos hold the built pose.
+        // Zero control for 3 s: the servos hold the built pose. MuJoCo's quadruped patters
+        // on its feet (no contact at some steps), so its contacts are counted over the
+        // last second, not at the last step alone.
         let mujoco = py_rows(&format!(
-            "import mujoco\nm = mujoco.MjModel.from_xml_string({text:?})\nd = mujoco.MjData(m)\nmujoco.mj_forward(m, d)\nprint(d.xpos[1][1])\nfor _ in range(300):\n    mujoco.mj_step(m, d)\nprint(d.xpos[1][1], d.ncon)"
+            "import mujoco\nm = mujoco.MjModel.from_xml_string({text:?})\nd = mujoco.MjData(m)\nmujoco.mj_forward(m, d)\nprint(d.xpos[1][1])\nmost = 0\nfor t in range(300):\n    mujoco.mj_step(m, d)\n    most = max(most, d.ncon) if t >= 200 else 0\nprint(d.xpos[1][1], most)"
         ));
         let (start, theirs, contacts) = (mujoco[0][0], mujoco[1][0], mujoco[1][1]);
         let dir = tempfile::tempdir().unwrap();
@@ -170,7 +172,7 @@ fn the_catalogs_quadruped_and_cheetah_stand_on_a_floor_in_both_engines_as_the_si
         ours.drive(&vec![0.0; model.summary().actuators.len()]);
         ours.step(300);
         let ours = ours.torso_pose().translation.y;
-        println!("{file}: torso from {start:.3} m to {ours:.3} m here, {theirs:.3} m in MuJoCo ({contacts} contacts)");
+        println!("{file}: torso from {start:.3} m to {ours:.3} m here, {theirs:.3} m in MuJoCo (up to {contacts} contacts in its last second)");
         assert!(contacts > 0.0, "{file}: MuJoCo's robot touches nothing");
         for (who, y) in [("ours", ours), ("MuJoCo's", theirs)] {
             assert!(
@@ -198,6 +200,73 @@ fn open_loop_task(
     let mut task = source.make();
     task.reset(&mut rand_pcg::Pcg64::seed_from_u64(1));
     (info, task)
+}
+
+#[test]
+fn the_robots_damp_their_joints_as_mujoco_does() {
+    use engine::tasks::robots::Robot;
+    let assets = gymnasium_assets();
+    let mut files: Vec<PathBuf> = GYMNASIUM.iter().map(|f| assets.join(f)).collect();
+    files.push(dm_control_suite().join("quadruped.xml"));
+    let dir = tempfile::tempdir().unwrap();
+    for robot in [Robot::Quadruped, Robot::Biped, Robot::Cheetah] {
+        let path = dir.path().join(robot.file().0);
+        std::fs::write(&path, robot.on_a_floor()).unwrap();
+        files.push(path);
+    }
+    // MuJoCo's damping and armature of every DoF, sorted: rapier orders a multibody's
+    // DoFs its own way, and a wrong value shows in the sorted list as in the ordered one.
+    let script = format!(
+        "import mujoco\nfor f in {:?}:\n    m = mujoco.MjModel.from_xml_path(f)\n    print(' '.join(str(v) for v in sorted(m.dof_damping)))\n    print(' '.join(str(v) for v in sorted(m.dof_armature)))",
+        files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>()
+    );
+    let mujoco = py_rows(&script);
+    for (path, expected) in files.iter().zip(mujoco.chunks(2)) {
+        let file = path.file_name().unwrap().to_string_lossy();
+        let mut instance = load(path).unwrap().instantiate();
+        // A multibody's root DoFs are counted once the first step has settled its links.
+        instance.step();
+        // A free body that is no multibody's (dm_control's ball) is a rigid body of
+        // rapier's, its six DoFs damped by its own linear and angular damping.
+        let physics = &instance.physics;
+        let lone: Vec<&rapier3d::dynamics::RigidBody> = physics
+            .bodies
+            .iter()
+            .filter(|(h, b)| {
+                b.is_dynamic() && physics.multibody_joints.rigid_body_link(*h).is_none()
+            })
+            .map(|(_, b)| b)
+            .collect();
+        let sorted =
+            |of: fn(&rapier3d::dynamics::Multibody) -> &[f32],
+             lone_dofs: &dyn Fn(&rapier3d::dynamics::RigidBody) -> [f32; 6]| {
+                let mut v: Vec<f32> = physics
+                    .multibody_joints
+                    .multibodies()
+                    .flat_map(|mb| of(mb).to_vec())
+                    .chain(lone.iter().flat_map(|b| lone_dofs(b)))
+                    .collect();
+                v.sort_by(f32::total_cmp);
+                v
+            };
+        let damping = sorted(|mb| mb.damping().as_slice(), &|b| {
+            let (l, a) = (b.linear_damping(), b.angular_damping());
+            [l, l, l, a, a, a]
+        });
+        let armature = sorted(|mb| mb.armature().as_slice(), &|_| [0.0; 6]);
+        for (what, ours, theirs) in [
+            ("damping", &damping, &expected[0]),
+            ("armature", &armature, &expected[1]),
+        ] {
+            assert_eq!(ours.len(), theirs.len(), "{file}: {what} of {ours:?}");
+            assert!(
+                ours.iter()
+                    .zip(theirs)
+                    .all(|(a, b)| (a - b).abs() <= 1e-5 * b.abs().max(1.0)),
+                "{file}: {what} {ours:?} against MuJoCo's {theirs:?}"
+            );
+        }
+    }
 }
 
 /// Zeroed observation, reward-term and episode-metric buffers for `info`'s task.

@@ -16,12 +16,17 @@
   physics steps per 50 Hz control step. MuJoCo needs its implicit integrator for these
   servos' damping at this timestep (with Euler its biped and cheetah blew up within
   0.3 s); rapier's servos are implicit.
+  Every joint is damped by 0.1 N m s / rad (the slides by 0.1 N s / m): the robots were
+  tuned on rapier's own default of 0.1 on every hinge, which the model path replaced with
+  the files' damping once it read them; without it the quadruped sinks from 0.335 m to
+  0.145 m within 3 s on its servos here.
 -->
 <mujoco model="quadruped_pole">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.01" gravity="0 -9.81 0" integrator="implicitfast"/>
   <default>
     <geom friction="1" contype="1" conaffinity="0"/>
+    <joint damping="0.1"/>
     <default class="visual">
       <geom contype="0" conaffinity="0"/>
     </default>

@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # This repository's PPO on gymnasium's hopper.xml (rapier) with Stable-Baselines3's Hopper
 # settings, seeds 1-4, 1M steps each; then SB3's PPO on MuJoCo's Hopper-v5 with the same
-# settings, seeds 1-2. Prints each run's deterministic return and distance.
-# Usage, from the repository's root after `cargo build --release`, scripts/test's venv
-# and bench/torch-venv.sh: bash experiments/hopper/run.sh
+# settings, seeds 1-2; then SB3's PPO with them on this repository's own hopper (rapier),
+# seeds 1-2. Prints each run's deterministic return and distance (SB3 on rapier: return
+# and length; standing scores about 1 a step).
+# Usage, from the repository's root after `cargo build --release --bin gage --example
+# spec_env`, scripts/test's venv and bench/torch-venv.sh: bash experiments/hopper/run.sh
 set -euo pipefail
 assets=target/py-venv/lib/python3.11/site-packages/gymnasium/envs/mujoco/assets
 out=experiments/hopper/results
@@ -16,4 +18,8 @@ done
 target/torch-venv/bin/pip install --quiet "mujoco==4.2.0" "gymnasium==1.4.0" imageio
 for seed in 1 2; do
   target/torch-venv/bin/python experiments/hopper/sb3_ppo.py $seed
+done
+for seed in 1 2; do
+  target/torch-venv/bin/python experiments/hopper/sb3_rapier.py $seed 1000000 \
+    experiments/hopper/ppo_sb3_settings.json "$assets/hopper.xml"
 done

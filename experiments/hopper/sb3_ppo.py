@@ -11,9 +11,10 @@ import sys
 
 import gymnasium as gym
 import torch
-from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_settings import ppo
 
 torch.set_num_threads(1)
 seed = int(sys.argv[1])
@@ -22,23 +23,7 @@ env_id = sys.argv[3] if len(sys.argv) > 3 else "Hopper-v5"
 # SB3 normalizes rewards by the running return's spread; this repository's spec scales
 # them by a constant instead (the control step, 0.008 s).
 env = VecNormalize(make_vec_env(env_id, n_envs=1, seed=seed), gamma=0.99)
-model = PPO(
-    "MlpPolicy",
-    env,
-    n_steps=2048,
-    batch_size=64,
-    n_epochs=10,
-    learning_rate=3e-4,
-    ent_coef=0.0,
-    clip_range=0.2,
-    gae_lambda=0.95,
-    gamma=0.99,
-    max_grad_norm=0.5,
-    vf_coef=0.5,
-    seed=seed,
-    policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64])),
-    verbose=0,
-)
+model = ppo(env, seed)
 model.learn(steps)
 env.training = False
 evaluation = gym.make(env_id)

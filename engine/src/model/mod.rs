@@ -170,6 +170,9 @@ pub struct Model {
     summary: ModelSummary,
     robot: MjcfRobot,
     tendons: Tendons,
+    /// Each free joint's body (its MJCF id) and damping: the loader makes no joint of a
+    /// free joint (the body is a multibody's free root), so its damping is kept here.
+    free_joints: Vec<(usize, f32)>,
 }
 
 impl std::fmt::Debug for Model {
@@ -293,10 +296,22 @@ impl Model {
                 found: summary.dof as u64,
             });
         }
+        let free_joints = parsed
+            .bodies_iter()
+            .flat_map(|(id, entry)| {
+                entry
+                    .body
+                    .joints
+                    .iter()
+                    .filter(|j| j.type_ == rapier3d_mjcf::mjcf_rs::body::JointType::Free)
+                    .map(move |j| (id, j.damping as f32))
+            })
+            .collect();
         let model = Self {
             summary,
             robot,
             tendons,
+            free_joints,
         };
         // Built once here so that a model that loads but cannot be assembled (a joint
         // that would close a loop) is refused now, not in a worker.
@@ -401,6 +416,7 @@ impl Model {
             MjcfMultibodyOptions::empty(),
         );
         self.hold_tendons(&mut physics.multibody_joints, &handles);
+        self.damp_as_the_model_says(&handles, &mut physics.multibody_joints);
         // A tendon's actuator is driven by `ModelRobot` through every joint it spans; the
         // loader would drive its first joint alone.
         for (a, law) in handles.actuators.iter_mut().zip(&self.tendons.laws) {
@@ -409,6 +425,46 @@ impl Model {
             }
         }
         handles
+    }
+
+    /// Every joint's DoFs damped by the model's `damping`, zero included. rapier gives each
+    /// free angular DoF a damping of 0.1 of its own, which the loader replaces only where
+    /// the model's damping is positive: the hinges that pitch gymnasium's hopper, walker
+    /// and half-cheetah (damping 0 in their files) and the ant's free root were damped
+    /// where MuJoCo's are not.
+    fn damp_as_the_model_says(
+        &self,
+        handles: &MjcfRobotHandles<Option<MultibodyJointHandle>>,
+        multibodies: &mut MultibodyJointSet,
+    ) {
+        let hinged = self
+            .robot
+            .joints
+            .iter()
+            .zip(&handles.joints)
+            .map(|(joint, handle)| (Some(handle.link2), joint.damping_per_dof));
+        let free = self
+            .free_joints
+            .iter()
+            .map(|&(body, damping)| (self.body_handle(handles, body), damping));
+        for (body, damping) in hinged.chain(free) {
+            let Some(&at) = body.and_then(|b| multibodies.rigid_body_link(b)) else {
+                continue;
+            };
+            let Some(mb) = multibodies.get_multibody_mut(at.multibody) else {
+                continue;
+            };
+            // A link's DoFs follow its predecessors' in the multibody's vectors.
+            let first: usize = mb.links().take(at.id).map(|l| l.joint().ndofs()).sum();
+            let count = mb.link(at.id).map_or(0, |l| l.joint().ndofs());
+            if let Some(dofs) = mb
+                .damping_mut()
+                .as_mut_slice()
+                .get_mut(first..first + count)
+            {
+                dofs.fill(damping);
+            }
+        }
     }
 
     /// The parsed robot, as the loader made it (bodies at the built pose).
