@@ -54,19 +54,16 @@ fn main() -> Result<()> {
                 }
                 env.step(&action);
                 let step = env.last_step();
-                let ended = step.terminated[0] || step.truncated[0];
-                let last = if ended {
+                let next = row(env.obs());
+                let last = if step.terminated[0] || step.truncated[0] {
                     row(&step.final_obs)
                 } else {
-                    row(env.obs())
+                    next.clone()
                 };
                 writeln!(
                     out,
-                    "{} {} {} {last} {}",
-                    step.rewards[0],
-                    step.terminated[0] as u8,
-                    step.truncated[0] as u8,
-                    row(env.obs())
+                    "{} {} {} {last} {next}",
+                    step.rewards[0], step.terminated[0] as u8, step.truncated[0] as u8,
                 )?;
             }
             Some(other) => bail!("unknown command `{other}`: dims, reset or step"),

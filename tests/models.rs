@@ -214,8 +214,9 @@ fn the_robots_damp_their_joints_as_mujoco_does() {
         std::fs::write(&path, robot.on_a_floor()).unwrap();
         files.push(path);
     }
-    // MuJoCo's damping and armature of every DoF, sorted: rapier orders a multibody's
-    // DoFs its own way, and a wrong value shows in the sorted list as in the ordered one.
+    // MuJoCo's damping and armature of every DoF, sorted, as rapier orders a multibody's
+    // DoFs its own way: a value missing, extra or wrong shows (rapier's own 0.1 on the
+    // ant's root did); a right value on another DoF of equal count would not.
     let script = format!(
         "import mujoco\nfor f in {:?}:\n    m = mujoco.MjModel.from_xml_path(f)\n    print(' '.join(str(v) for v in sorted(m.dof_damping)))\n    print(' '.join(str(v) for v in sorted(m.dof_armature)))",
         files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>()

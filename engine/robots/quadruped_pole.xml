@@ -17,7 +17,7 @@
   servos' damping at this timestep (with Euler its biped and cheetah blew up within
   0.3 s); rapier's servos are implicit.
   Every joint is damped by 0.1 N m s / rad (the slides by 0.1 N s / m): the robots were
-  tuned on rapier's own default of 0.1 on every hinge, which the model path replaced with
+  built and tested on rapier's own default of 0.1 on every hinge, which the model path replaced with
   the files' damping once it read them; without it the quadruped sinks from 0.335 m to
   0.145 m within 3 s on its servos here.
 -->

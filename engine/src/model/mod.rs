@@ -437,7 +437,7 @@ impl Model {
         handles: &MjcfRobotHandles<Option<MultibodyJointHandle>>,
         multibodies: &mut MultibodyJointSet,
     ) {
-        let hinged = self
+        let jointed = self
             .robot
             .joints
             .iter()
@@ -447,21 +447,20 @@ impl Model {
             .free_joints
             .iter()
             .map(|&(body, damping)| (self.body_handle(handles, body), damping));
-        for (body, damping) in hinged.chain(free) {
+        for (body, damping) in jointed.chain(free) {
             let Some(&at) = body.and_then(|b| multibodies.rigid_body_link(b)) else {
                 continue;
             };
             let Some(mb) = multibodies.get_multibody_mut(at.multibody) else {
                 continue;
             };
-            // A link's DoFs follow its predecessors' in the multibody's vectors.
-            let first: usize = mb.links().take(at.id).map(|l| l.joint().ndofs()).sum();
-            let count = mb.link(at.id).map_or(0, |l| l.joint().ndofs());
-            if let Some(dofs) = mb
-                .damping_mut()
-                .as_mut_slice()
-                .get_mut(first..first + count)
-            {
+            let Some(dofs) = mb
+                .link(at.id)
+                .map(|l| l.assembly_id()..l.assembly_id() + l.joint().ndofs())
+            else {
+                continue;
+            };
+            if let Some(dofs) = mb.damping_mut().as_mut_slice().get_mut(dofs) {
                 dofs.fill(damping);
             }
         }
